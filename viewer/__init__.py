@@ -1,0 +1,14 @@
+"""Pose-space deformation viewer and rig toolkit.
+
+Layout (the folders are the architecture):
+
+- ``viewer.core``  pure numpy/scipy math: scene model, kinematics, skinning, morphs, animation sampling,
+  RBF / Shepard / weighted pose-space interpolation, the rig. Never imports GL.
+- ``viewer.io``    the only code that parses or writes files (glTF reader, rig-format parser, GLB builder).
+- ``viewer.gpu``   moderngl renderer: receives a context, never opens a window. ``viewer.gpu.context`` is the one
+  place that creates GL contexts; ``viewer.gpu.shaders`` the one place that loads shader source.
+- ``viewer.app``   the interactive window; the only package that imports glfw / imgui_bundle.
+- ``viewer.cli``   the ``psd`` command.
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,72 @@
+"""What one frame of deformation needs: the contract between the rig (CPU) and the renderer (GPU).
+
+``StaticInputs`` change only when a file is loaded or the solver is re-solved (they are uploaded once);
+``FrameInputs`` change with the pose (uploaded every frame: bone matrices and activations, a few KB).
+
+``viewer.core.rig.Rig`` produces both; ``viewer.core.rig.deform_cpu`` evaluates them on the CPU (the reference);
+``viewer.gpu.renderer`` evaluates them in the vertex shader. Same arrays, same order of operations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+# Activation modes, shared with the shader (``uniform int u_activation_mode``).
+ACTIVATION_UNIFORM = 0  # a_k is the same for every vertex: uploaded as a vec4-packed uniform array
+ACTIVATION_WEIGHTED = 1  # weighted PSD: a_vk evaluated per vertex from axis weights (shader mirrors wpsd.py)
+
+# Kernel ids, shared with the shader (``kernels.glsl``).
+KERNEL_IDS = {
+    "gaussian": 0,
+    "linear": 1,
+    "cubic": 2,
+    "thin_plate": 3,
+    "multiquadric": 4,
+    "inverse_multiquadric": 5,
+}
+
+
+@dataclasses.dataclass
+class WeightedParams:
+    """Everything the per-vertex kernel of weighted PSD needs (see ``viewer.core.wpsd``).
+
+    The per-vertex activations are ``[ψ(r_v(u, c_k)) for k < N] + polynomial basis``, with
+    ``r_v(u, c)² = Σ_a W[v, a] (u_a − c_a)²``.
+    """
+
+    centers: np.ndarray  # (N, A) float32 example poses in normalised units
+    axis_weights: np.ndarray  # (V, A) float32 per-vertex weight of each axis
+    kernel: str
+    sigma: float
+    polynomial: int  # −1, 0, 1: basis [1] or [1, u_1..u_A] appended after the N kernel values
+
+
+@dataclasses.dataclass
+class StaticInputs:
+    """Per-solve data of one deformable mesh (primitives concatenated in file order)."""
+
+    rest_positions: np.ndarray  # (V, 3) float32
+    rest_normals: np.ndarray  # (V, 3) float32 (derived when the file has none)
+    indices: np.ndarray  # (T, 3) uint32 into the concatenated vertices
+    joints: np.ndarray | None  # (V, K) uint16/int, None for an unskinned mesh
+    weights: np.ndarray | None  # (V, K) float32
+    coefficients: np.ndarray  # (V, C, 3) float32, C basis functions (C may be 0)
+    normal_coefficients: np.ndarray | None  # (V, C, 3) float32 normal deltas blended the same way, or None
+    weighted: WeightedParams | None = None
+    base_color: np.ndarray | None = None  # (V, 4) float32 per-vertex colour from materials, optional
+
+    @property
+    def vertex_count(self) -> int:
+        return int(len(self.rest_positions))
+
+
+@dataclasses.dataclass
+class FrameInputs:
+    """Per-pose data."""
+
+    activations: np.ndarray  # (C,) float32 for ACTIVATION_UNIFORM; for weighted PSD the normalised pose (A,)
+    activation_mode: int  # ACTIVATION_UNIFORM or ACTIVATION_WEIGHTED
+    bone_texels: np.ndarray | None  # (J * 4, 4) float32, viewer.core.deform.bone_texture_data; None if unskinned
+    model_matrix: np.ndarray  # (4, 4) float32 world matrix for an unskinned mesh (identity when skinned)

@@ -1,0 +1,99 @@
+"""Build and write a GLB from numpy arrays. Used by the rig generators in ``tools/`` and by tests that write rigs.
+
+The caller fills ``builder.json`` (nodes, meshes, skins, scenes, extras); the builder owns buffers, bufferViews and
+accessors, so every accessor it writes is aligned, bounded and has ``min``/``max`` where glTF requires them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+
+import numpy as np
+
+from viewer.io.atomic import write_bytes_atomic
+
+_COMPONENT = {
+    np.dtype(np.int8): 5120,
+    np.dtype(np.uint8): 5121,
+    np.dtype(np.int16): 5122,
+    np.dtype(np.uint16): 5123,
+    np.dtype(np.uint32): 5125,
+    np.dtype(np.float32): 5126,
+}
+_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 9: "MAT3", 16: "MAT4"}
+
+ARRAY_BUFFER = 34962
+ELEMENT_ARRAY_BUFFER = 34963
+
+
+class GltfBuilder:
+    """Accumulates binary data and glTF JSON, then writes one ``.glb`` atomically."""
+
+    def __init__(self, generator: str = "psd-viewer") -> None:
+        self.json: dict = {"asset": {"version": "2.0", "generator": generator}, "buffers": [], "bufferViews": [],
+                           "accessors": []}
+        self._blob = bytearray()
+
+    def add_accessor(self, array: np.ndarray, *, target: int | None = None, normalized: bool = False,
+                     bounds: bool | None = None, matrix: bool = False) -> int:
+        """Append ``array`` and return its accessor index.
+
+        Parameters
+        ----------
+        array : (count,) or (count, n) of int8/uint8/int16/uint16/uint32/float32; with ``matrix=True``,
+            (count, 4, 4) matrices for column vectors (stored column-major as glTF requires).
+        target : ARRAY_BUFFER or ELEMENT_ARRAY_BUFFER, optional
+        bounds : write ``min``/``max``; defaults to True for float VEC3 (POSITION needs them).
+        """
+        a = np.asarray(array)
+        if matrix:
+            a = np.ascontiguousarray(a.astype(np.float32).transpose(0, 2, 1)).reshape(len(a), 16)
+        if a.dtype == np.float64:
+            a = a.astype(np.float32)
+        if a.dtype not in _COMPONENT:
+            raise TypeError(f"unsupported accessor dtype {a.dtype}")
+        a = np.ascontiguousarray(a.reshape(len(a), -1))
+        n = a.shape[1]
+        view = self._add_view(a.tobytes(), target=target)
+        acc = {"bufferView": view, "componentType": _COMPONENT[a.dtype], "count": int(len(a)), "type": _TYPE[n]}
+        if normalized:
+            acc["normalized"] = True
+        if bounds is None:
+            bounds = a.dtype == np.float32 and n == 3
+        if bounds and len(a):
+            cast = float if a.dtype.kind == "f" else int
+            acc["min"] = [cast(x) for x in a.min(axis=0)]
+            acc["max"] = [cast(x) for x in a.max(axis=0)]
+        self.json["accessors"].append(acc)
+        return len(self.json["accessors"]) - 1
+
+    def _add_view(self, data: bytes, *, target: int | None) -> int:
+        while len(self._blob) % 4:
+            self._blob.append(0)
+        view = {"buffer": 0, "byteOffset": len(self._blob), "byteLength": len(data)}
+        if target is not None:
+            view["target"] = target
+        self._blob += data
+        self.json["bufferViews"].append(view)
+        return len(self.json["bufferViews"]) - 1
+
+    def to_glb(self) -> bytes:
+        """Serialise: 12-byte header, JSON chunk (space-padded), BIN chunk (zero-padded)."""
+        doc = dict(self.json)
+        blob = bytes(self._blob) + b"\0" * (-len(self._blob) % 4)
+        doc["buffers"] = [{"byteLength": len(blob)}] if blob else []
+        if not blob:
+            doc.pop("bufferViews", None)
+        text = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
+        text += b" " * (-len(text) % 4)
+        out = struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(text) + (8 + len(blob) if blob else 0))
+        out += struct.pack("<I4s", len(text), b"JSON") + text
+        if blob:
+            out += struct.pack("<I4s", len(blob), b"BIN\0") + blob
+        return out
+
+    def write(self, path: str | os.PathLike) -> None:
+        """Write the GLB atomically (temporary file + rename)."""
+        write_bytes_atomic(path, self.to_glb())
