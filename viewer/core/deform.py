@@ -156,3 +156,38 @@ def transform_normals(matrix: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Apply the inverse transpose of a ``(4, 4)`` matrix's upper 3×3 to normals, then normalise."""
     m = np.linalg.inv(np.asarray(matrix, dtype=np.float64)[:3, :3]).T
     return normalize_rows(np.asarray(normals, dtype=np.float64) @ m.T)
+
+
+def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
+    """The whole vertex program on the CPU: the reference the GPU readback is compared with.
+
+    GLSL twin: ``main`` of ``shaders/mesh.vert`` (and the transform-feedback program).
+
+    Parameters
+    ----------
+    static : viewer.core.frame.StaticInputs
+    frame : viewer.core.frame.FrameInputs
+
+    Returns
+    -------
+    positions : (V, 3) float32 world space
+    normals : (V, 3) float32 world space, unit
+    """
+    from viewer.core.frame import ACTIVATION_WEIGHTED
+
+    rest = np.asarray(static.rest_positions, dtype=np.float32)
+    normals = np.asarray(static.rest_normals, dtype=np.float32)
+    if static.coefficients.shape[1]:
+        if frame.activation_mode == ACTIVATION_WEIGHTED:
+            from viewer.core.wpsd import weighted_activations
+
+            activations = weighted_activations(static.weighted, frame.activations)
+        else:
+            activations = frame.activations
+        rest = rest + pose_space_displacement(static.coefficients, activations)
+        if static.normal_coefficients is not None:
+            normals = normals + pose_space_displacement(static.normal_coefficients, activations)
+    if static.joints is not None and frame.bone_texels is not None:
+        return (skin_positions(rest, static.joints, static.weights, frame.bone_texels),
+                skin_normals(normals, static.joints, static.weights, frame.bone_texels))
+    return transform_points(frame.model_matrix, rest), transform_normals(frame.model_matrix, normals)
