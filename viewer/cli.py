@@ -1,0 +1,232 @@
+"""The ``psd`` command: ``info``, ``pose``, ``render``, ``view``.
+
+Bad input of any kind exits with status 2 and one line on stderr naming the file and the field; never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from viewer.errors import PsdError
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr and exit status 2."""
+
+    def error(self, message):  # noqa: D401
+        self.exit(EXIT_BAD_INPUT, f"psd: error: {message} (see psd {self.prog.split()[-1]} --help)\n")
+
+
+def _add_pose_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("pose")
+    g.add_argument("--pose", action="append", default=[], metavar="AXIS=VALUE",
+                   help="set a pose-space axis (degrees for joint axes); repeatable")
+    g.add_argument("--example", metavar="NAME", help="start from the pose of a named example")
+    g.add_argument("--animation", metavar="NAME|INDEX", help="sample a glTF animation")
+    g.add_argument("--time", type=float, default=0.0, metavar="SECONDS", help="animation time (default 0)")
+    g.add_argument("--weights", metavar="W0,W1,...", help="morph weights for --mode blend")
+    g.add_argument("--mode", choices=("ssd", "psd", "blend"),
+                   help="ssd: skinning only; blend: shape interpolation; psd: correctives + skinning (default for rigs)")
+    s = p.add_argument_group("solver (overrides the file's extras.psd.solver)")
+    s.add_argument("--method", choices=("rbf", "shepard"))
+    s.add_argument("--kernel", choices=("gaussian", "linear", "cubic", "thin_plate", "multiquadric",
+                                        "inverse_multiquadric"))
+    s.add_argument("--sigma", metavar="S|auto", help="kernel width in normalised pose units, or auto (LOO-CV)")
+    s.add_argument("--smoothing", type=float, metavar="L", help="Tikhonov regularisation λ")
+    s.add_argument("--polynomial", type=int, choices=(-1, 0, 1), help="polynomial tail degree (-1 none)")
+    s.add_argument("--weighted", action="store_true", default=None, help="weighted PSD (per-vertex pose distance)")
+    s.add_argument("--power", type=float, help="Shepard exponent (default 2)")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="psd", description="Pose-space deformation viewer and rig toolkit.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("info", help="describe a rig or glTF file")
+    p.add_argument("rig", metavar="RIG")
+    _add_pose_options(p)
+
+    p = sub.add_parser("pose", help="write deformed vertex positions to a .npy file")
+    p.add_argument("rig", metavar="RIG")
+    _add_pose_options(p)
+    p.add_argument("--backend", choices=("cpu", "gpu"), default="cpu")
+    p.add_argument("--vertices", required=True, metavar="OUT.npy", help="float32 (V, 3) world positions")
+
+    p = sub.add_parser("render", help="render a pose (or a contact sheet) to PNG, headless")
+    p.add_argument("rig", metavar="RIG")
+    _add_pose_options(p)
+    p.add_argument("--out", required=True, metavar="FRAME.png")
+    p.add_argument("--size", default="960x720", metavar="WxH")
+    p.add_argument("--camera", metavar="AZIMUTH,ELEVATION,DISTANCE", help="degrees, degrees, metres")
+    p.add_argument("--compare", choices=("ssd", "blend"), help="render the same pose side by side in this mode")
+    p.add_argument("--heatmap", action="store_true", help="colour by corrective displacement magnitude")
+    p.add_argument("--wireframe", action="store_true", help="overlay the mesh edges")
+    p.add_argument("--sheet", action="store_true", help="contact sheet of the examples and poses between them")
+
+    p = sub.add_parser("view", help="open the interactive viewer (default: the bundled arm)")
+    p.add_argument("rig", metavar="RIG", nargs="?")
+    p.add_argument("--frames", type=int, metavar="N", help="run N frames, then exit")
+    p.add_argument("--screenshot", metavar="OUT.png", help="save the window after the last frame")
+    p.add_argument("--size", default="1280x800", metavar="WxH")
+    p.add_argument("--fallback", metavar="SHEET.png", default=None,
+                   help="where there is no display, render a contact sheet here instead (default out/<rig>_sheet.png)")
+    return parser
+
+
+# ------------------------------------------------------------------------------------------ helpers
+def _resolve_rig_path(arg: str | None) -> str:
+    from viewer import paths
+
+    if arg is None:
+        return str(paths.bundled_rig("arm"))
+    if arg in ("arm", "face") and not os.path.exists(arg):
+        return str(paths.bundled_rig(arg))
+    return arg
+
+
+def _solver_overrides(args) -> dict:
+    sigma = args.sigma
+    if sigma is not None and sigma != "auto":
+        try:
+            sigma = float(sigma)
+        except ValueError:
+            raise PsdError(f"--sigma {args.sigma!r} is not a number or \"auto\"") from None
+    return {"method": args.method, "kernel": args.kernel, "sigma": sigma, "smoothing": args.smoothing,
+            "polynomial": args.polynomial, "weighted": args.weighted, "power": args.power}
+
+
+def load_rig_from_args(args):
+    """Load the rig named by ``args.rig`` with the command line's solver overrides applied."""
+    from viewer.core.rig import load_rig
+    from viewer.io.rig_format import validate_solver_settings
+
+    rig = load_rig(_resolve_rig_path(args.rig))
+    overrides = _solver_overrides(args)
+    if any(v is not None for v in overrides.values()):
+        rig = rig.with_solver(**overrides)
+        validate_solver_settings(rig.solver)
+    return rig
+
+
+def pose_request(rig, args) -> dict:
+    """Keyword arguments for ``Rig.frame_inputs`` / ``Rig.deform`` from the pose options."""
+    pose: dict[str, float] = {}
+    if args.example:
+        pose.update(rig.example_pose(args.example))
+    for item in args.pose:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise PsdError(f"--pose {item!r} is not AXIS=VALUE")
+        try:
+            pose[name.strip()] = float(value)
+        except ValueError:
+            raise PsdError(f"--pose {item!r}: {value!r} is not a number") from None
+    if pose and rig.pose_space is None:
+        raise PsdError("--pose/--example need a pose space (extras.psd); this file has none", file=rig.source,
+                       pointer="/extras/psd")
+    if rig.pose_space is not None:
+        rig.pose_space.complete(pose)  # validate names and values now, with the axis list in the message
+    weights = None
+    if args.weights is not None:
+        try:
+            weights = [float(x) for x in args.weights.split(",") if x.strip()]
+        except ValueError:
+            raise PsdError(f"--weights {args.weights!r} is not a comma-separated list of numbers") from None
+    animation = None
+    if args.animation is not None:
+        animation = _animation_index(rig, args.animation)
+    if not np.isfinite(args.time):
+        raise PsdError(f"--time {args.time} is not a finite number")
+    return {"pose": pose, "mode": rig.check_mode(args.mode), "weights": weights, "animation": animation,
+            "time": args.time}
+
+
+def _animation_index(rig, name_or_index: str) -> int:
+    anims = rig.scene.animations
+    for i, a in enumerate(anims):
+        if a.name == name_or_index:
+            return i
+    try:
+        i = int(name_or_index)
+    except ValueError:
+        i = -1
+    if 0 <= i < len(anims):
+        return i
+    names = ", ".join(f"{k}:{a.name}" for k, a in enumerate(anims)) or "none"
+    raise PsdError(f"unknown animation {name_or_index!r}; the file has {names}", file=rig.source,
+                   pointer="/animations")
+
+
+def _save_npy_atomic(path: str, array: np.ndarray) -> None:
+    from viewer.io.atomic import write_bytes_atomic
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    write_bytes_atomic(path, buf.getvalue())
+
+
+# ------------------------------------------------------------------------------------------ commands
+def cmd_info(args) -> int:
+    from viewer.info import describe
+
+    rig = load_rig_from_args(args)
+    print(describe(rig))
+    return EXIT_OK
+
+
+def cmd_pose(args) -> int:
+    rig = load_rig_from_args(args)
+    request = pose_request(rig, args)
+    if args.backend == "gpu":
+        from viewer.gpu.readback import deform_gpu
+
+        positions = deform_gpu(rig, **request)
+    else:
+        positions = rig.deform(**request)
+    _save_npy_atomic(args.vertices, np.asarray(positions, dtype=np.float32))
+    print(f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})")
+    return EXIT_OK
+
+
+def cmd_render(args) -> int:
+    from viewer.gpu import jobs
+
+    rig = load_rig_from_args(args)
+    return jobs.render_command(rig, args, pose_request(rig, args) if not args.sheet else None)
+
+
+def cmd_view(args) -> int:
+    from viewer.app import launch
+
+    return launch.run_view(args, _resolve_rig_path(args.rig))
+
+
+COMMANDS = {"info": cmd_info, "pose": cmd_pose, "render": cmd_render, "view": cmd_view}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return COMMANDS[args.command](args)
+    except PsdError as e:
+        print(f"psd: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("psd: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print("psd: error: out of memory (the file declares more data than fits)", file=sys.stderr)
+        return EXIT_BAD_INPUT

@@ -1,0 +1,125 @@
+"""The pose space of a rig: axes, examples, solver settings, and the normalisation of pose coordinates.
+
+Pose coordinates are normalised per axis (CONVENTIONS.md)::
+
+    u_a = (value_a − default_a) / (max_a − min_a)
+
+Distances are Euclidean in ``u``, and σ is measured in these units, so one σ means the same on a 150° elbow and a
+−1..1 emotion axis. The rig-format parser (``viewer.io.rig_format``) builds these objects from ``extras.psd``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+import numpy as np
+
+from viewer.errors import PsdError
+
+METHODS = ("rbf", "shepard")
+KERNEL_NAMES = ("gaussian", "linear", "cubic", "thin_plate", "multiquadric", "inverse_multiquadric")
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """One pose-space dimension. ``joint`` is a node index for a joint-driven axis (value in degrees about
+    ``rotation_axis`` in the joint's local frame, on top of its rest rotation), None for an abstract axis."""
+
+    name: str
+    min: float
+    max: float
+    default: float
+    joint: int | None = None
+    rotation_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+    @property
+    def span(self) -> float:
+        return self.max - self.min
+
+
+@dataclasses.dataclass(frozen=True)
+class Example:
+    """An example pose: its corrective is morph target ``target``; ``pose`` names a subset of axes."""
+
+    name: str
+    target: int
+    pose: Mapping[str, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverSettings:
+    """How the correctives are interpolated (``extras.psd.solver``)."""
+
+    method: str = "rbf"  # "rbf" | "shepard"
+    kernel: str = "gaussian"
+    sigma: float | str = 0.35  # a number in normalised units, or "auto" (leave-one-out cross-validation)
+    smoothing: float = 0.0  # Tikhonov λ: (Ψ + λI) W = D
+    polynomial: int = -1  # −1 none, 0 constant, 1 linear (augmented system)
+    weighted: bool = False  # weighted PSD (per-vertex pose distance)
+    power: float = 2.0  # Shepard exponent
+
+    def replace(self, **overrides) -> "SolverSettings":
+        """A copy with the given fields replaced (None values are ignored)."""
+        return dataclasses.replace(self, **{k: v for k, v in overrides.items() if v is not None})
+
+    def describe(self) -> str:
+        if self.method == "shepard":
+            return f"shepard (power {self.power:g})"
+        sigma = self.sigma if isinstance(self.sigma, str) else f"{self.sigma:g}"
+        text = f"rbf {self.kernel}, sigma {sigma}, smoothing {self.smoothing:g}, polynomial {self.polynomial}"
+        return text + (", weighted" if self.weighted else "")
+
+
+@dataclasses.dataclass(frozen=True)
+class PoseSpace:
+    """Axes, examples and solver of a rig."""
+
+    mesh_node: int
+    axes: tuple[Axis, ...]
+    examples: tuple[Example, ...]
+    solver: SolverSettings = SolverSettings()
+
+    @property
+    def axis_names(self) -> list[str]:
+        return [a.name for a in self.axes]
+
+    def axis(self, name: str) -> Axis:
+        for a in self.axes:
+            if a.name == name:
+                return a
+        raise PsdError(f"unknown pose axis {name!r}; the rig has {', '.join(self.axis_names) or 'no axes'}")
+
+    def default_pose(self) -> dict[str, float]:
+        return {a.name: a.default for a in self.axes}
+
+    def complete(self, pose: Mapping[str, float] | None) -> dict[str, float]:
+        """Fill the axes ``pose`` does not name with their defaults; reject unknown names and non-finite values."""
+        full = self.default_pose()
+        for name, value in (pose or {}).items():
+            self.axis(name)
+            value = float(value)
+            if not np.isfinite(value):
+                raise PsdError(f"pose value for axis {name!r} is {value}, expected a finite number")
+            full[name] = value
+        return full
+
+    def normalise(self, pose: Mapping[str, float] | None) -> np.ndarray:
+        """Normalised coordinates ``u`` of a (partial) pose.
+
+        Returns
+        -------
+        (A,) float64
+        """
+        full = self.complete(pose)
+        return np.array([(full[a.name] - a.default) / a.span for a in self.axes], dtype=np.float64)
+
+    def denormalise(self, u: np.ndarray) -> dict[str, float]:
+        """Inverse of :meth:`normalise`."""
+        return {a.name: float(a.default + ui * a.span) for a, ui in zip(self.axes, np.asarray(u, dtype=float))}
+
+    def example_centers(self) -> np.ndarray:
+        """Normalised poses of the examples, ``(N, A) float64`` in example order."""
+        if not self.examples:
+            return np.zeros((0, len(self.axes)))
+        return np.stack([self.normalise(e.pose) for e in self.examples])

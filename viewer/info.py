@@ -1,0 +1,75 @@
+"""``psd info``: a plain-text description of a rig or a glTF file."""
+
+from __future__ import annotations
+
+from viewer.core.rig import IMPLICIT_DEFAULT_NAME, Rig
+
+
+def _mib(n_bytes: int) -> str:
+    return f"{n_bytes / 2**20:.2f} MiB"
+
+
+def describe(rig: Rig) -> str:
+    """Meshes, skins, morph targets, animations, pose space, solver diagnostics, corrective memory, warnings."""
+    s = rig.scene
+    out: list[str] = [f"file: {rig.source}"]
+    out.append(f"nodes: {len(s.nodes)}   meshes: {len(s.meshes)}   skins: {len(s.skins)}   "
+               f"animations: {len(s.animations)}")
+    out.append("meshes:")
+    for i, m in enumerate(s.meshes):
+        v = sum(len(p.positions) for p in m.primitives)
+        t = sum(len(p.indices) for p in m.primitives)
+        n_targets = len(m.primitives[0].targets) if m.primitives else 0
+        out.append(f"  {i}: {m.name or '(unnamed)'}: {len(m.primitives)} primitive(s), {v} vertices, {t} triangles, "
+                   f"{n_targets} morph target(s)")
+        if n_targets:
+            names = ", ".join(m.target_names[:12]) + (" ..." if n_targets > 12 else "")
+            out.append(f"     targets: {names}")
+    for i, sk in enumerate(s.skins):
+        names = [s.nodes[j].name or f"node {j}" for j in sk.joints]
+        shown = ", ".join(names[:10]) + (" ..." if len(names) > 10 else "")
+        out.append(f"skin {i}: {sk.name or '(unnamed)'}: {len(sk.joints)} joints: {shown}")
+    for i, a in enumerate(s.animations):
+        out.append(f"animation {i}: {a.name or '(unnamed)'}: {len(a.channels)} channels, {a.duration:.3f} s")
+    node = s.nodes[rig.mesh_node]
+    out.append(f"deformed node: {rig.mesh_node} ({node.name or 'unnamed'}), mesh {node.mesh}, "
+               f"{rig.vertex_count} vertices, {'skinned (skin %d)' % rig.skin_index if rig.is_skinned else 'unskinned'}")
+    ps = rig.pose_space
+    if ps is None:
+        out.append("pose space: none (plain glTF: modes ssd and blend)")
+    else:
+        out.append(f"pose space: {len(ps.axes)} axes, {len(ps.examples)} examples")
+        for a in ps.axes:
+            drive = (f"joint {a.joint} ({s.nodes[a.joint].name or 'unnamed'}) about "
+                     f"[{', '.join(f'{x:g}' for x in a.rotation_axis)}], degrees") if a.joint is not None else "abstract"
+            out.append(f"  axis {a.name}: [{a.min:g}, {a.max:g}], default {a.default:g}, {drive}")
+        for e in ps.examples:
+            pose = ", ".join(f"{k}={v:g}" for k, v in e.pose.items()) or "default pose"
+            out.append(f"  example {e.name}: target {e.target} "
+                       f"({rig.geometry.target_names[e.target]}), pose {pose}")
+        out.append(f"solver: {rig.solver.describe()}")
+        solve = rig.solved
+        if IMPLICIT_DEFAULT_NAME in solve.names:
+            out.append("  the default pose is an implicit example with zero displacement")
+        d = solve.diagnostics
+        if d is not None:
+            sigma = f"{solve.settings.sigma:g}"
+            if d.sigma_chosen_by_loo:
+                sigma += f" (chosen by leave-one-out, LOO RMS error {d.loo_error:.3g})"
+            out.append(f"  sigma: {sigma}")
+            out.append(f"  condition number: {d.condition_number:.3g}   relative residual: {d.relative_residual:.3g}")
+            if d.nearest_pair is not None:
+                a, b, dist = d.nearest_pair
+                out.append(f"  closest examples: {a} and {b}, distance {dist:.3g} (normalised units)")
+        c = solve.coefficients
+        n_bytes = c.nbytes + (solve.normal_coefficients.nbytes if solve.normal_coefficients is not None else 0)
+        out.append(f"  correctives: {c.shape[1]} basis functions x {c.shape[0]} vertices x 3 (float32) = "
+                   f"{_mib(n_bytes)} with normals")
+        for w in solve.warnings:
+            out.append(f"  warning: {w}")
+    if rig.warnings:
+        out.append(f"warnings ({len(rig.warnings)}):")
+        out.extend(f"  {w}" for w in rig.warnings)
+    else:
+        out.append("warnings: none")
+    return "\n".join(out)

@@ -1,0 +1,244 @@
+"""Parse and validate the rig format: the root object's ``extras.psd`` of a glTF file (docs/rig-format.md).
+
+Every fault is a :class:`~viewer.errors.PsdError` naming the file and the JSON pointer; unknown fields are
+warnings (``RIG_UNKNOWN_FIELD``), so files written by newer tools keep loading.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from viewer.core.model import Scene
+from viewer.core.posespace import KERNEL_NAMES, METHODS, Axis, Example, PoseSpace, SolverSettings
+from viewer.errors import PsdError, PsdWarning, json_pointer
+
+FORMAT_VERSION = 1
+_AXIS_FIELDS = {"name", "min", "max", "default", "joint", "rotation_axis", "label", "description"}
+_EXAMPLE_FIELDS = {"name", "target", "pose", "description"}
+_SOLVER_FIELDS = {"method", "kernel", "sigma", "smoothing", "polynomial", "weighted", "power"}
+_TOP_FIELDS = {"version", "mesh_node", "axes", "examples", "solver", "generator", "description"}
+
+
+class _Reader:
+    """Typed access to the JSON with pointers in every message."""
+
+    def __init__(self, scene: Scene):
+        self.file = scene.source
+        self.warnings: list[PsdWarning] = []
+
+    def fail(self, message: str, *path: object) -> PsdError:
+        return PsdError(message, file=self.file, pointer=json_pointer("extras", "psd", *path))
+
+    def warn(self, code: str, message: str, *path: object) -> None:
+        self.warnings.append(PsdWarning(code, message, json_pointer("extras", "psd", *path)))
+
+    def obj(self, value, *path) -> Mapping:
+        if not isinstance(value, Mapping):
+            raise self.fail(f"expected a JSON object, got {_kind(value)}", *path)
+        return value
+
+    def number(self, value, *path) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(f"expected a number, got {_kind(value)}", *path)
+        if not math.isfinite(value):
+            raise self.fail(f"expected a finite number, got {value}", *path)
+        return float(value)
+
+    def integer(self, value, *path) -> int:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(f"expected an integer, got {_kind(value)}", *path)
+        return value
+
+    def string(self, value, *path) -> str:
+        if not isinstance(value, str) or not value:
+            raise self.fail(f"expected a non-empty string, got {_kind(value)}", *path)
+        return value
+
+    def unknown(self, obj: Mapping, known: set[str], *path) -> None:
+        for key in obj:
+            if key not in known:
+                self.warn("RIG_UNKNOWN_FIELD", f"unknown field {key!r} ignored", *path, key)
+
+
+def _kind(value) -> str:
+    if value is None:
+        return "null"
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array",
+            dict: "an object"}.get(type(value), type(value).__name__)
+
+
+def default_mesh_node(scene: Scene) -> int | None:
+    """The first skinned or morphed mesh node, else the first mesh node, else None."""
+    nodes = scene.mesh_nodes()
+    for i in nodes:
+        n = scene.nodes[i]
+        mesh = scene.meshes[n.mesh]
+        if n.skin is not None or any(p.targets for p in mesh.primitives):
+            return i
+    return nodes[0] if nodes else None
+
+
+def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
+    """Read ``scene.extras["psd"]``.
+
+    Returns
+    -------
+    pose_space : PoseSpace or None (a plain glTF without ``extras.psd``)
+    warnings : list of PsdWarning
+    """
+    raw = scene.extras.get("psd") if isinstance(scene.extras, Mapping) else None
+    if raw is None:
+        return None, []
+    r = _Reader(scene)
+    raw = r.obj(raw)
+    r.unknown(raw, _TOP_FIELDS)
+
+    version = r.integer(raw.get("version", FORMAT_VERSION), "version")
+    if version < 1:
+        raise r.fail(f"version {version} is not a rig-format version; expected {FORMAT_VERSION}", "version")
+    if version > FORMAT_VERSION:
+        r.warn("RIG_NEWER_VERSION", f"rig format version {version} is newer than {FORMAT_VERSION}; reading the "
+               "version-1 fields", "version")
+
+    if "mesh_node" in raw:
+        mesh_node = r.integer(raw["mesh_node"], "mesh_node")
+        if not 0 <= mesh_node < len(scene.nodes):
+            raise r.fail(f"node {mesh_node} does not exist; expected 0..{len(scene.nodes) - 1}", "mesh_node")
+        if scene.nodes[mesh_node].mesh is None:
+            raise r.fail(f"node {mesh_node} has no mesh; expected the node of the deformed mesh", "mesh_node")
+    else:
+        found = default_mesh_node(scene)
+        if found is None:
+            raise r.fail("the file has no mesh node to deform", "mesh_node")
+        mesh_node = found
+    node = scene.nodes[mesh_node]
+    mesh = scene.meshes[node.mesh]
+    target_count = len(mesh.primitives[0].targets) if mesh.primitives else 0
+    skin_joints = scene.skins[node.skin].joints if node.skin is not None else []
+
+    axes_raw = raw.get("axes", [])
+    if not isinstance(axes_raw, list):
+        raise r.fail(f"expected an array of axes, got {_kind(axes_raw)}", "axes")
+    axes: list[Axis] = []
+    for i, a in enumerate(axes_raw):
+        a = r.obj(a, "axes", i)
+        r.unknown(a, _AXIS_FIELDS, "axes", i)
+        name = r.string(a.get("name"), "axes", i, "name")
+        if any(x.name == name for x in axes):
+            raise r.fail(f"axis name {name!r} is used twice; expected unique names", "axes", i, "name")
+        lo = r.number(a.get("min", -1.0), "axes", i, "min")
+        hi = r.number(a.get("max", 1.0), "axes", i, "max")
+        if not hi > lo:
+            raise r.fail(f"axis {name!r} has max {hi:g} <= min {lo:g}; expected max > min", "axes", i, "max")
+        default = r.number(a.get("default", 0.0 if lo <= 0.0 <= hi else lo), "axes", i, "default")
+        if not lo <= default <= hi:
+            raise r.fail(f"axis {name!r} default {default:g} is outside [{lo:g}, {hi:g}]", "axes", i, "default")
+        joint = None
+        rotation_axis = (0.0, 0.0, 1.0)
+        if a.get("joint") is not None:
+            joint = r.integer(a["joint"], "axes", i, "joint")
+            if not 0 <= joint < len(scene.nodes):
+                raise r.fail(f"joint node {joint} does not exist; expected 0..{len(scene.nodes) - 1}",
+                             "axes", i, "joint")
+            if skin_joints and joint not in skin_joints:
+                r.warn("RIG_AXIS_JOINT_NOT_IN_SKIN", f"axis {name!r} drives node {joint}, which is not a joint of the "
+                       "mesh's skin; weighted PSD gives it weight 0 on every vertex", "axes", i, "joint")
+            ra = a.get("rotation_axis", [0, 0, 1])
+            if not isinstance(ra, list) or len(ra) != 3:
+                raise r.fail(f"expected 3 numbers, got {_kind(ra)}", "axes", i, "rotation_axis")
+            vec = np.array([r.number(x, "axes", i, "rotation_axis", k) for k, x in enumerate(ra)])
+            length = float(np.linalg.norm(vec))
+            if length < 1e-12:
+                raise r.fail("rotation_axis is the zero vector; expected a direction", "axes", i, "rotation_axis")
+            if abs(length - 1.0) > 1e-6:
+                r.warn("RIG_AXIS_NORMALISED", f"rotation_axis of {name!r} had length {length:g}; normalised",
+                       "axes", i, "rotation_axis")
+            rotation_axis = tuple(float(x) for x in vec / length)
+        elif "rotation_axis" in a:
+            r.warn("RIG_UNUSED_FIELD", f"axis {name!r} has a rotation_axis but no joint; ignored",
+                   "axes", i, "rotation_axis")
+        axes.append(Axis(name, lo, hi, default, joint, rotation_axis))
+
+    examples_raw = raw.get("examples", [])
+    if not isinstance(examples_raw, list):
+        raise r.fail(f"expected an array of examples, got {_kind(examples_raw)}", "examples")
+    examples: list[Example] = []
+    names = {a.name for a in axes}
+    for i, e in enumerate(examples_raw):
+        e = r.obj(e, "examples", i)
+        r.unknown(e, _EXAMPLE_FIELDS, "examples", i)
+        name = r.string(e.get("name", f"example_{i}"), "examples", i, "name")
+        if any(x.name == name for x in examples):
+            raise r.fail(f"example name {name!r} is used twice; expected unique names", "examples", i, "name")
+        target = r.integer(e.get("target"), "examples", i, "target")
+        if not 0 <= target < target_count:
+            raise r.fail(f"example {name!r} uses morph target {target}, but mesh {node.mesh} has "
+                         f"{target_count} targets (expected 0..{target_count - 1})", "examples", i, "target")
+        pose_raw = r.obj(e.get("pose", {}), "examples", i, "pose")
+        pose = {}
+        for axis_name, value in pose_raw.items():
+            if axis_name not in names:
+                raise r.fail(f"example {name!r} names axis {axis_name!r}, which is not one of "
+                             f"{', '.join(sorted(names)) or 'no axes'}", "examples", i, "pose", axis_name)
+            pose[axis_name] = r.number(value, "examples", i, "pose", axis_name)
+            ax = next(a for a in axes if a.name == axis_name)
+            if not ax.min <= pose[axis_name] <= ax.max:
+                r.warn("RIG_EXAMPLE_OUTSIDE_RANGE", f"example {name!r} sets {axis_name} = {pose[axis_name]:g}, "
+                       f"outside the axis range [{ax.min:g}, {ax.max:g}]", "examples", i, "pose", axis_name)
+        examples.append(Example(name, target, pose))
+
+    solver = parse_solver(r, raw.get("solver", {}))
+    return PoseSpace(mesh_node, tuple(axes), tuple(examples), solver), r.warnings
+
+
+def parse_solver(r: _Reader, raw) -> SolverSettings:
+    raw = r.obj(raw, "solver")
+    r.unknown(raw, _SOLVER_FIELDS, "solver")
+    s = SolverSettings()
+    method = raw.get("method", s.method)
+    if method not in METHODS:
+        raise r.fail(f"unknown method {method!r}; expected one of {', '.join(METHODS)}", "solver", "method")
+    kernel = raw.get("kernel", s.kernel)
+    if kernel not in KERNEL_NAMES:
+        raise r.fail(f"unknown kernel {kernel!r}; expected one of {', '.join(KERNEL_NAMES)}", "solver", "kernel")
+    sigma = raw.get("sigma", s.sigma)
+    if sigma != "auto":
+        sigma = r.number(sigma, "solver", "sigma")
+        if sigma <= 0:
+            raise r.fail(f"sigma {sigma:g} must be > 0 (or \"auto\")", "solver", "sigma")
+    smoothing = r.number(raw.get("smoothing", s.smoothing), "solver", "smoothing")
+    if smoothing < 0:
+        raise r.fail(f"smoothing {smoothing:g} must be >= 0", "solver", "smoothing")
+    polynomial = r.integer(raw.get("polynomial", s.polynomial), "solver", "polynomial")
+    if polynomial not in (-1, 0, 1):
+        raise r.fail(f"polynomial {polynomial} is not supported; expected -1 (none), 0 or 1", "solver", "polynomial")
+    weighted = raw.get("weighted", s.weighted)
+    if not isinstance(weighted, bool):
+        raise r.fail(f"expected true or false, got {_kind(weighted)}", "solver", "weighted")
+    power = r.number(raw.get("power", s.power), "solver", "power")
+    if power <= 0:
+        raise r.fail(f"power {power:g} must be > 0", "solver", "power")
+    return SolverSettings(method, kernel, sigma, smoothing, polynomial, weighted, power)
+
+
+def validate_solver_settings(settings: SolverSettings, *, source: str = "command line") -> SolverSettings:
+    """Check settings that did not come from a file (command line, UI). Raises PsdError naming the option."""
+    if settings.method not in METHODS:
+        raise PsdError(f"unknown method {settings.method!r}; expected one of {', '.join(METHODS)} ({source})")
+    if settings.kernel not in KERNEL_NAMES:
+        raise PsdError(f"unknown kernel {settings.kernel!r}; expected one of {', '.join(KERNEL_NAMES)} ({source})")
+    if settings.sigma != "auto" and not (isinstance(settings.sigma, (int, float)) and math.isfinite(settings.sigma)
+                                         and settings.sigma > 0):
+        raise PsdError(f"sigma {settings.sigma!r} must be a positive number or \"auto\" ({source})")
+    if not (math.isfinite(settings.smoothing) and settings.smoothing >= 0):
+        raise PsdError(f"smoothing {settings.smoothing!r} must be >= 0 ({source})")
+    if settings.polynomial not in (-1, 0, 1):
+        raise PsdError(f"polynomial {settings.polynomial!r} must be -1, 0 or 1 ({source})")
+    if not (math.isfinite(settings.power) and settings.power > 0):
+        raise PsdError(f"power {settings.power!r} must be > 0 ({source})")
+    return settings
