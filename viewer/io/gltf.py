@@ -1,0 +1,937 @@
+"""The safe glTF 2.0 / GLB reader: a file in, a validated :class:`viewer.core.model.Scene` out.
+
+The promise (``RELIABILITY.md``): every input either loads, possibly with named warnings in ``Scene.warnings``, or
+raises one :class:`~viewer.errors.PsdError` naming the file and the JSON pointer (or byte offset). Nothing else
+escapes; no traceback, no recursion, no read outside the asset's folder, no allocation before the bytes are known
+to exist (sizes are checked against :class:`Limits` and the real data first).
+
+What is read: nodes (TRS or matrix), meshes (triangles, strips and fans triangulated; points and lines kept with no
+triangles), skins, morph targets, animations and the base colour factor. Images and textures are never decoded.
+
+Choices where the spec leaves room or files are commonly broken:
+
+- Weights rows not summing to 1 (``|sum - 1| > WEIGHT_SUM_TOLERANCE``) are renormalised; one
+  ``WEIGHTS_RENORMALISED`` warning counts the vertices. Rows summing to 0 get weight 1 on skin joint 0
+  (``WEIGHTS_ZERO`` warning counting them). Negative weights are an error.
+- More than 4 influences (several ``JOINTS_n`` sets) are reduced to the 4 largest and renormalised
+  (``INFLUENCES_REDUCED``).
+- A node ``matrix`` is kept and also decomposed into TRS; non-unit node rotations are normalised
+  (``ROTATION_NORMALISED``).
+- An inverse-bind-matrix accessor without data (no bufferView, no sparse: all zeros by the spec) is replaced by
+  identities with ``IBM_NO_DATA``; an IBM whose last row is not ``[0, 0, 0, 1]`` is an error.
+- Unknown ``extensionsRequired`` give ``EXTENSION_REQUIRED_IGNORED``; mesh compression extensions are an error.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import dataclasses
+import json
+import os
+import re
+import struct
+import urllib.parse
+
+import numpy as np
+
+from viewer.core.model import Animation, Channel, Mesh, MorphTarget, Node, Primitive, Scene, Skin
+from viewer.errors import PsdError, PsdWarning, json_pointer
+from viewer.io.gltf_accessors import FLOAT, INDEX_COMPONENTS, AccessorReader, Json
+
+__all__ = ["Limits", "load_scene", "WEIGHT_SUM_TOLERANCE"]
+
+GLB_MAGIC = b"glTF"
+GLB_CHUNK_JSON = 0x4E4F534A
+GLB_CHUNK_BIN = 0x004E4942
+UTF8_BOM = b"\xef\xbb\xbf"
+
+# Float32 sums of up to 8 weights are exact to ~1e-6 and 16-bit normalised weights to 4 * 0.5 / 65535 = 3e-5;
+# a row off by more than 1e-4 was not meant to sum to 1 (RobotExpressive: 752 rows, all off by > 1e-3).
+WEIGHT_SUM_TOLERANCE = 1e-4
+# Node rotations within this of unit length are normalised silently (float32 round-off), beyond it with a warning.
+ROTATION_UNIT_TOLERANCE = 1e-5
+# Inverse bind matrices: last row must be [0, 0, 0, 1] to this absolute tolerance (float32 exporters write 0/1).
+IBM_ROW_TOLERANCE = 1e-5
+COMPRESSION_EXTENSIONS = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
+DATA_URI_MIMES = ("application/octet-stream", "application/gltf-buffer")
+
+MODE_POINTS, MODE_LINES, MODE_LINE_LOOP, MODE_LINE_STRIP, MODE_TRIANGLES, MODE_STRIP, MODE_FAN = range(7)
+_TARGET_PATHS = {"translation": 3, "rotation": 4, "scale": 3}
+_INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Caps that keep a hostile or broken file from exhausting memory or time. Defaults accept ~1 GiB assets.
+
+    Attributes
+    ----------
+    max_file_bytes : largest .gltf/.glb file and largest external buffer file.
+    max_buffer_bytes : total bytes of all buffers together.
+    max_json_bytes : largest JSON document (the .gltf file or the GLB JSON chunk).
+    max_json_depth : deepest nesting of JSON arrays/objects.
+    max_accessor_elements : total components (count x components) of all decoded accessors together.
+    max_nodes, max_meshes, max_accessors, max_animations : lengths of the top-level arrays.
+    """
+
+    max_file_bytes: int = 2 * 1024**3
+    max_buffer_bytes: int = 2 * 1024**3
+    max_json_bytes: int = 256 * 1024**2
+    max_json_depth: int = 64
+    max_accessor_elements: int = 512 * 1024**2
+    max_nodes: int = 1_000_000
+    max_meshes: int = 1_000_000
+    max_accessors: int = 1_000_000
+    max_animations: int = 100_000
+
+
+def load_scene(path: str | os.PathLike, *, limits: Limits | None = None) -> Scene:
+    """Load a ``.gltf`` or ``.glb`` file.
+
+    Parameters
+    ----------
+    path : the file; a GLB is recognised by its magic bytes, whatever its extension.
+    limits : caps on sizes (:class:`Limits` defaults when None).
+
+    Returns
+    -------
+    Scene
+        Validated arrays (finite, in range, consistent counts); what was fixed is listed in ``Scene.warnings``.
+
+    Raises
+    ------
+    PsdError
+        For every fault, naming the file and the JSON pointer or byte offset. No other exception escapes.
+    """
+    loader = _Loader(os.fspath(path), limits or Limits())
+    try:
+        return loader.load()
+    except PsdError:
+        raise
+    except RecursionError:
+        raise PsdError("JSON nesting too deep to parse", file=loader.file, pointer=loader.where) from None
+    except Exception as exc:  # noqa: BLE001 - the promise: only PsdError leaves the loader
+        raise PsdError(f"cannot read glTF: {type(exc).__name__}: {exc}"[:500], file=loader.file,
+                       pointer=loader.where) from exc
+
+
+class _Loader:
+    def __init__(self, file: str, limits: Limits) -> None:
+        self.file = file
+        self.limits = limits
+        self.where = ""  # JSON pointer of the part being read, for wrapped unexpected exceptions
+        self.warnings: list[PsdWarning] = []
+        self.js: Json
+        self.acc: AccessorReader
+
+    def warn(self, code: str, message: str, pointer: str | None = None) -> None:
+        self.warnings.append(PsdWarning(code, message, pointer))
+
+    def error(self, message: str, *parts: object) -> PsdError:
+        return PsdError(message, file=self.file, pointer=json_pointer(*parts) if parts else None)
+
+    # ------------------------------------------------------------------ container
+    def load(self) -> Scene:
+        data = self._read_file()
+        if data[:4] == GLB_MAGIC or self.file.lower().endswith(".glb"):
+            json_bytes, bin_chunk = self._parse_glb(data)
+        else:
+            json_bytes, bin_chunk = data, None
+        doc = self._parse_json(json_bytes)
+        self.js = Json(doc, self.file)
+        self._check_root(doc)
+        buffers = self._read_buffers(bin_chunk, is_glb=bin_chunk is not None or data[:4] == GLB_MAGIC)
+        self.where = "/accessors"
+        self.acc = AccessorReader(self.js, buffers, max_elements=self.limits.max_accessor_elements)
+        self.acc.validate_all()
+        meshes = self._read_meshes()
+        nodes = self._read_nodes(meshes)
+        skins = self._read_skins(nodes)
+        self._check_skinned_nodes(nodes, meshes, skins)
+        roots = self._read_roots(nodes)
+        animations = self._read_animations(nodes, meshes)
+        extras = doc.get("extras", {})
+        return Scene(source=self.file, nodes=nodes, meshes=meshes, skins=skins, animations=animations, roots=roots,
+                     extras=extras if isinstance(extras, dict) else {}, warnings=self.warnings)
+
+    def _read_file(self) -> bytes:
+        try:
+            st = os.stat(self.file)
+        except OSError as exc:
+            raise PsdError(f"cannot open: {exc.strerror or exc}", file=self.file) from None
+        if not os.path.isfile(self.file):
+            raise PsdError("not a regular file", file=self.file)
+        if st.st_size > self.limits.max_file_bytes:
+            raise PsdError(f"file is {st.st_size} bytes, over the limit of {self.limits.max_file_bytes}",
+                           file=self.file)
+        try:
+            with open(self.file, "rb") as fh:
+                return fh.read(self.limits.max_file_bytes + 1)
+        except OSError as exc:
+            raise PsdError(f"cannot read: {exc.strerror or exc}", file=self.file) from None
+
+    def _parse_glb(self, data: bytes) -> tuple[bytes, memoryview | None]:
+        def err(msg: str, offset: int) -> PsdError:
+            return PsdError(msg, file=self.file, pointer=f"byte {offset}")
+
+        if len(data) < 12:
+            raise err(f"GLB header needs 12 bytes, the file has {len(data)}", len(data))
+        magic, version, length = struct.unpack_from("<4sII", data, 0)
+        if magic != GLB_MAGIC:
+            raise err(f"GLB magic is {magic!r}, expected b'glTF'", 0)
+        if version != 2:
+            raise err(f"GLB version is {version}, expected 2", 4)
+        if length > len(data):
+            raise err(f"GLB header declares {length} bytes, the file has {len(data)}", 8)
+        if length < len(data):
+            self.warn("GLB_TRAILING_BYTES", f"{len(data) - length} bytes after the declared GLB length ignored",
+                      f"byte {length}")
+        view = memoryview(data)[:length]
+        offset, json_chunk, bin_chunk = 12, None, None
+        while offset < length:
+            if offset + 8 > length:
+                raise err(f"chunk header at byte {offset} needs 8 bytes, {length - offset} remain", offset)
+            chunk_len, chunk_type = struct.unpack_from("<II", view, offset)
+            start = offset + 8
+            if start + chunk_len > length:
+                raise err(f"chunk at byte {offset} declares {chunk_len} bytes, {length - start} remain", start)
+            if json_chunk is None:
+                if chunk_type != GLB_CHUNK_JSON:
+                    raise err(f"first GLB chunk has type 0x{chunk_type:08x}, expected JSON (0x{GLB_CHUNK_JSON:08x})",
+                              offset)
+                if chunk_len == 0:
+                    raise err("GLB JSON chunk is empty", offset)
+                json_chunk = bytes(view[start:start + chunk_len])
+            elif chunk_type == GLB_CHUNK_BIN:
+                if bin_chunk is not None:
+                    raise err("second BIN chunk; a GLB has at most one", offset)
+                bin_chunk = view[start:start + chunk_len]
+            elif chunk_type == GLB_CHUNK_JSON:
+                raise err("second JSON chunk; a GLB has exactly one", offset)
+            else:
+                self.warn("GLB_UNKNOWN_CHUNK", f"chunk type 0x{chunk_type:08x} ignored", f"byte {offset}")
+            offset = start + chunk_len
+        if json_chunk is None:
+            raise err("GLB has no JSON chunk", 12)
+        return json_chunk, bin_chunk
+
+    def _parse_json(self, raw: bytes) -> dict:
+        if len(raw) > self.limits.max_json_bytes:
+            raise PsdError(f"JSON is {len(raw)} bytes, over the limit of {self.limits.max_json_bytes}",
+                           file=self.file)
+        if raw.startswith(UTF8_BOM):
+            raise PsdError("JSON starts with a UTF-8 byte order mark, which glTF forbids", file=self.file,
+                           pointer="byte 0")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise PsdError(f"JSON is not UTF-8 ({exc.reason} at byte {exc.start})", file=self.file,
+                           pointer=f"byte {exc.start}") from None
+
+        def no_constants(name: str) -> float:
+            raise ValueError(f"{name} is not valid JSON")
+
+        try:
+            doc = json.loads(text, parse_constant=no_constants)
+        except RecursionError:
+            raise PsdError(f"JSON nesting too deep (limit {self.limits.max_json_depth})", file=self.file) from None
+        except json.JSONDecodeError as exc:
+            raise PsdError(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", file=self.file,
+                           pointer=f"byte {exc.pos}") from None
+        except ValueError as exc:
+            raise PsdError(f"invalid JSON: {exc}", file=self.file) from None
+        if not isinstance(doc, dict):
+            raise PsdError(f"the JSON root is a {type(doc).__name__}, expected an object", file=self.file,
+                           pointer="/")
+        self._check_depth(doc)
+        return doc
+
+    def _check_depth(self, doc: dict) -> None:
+        stack = [(doc, 1)]
+        while stack:
+            obj, depth = stack.pop()
+            if depth > self.limits.max_json_depth:
+                raise PsdError(f"JSON nesting deeper than {self.limits.max_json_depth}", file=self.file)
+            children = obj.values() if isinstance(obj, dict) else obj
+            stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+
+    def _check_root(self, doc: dict) -> None:
+        js = self.js
+        asset = js.obj(doc, "asset", required=True)
+        version = js.str(asset, "version", "asset", required=True)
+        m = re.fullmatch(r"(\d+)\.(\d+)", version)
+        if not m:
+            raise self.error(f"asset version {version!r} is not of the form MAJOR.MINOR", "asset", "version")
+        if m.group(1) != "2":
+            raise self.error(f"asset version is {version}, expected 2.x (glTF 1.0 is not supported)",
+                             "asset", "version")
+        required = doc.get("extensionsRequired", [])
+        if not isinstance(required, list) or not all(isinstance(e, str) for e in required):
+            raise self.error("extensionsRequired must be an array of strings", "extensionsRequired")
+        for i, ext in enumerate(required):
+            if ext in COMPRESSION_EXTENSIONS:
+                raise self.error(f"the file requires {ext}, a mesh compression extension this reader does not "
+                                 "decode; export it uncompressed", "extensionsRequired", i)
+            if ext != "KHR_mesh_quantization":  # quantized attributes are decoded
+                self.warn("EXTENSION_REQUIRED_IGNORED", f"required extension {ext} is not supported; "
+                          "geometry is read without it", json_pointer("extensionsRequired", i))
+        limits = {"nodes": self.limits.max_nodes, "meshes": self.limits.max_meshes,
+                  "accessors": self.limits.max_accessors, "bufferViews": self.limits.max_accessors,
+                  "animations": self.limits.max_animations}
+        for name, cap in limits.items():
+            n = len(js.array(name))
+            if n > cap:
+                raise self.error(f"{n} {name}, over the limit of {cap}", name)
+        for name in ("buffers", "skins", "materials", "scenes"):
+            js.array(name)
+
+    # ------------------------------------------------------------------ buffers
+    def _read_buffers(self, bin_chunk: memoryview | None, *, is_glb: bool) -> list:
+        js = self.js
+        out: list = []
+        total = 0
+        for i, buf in enumerate(js.array("buffers")):
+            p = ("buffers", i)
+            self.where = json_pointer(*p)
+            length = js.int(buf, "byteLength", *p, required=True, minimum=1)
+            total += length
+            if total > self.limits.max_buffer_bytes:
+                raise self.error(f"buffers declare {total} bytes in all, over the limit of "
+                                 f"{self.limits.max_buffer_bytes}", *p, "byteLength")
+            uri = js.str(buf, "uri", *p)
+            if uri is None:
+                if i == 0 and is_glb:
+                    if bin_chunk is None:
+                        raise self.error("buffer 0 has no uri, so it is the GLB binary chunk, but the file has none",
+                                         *p)
+                    data = bin_chunk
+                    where = "the GLB BIN chunk"
+                else:
+                    out.append(None)  # no data: only an error if an accessor reads it
+                    continue
+            elif uri.startswith("data:"):
+                data = self._data_uri(uri, length, p)
+                where = "its data: URI"
+            else:
+                data = self._external(uri, p)
+                where = f"file {uri!r}"
+            if len(data) < length:
+                raise self.error(f"buffer {i} declares byteLength {length} but {where} holds {len(data)} bytes",
+                                 *p, "byteLength")
+            if uri is None and len(data) > length + 3:
+                raise self.error(f"buffer 0 declares byteLength {length} but the GLB BIN chunk holds {len(data)} "
+                                 "bytes (at most 3 bytes of padding allowed)", *p, "byteLength")
+            out.append(data[:length])
+        return out
+
+    def _data_uri(self, uri: str, length: int, p: tuple) -> bytes:
+        comma = uri.find(",")
+        header = uri[5:comma] if comma >= 0 else ""
+        parts = header.split(";")
+        if comma < 0 or len(parts) != 2 or parts[1] != "base64":
+            raise self.error("malformed data: URI, expected 'data:application/octet-stream;base64,...'", *p, "uri")
+        if parts[0] not in DATA_URI_MIMES:
+            raise self.error(f"data: URI has media type {parts[0]!r}, expected "
+                             f"{' or '.join(DATA_URI_MIMES)}", *p, "uri")
+        payload = uri[comma + 1:]
+        if len(payload) * 3 // 4 > length + 3:
+            raise self.error(f"data: URI holds about {len(payload) * 3 // 4} bytes but byteLength is {length}",
+                             *p, "uri")
+        try:
+            return base64.b64decode(payload, validate=True)
+        except (binascii.Error, ValueError) as exc:
+            raise self.error(f"data: URI is not valid base64 ({exc})", *p, "uri") from None
+
+    def _external(self, uri: str, p: tuple) -> bytes:
+        path = resolve_uri(uri, os.path.dirname(os.path.abspath(self.file)), file=self.file,
+                           pointer=json_pointer(*p, "uri"))
+        try:
+            size = os.stat(path).st_size
+            if size > self.limits.max_file_bytes:
+                raise self.error(f"buffer file {uri!r} is {size} bytes, over the limit of "
+                                 f"{self.limits.max_file_bytes}", *p, "uri")
+            with open(path, "rb") as fh:
+                return fh.read(self.limits.max_file_bytes + 1)
+        except OSError as exc:
+            raise self.error(f"cannot read buffer file {uri!r}: {exc.strerror or exc}", *p, "uri") from None
+
+    # ------------------------------------------------------------------ meshes
+    def _read_meshes(self) -> list[Mesh]:
+        js = self.js
+        meshes = []
+        for m, mesh in enumerate(js.array("meshes")):
+            p = ("meshes", m)
+            self.where = json_pointer(*p)
+            prims_json = mesh.get("primitives")
+            if not isinstance(prims_json, list) or not prims_json:
+                raise self.error(f"mesh {m} needs a non-empty 'primitives' array", *p, "primitives")
+            prims = []
+            for k, prim in enumerate(prims_json):
+                if not isinstance(prim, dict):
+                    raise self.error("primitives must be objects", *p, "primitives", k)
+                self.where = json_pointer(*p, "primitives", k)
+                prims.append(self._read_primitive(prim, (*p, "primitives", k)))
+            counts = [len(pr.targets) for pr in prims]
+            for k, c in enumerate(counts):
+                if c != counts[0]:
+                    raise self.error(f"mesh {m} primitive {k} has {c} morph targets but primitive 0 has "
+                                     f"{counts[0]}; every primitive needs the same number", *p, "primitives", k,
+                                     "targets")
+            t = counts[0]
+            weights = js.numbers(mesh, "weights", *p)
+            if weights is None:
+                weights = np.zeros(t)
+            elif len(weights) != t:
+                raise self.error(f"mesh {m} has {len(weights)} default weights but {t} morph targets", *p, "weights")
+            meshes.append(Mesh(name=_name(mesh, f"mesh_{m}"), primitives=prims, weights=weights,
+                               target_names=self._target_names(mesh, t, p)))
+        return meshes
+
+    def _target_names(self, mesh: dict, t: int, p: tuple) -> list[str]:
+        default = [f"target_{i}" for i in range(t)]
+        extras = mesh.get("extras")
+        names = extras.get("targetNames") if isinstance(extras, dict) else None
+        if names is None:
+            return default
+        if not isinstance(names, list) or len(names) != t or not all(isinstance(n, str) for n in names):
+            self.warn("TARGET_NAMES_IGNORED", f"extras.targetNames is not a list of {t} strings; "
+                      "using target_<i>", json_pointer(*p, "extras", "targetNames"))
+            return default
+        return list(names)
+
+    def _attr(self, attrs: dict, name: str, p: tuple) -> int | None:
+        return self.js.index(attrs, name, "accessors", *p)
+
+    def _read_primitive(self, prim: dict, p: tuple) -> Primitive:
+        js = self.js
+        attrs = js.obj(prim, "attributes", *p, required=True)
+        ap = (*p, "attributes")
+        for key in attrs:
+            self._attr(attrs, key, ap)
+        if "POSITION" not in attrs:
+            raise self.error("primitive has no POSITION attribute", *ap)
+        pos_i = self._attr(attrs, "POSITION", ap)
+        v = self.acc.count(pos_i)
+        for key in attrs:
+            c = self.acc.count(int(attrs[key]))
+            if c != v:
+                raise self.error(f"attribute {key} has {c} elements but POSITION has {v}", *ap, key)
+        positions = self._vec3(pos_i, json_pointer(*ap, "POSITION"))
+        normals = None
+        if "NORMAL" in attrs:
+            normals = self._normals(self._vec3(int(attrs["NORMAL"]), json_pointer(*ap, "NORMAL")),
+                                    json_pointer(*ap, "NORMAL"))
+        joints, weights = self._skin_attributes(attrs, v, ap)
+        mode = js.int(prim, "mode", *p, default=MODE_TRIANGLES, maximum=MODE_FAN)
+        indices = self._indices(prim, v, mode, p)
+        targets = self._targets(prim, attrs, v, p)
+        material = js.index(prim, "material", "materials", *p)
+        base_color = (0.8, 0.8, 0.8, 1.0)
+        if material is not None:
+            base_color = self._base_color(material)
+        return Primitive(positions=positions, normals=normals, indices=indices, joints=joints, weights=weights,
+                         targets=targets, material=material, base_color=base_color)
+
+    def _vec3(self, i: int, used_by: str) -> np.ndarray:
+        typ, _, _ = self.acc.describe(i)
+        if typ != "VEC3":
+            raise PsdError(f"accessor {i} is {typ}, expected VEC3", file=self.file, pointer=used_by)
+        return self.acc.floats(i, used_by).astype(np.float32)
+
+    def _normals(self, n: np.ndarray, pointer: str) -> np.ndarray:
+        length = np.linalg.norm(n.astype(np.float64), axis=1)
+        off = np.abs(length - 1.0) > 1e-3
+        if off.any():
+            fix = off & (length > 0)
+            n = n.copy()
+            n[fix] /= length[fix, None].astype(np.float32)
+            self.warn("NORMALS_RENORMALISED", f"{int(off.sum())} normals were not unit length "
+                      f"({int((length == 0).sum())} zero, kept zero)", pointer)
+        return n
+
+    def _skin_attributes(self, attrs: dict, v: int, ap: tuple) -> tuple[np.ndarray | None, np.ndarray | None]:
+        sets = []
+        n = 0
+        while f"JOINTS_{n}" in attrs or f"WEIGHTS_{n}" in attrs:
+            jname, wname = f"JOINTS_{n}", f"WEIGHTS_{n}"
+            if jname not in attrs or wname not in attrs:
+                missing = wname if jname in attrs else jname
+                raise self.error(f"{jname if jname in attrs else wname} has no matching {missing}", *ap)
+            ji, wi = int(attrs[jname]), int(attrs[wname])
+            jt, jc, _ = self.acc.describe(ji)
+            wt, wc, wnorm = self.acc.describe(wi)
+            if jt != "VEC4" or jc not in (5121, 5123):
+                raise self.error(f"{jname} must be VEC4 of unsigned bytes or shorts, got {jt} componentType {jc}",
+                                 *ap, jname)
+            if wt != "VEC4" or not (wc == FLOAT or (wnorm and wc in (5121, 5123))):
+                raise self.error(f"{wname} must be VEC4 of floats or normalized unsigned bytes/shorts", *ap, wname)
+            sets.append((self.acc.raw(ji, json_pointer(*ap, jname)).astype(np.int64),
+                         self.acc.floats(wi, json_pointer(*ap, wname))))
+            n += 1
+        if not sets:
+            return None, None
+        joints = np.concatenate([s[0] for s in sets], axis=1)
+        weights = np.concatenate([s[1] for s in sets], axis=1)
+        wp = json_pointer(*ap, "WEIGHTS_0")
+        neg = np.argwhere(weights < 0)
+        if len(neg):
+            vtx, slot = (int(x) for x in neg[0])
+            raise PsdError(f"weight {weights[vtx, slot]} of vertex {vtx} (influence {slot}) is negative; "
+                           f"{len(np.unique(neg[:, 0]))} vertices have negative weights", file=self.file, pointer=wp)
+        if weights.shape[1] > 4:
+            order = np.argsort(-weights, axis=1, kind="stable")[:, :4]
+            lost = np.take_along_axis(weights, np.argsort(-weights, axis=1, kind="stable")[:, 4:], axis=1).sum(1)
+            joints = np.take_along_axis(joints, order, axis=1)
+            weights = np.take_along_axis(weights, order, axis=1)
+            self.warn("INFLUENCES_REDUCED", f"{len(sets) * 4} influences per vertex reduced to the 4 largest; "
+                      f"{int((lost > 0).sum())} vertices lost weight and were renormalised", wp)
+        sums = weights.sum(axis=1)
+        zero = sums <= 0
+        off = ~zero & (np.abs(sums - 1.0) > WEIGHT_SUM_TOLERANCE)
+        if off.any():
+            worst = int(np.argmax(np.abs(sums - 1.0) * off))
+            self.warn("WEIGHTS_RENORMALISED", f"weights of {int(off.sum())} vertices did not sum to 1 "
+                      f"(worst: vertex {worst} sums to {sums[worst]:.6g}); renormalised", wp)
+        weights = np.where(zero[:, None], 0.0, weights / np.where(zero, 1.0, sums)[:, None])
+        if zero.any():
+            weights[zero, 0] = 1.0
+            joints[zero] = 0
+            self.warn("WEIGHTS_ZERO", f"weights of {int(zero.sum())} vertices sum to 0; bound to skin joint 0 "
+                      "with weight 1", wp)
+        return joints.astype(np.uint16), weights.astype(np.float32)
+
+    def _indices(self, prim: dict, v: int, mode: int, p: tuple) -> np.ndarray:
+        js = self.js
+        ii = js.index(prim, "indices", "accessors", *p)
+        ip = json_pointer(*p, "indices")
+        if ii is None:
+            idx = np.arange(v, dtype=np.int64)
+        else:
+            typ, comp, _ = self.acc.describe(ii)
+            if typ != "SCALAR" or comp not in INDEX_COMPONENTS:
+                raise PsdError(f"index accessor {ii} must be SCALAR of unsigned byte/short/int, got {typ} "
+                               f"componentType {comp}", file=self.file, pointer=ip)
+            raw = self.acc.raw(ii, ip)[:, 0]
+            idx = raw.astype(np.int64)
+            bad = np.flatnonzero(idx >= v)
+            if len(bad):
+                k = int(bad[0])
+                restart = int(np.iinfo(raw.dtype).max)
+                why = " (the primitive-restart value, which glTF forbids)" if idx[k] == restart else ""
+                raise PsdError(f"index {k} is {int(idx[k])}{why}, expected < vertex count {v}; "
+                               f"{len(bad)} indices are out of range", file=self.file, pointer=ip)
+            if np.any(idx == np.iinfo(raw.dtype).max):
+                raise PsdError(f"index buffer holds the primitive-restart value {np.iinfo(raw.dtype).max}, which "
+                               "glTF forbids", file=self.file, pointer=ip)
+        if mode < MODE_TRIANGLES:
+            return np.zeros((0, 3), dtype=np.uint32)
+        n = len(idx)
+        if mode == MODE_TRIANGLES:
+            if n % 3:
+                raise PsdError(f"triangle list has {n} indices, not a multiple of 3", file=self.file,
+                               pointer=ip if ii is not None else json_pointer(*p))
+            tris = idx.reshape(-1, 3)
+        elif n < 3:
+            tris = np.zeros((0, 3), dtype=np.int64)
+        elif mode == MODE_STRIP:  # glTF 2.0 3.7.2.1: p_i = {v_i, v_{i+(1+i%2)}, v_{i+(2-i%2)}}
+            i = np.arange(n - 2)
+            tris = np.stack([idx[i], idx[i + 1 + i % 2], idx[i + 2 - i % 2]], axis=1)
+        else:  # fan: p_i = {v_{i+1}, v_{i+2}, v_0}
+            i = np.arange(n - 2)
+            tris = np.stack([idx[i + 1], idx[i + 2], np.full(n - 2, idx[0])], axis=1)
+        return np.ascontiguousarray(tris, dtype=np.uint32)
+
+    def _targets(self, prim: dict, attrs: dict, v: int, p: tuple) -> list[MorphTarget]:
+        js = self.js
+        targets_json = prim.get("targets", [])
+        if not isinstance(targets_json, list):
+            raise self.error("'targets' must be an array", *p, "targets")
+        out = []
+        for t, target in enumerate(targets_json):
+            tp = (*p, "targets", t)
+            if not isinstance(target, dict):
+                raise self.error("morph targets must be objects", *tp)
+            deltas = {}
+            for key in target:
+                ti = js.index(target, key, "accessors", *tp)
+                if key not in ("POSITION", "NORMAL"):
+                    continue  # TANGENT and others are not used
+                if key not in attrs:
+                    self.warn("TARGET_ATTRIBUTE_IGNORED", f"morph target {t} has {key} deltas but the primitive has "
+                              f"no {key}; ignored", json_pointer(*tp, key))
+                    continue
+                c = self.acc.count(ti)
+                if c != v:
+                    raise self.error(f"morph target {t} {key} has {c} elements but POSITION has {v}", *tp, key)
+                deltas[key] = self._vec3(ti, json_pointer(*tp, key))
+            position = deltas.get("POSITION", np.zeros((v, 3), dtype=np.float32))
+            out.append(MorphTarget(position=position, normal=deltas.get("NORMAL")))
+        return out
+
+    def _base_color(self, m: int) -> tuple[float, float, float, float]:
+        js = self.js
+        mat = js.doc["materials"][m]
+        pbr = js.obj(mat, "pbrMetallicRoughness", "materials", m)
+        if pbr is None:
+            return (1.0, 1.0, 1.0, 1.0)
+        f = js.numbers(pbr, "baseColorFactor", "materials", m, "pbrMetallicRoughness", length=4)
+        return (1.0, 1.0, 1.0, 1.0) if f is None else tuple(float(x) for x in f)  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ nodes
+    def _read_nodes(self, meshes: list[Mesh]) -> list[Node]:
+        js = self.js
+        nodes_json = js.array("nodes")
+        nodes = []
+        for i, nj in enumerate(nodes_json):
+            p = ("nodes", i)
+            self.where = json_pointer(*p)
+            node = Node(name=_name(nj, f"node_{i}"))
+            node.children = js.index_list(nj, "children", "nodes", *p)
+            node.mesh = js.index(nj, "mesh", "meshes", *p)
+            node.skin = js.index(nj, "skin", "skins", *p)
+            matrix = js.numbers(nj, "matrix", *p, length=16)
+            t = js.numbers(nj, "translation", *p, length=3)
+            r = js.numbers(nj, "rotation", *p, length=4)
+            s = js.numbers(nj, "scale", *p, length=3)
+            if matrix is not None:
+                if t is not None or r is not None or s is not None:
+                    self.warn("NODE_MATRIX_AND_TRS", f"node {i} has both matrix and TRS; the matrix is used",
+                              json_pointer(*p, "matrix"))
+                node.matrix = matrix.reshape(4, 4).T.copy()
+                if np.any(np.abs(node.matrix[3] - [0.0, 0.0, 0.0, 1.0]) > IBM_ROW_TOLERANCE):
+                    raise self.error(f"node {i} matrix last row is {node.matrix[3].tolist()}, expected [0, 0, 0, 1]",
+                                     *p, "matrix")
+                node.translation, node.rotation, node.scale = decompose_matrix(node.matrix)
+            else:
+                if t is not None:
+                    node.translation = t
+                if r is not None:
+                    node.rotation = self._unit_quat(r, json_pointer(*p, "rotation"))
+                if s is not None:
+                    node.scale = s
+            w = js.numbers(nj, "weights", *p)
+            if w is not None:
+                if node.mesh is None:
+                    raise self.error(f"node {i} has morph weights but no mesh", *p, "weights")
+                t_count = len(meshes[node.mesh].target_names)
+                if len(w) != t_count:
+                    raise self.error(f"node {i} has {len(w)} morph weights but mesh {node.mesh} has {t_count} "
+                                     "morph targets", *p, "weights")
+                node.weights = w
+            nodes.append(node)
+        self._link_parents(nodes)
+        return nodes
+
+    def _unit_quat(self, q: np.ndarray, pointer: str) -> np.ndarray:
+        n = float(np.linalg.norm(q))
+        if n == 0.0:
+            raise PsdError("rotation quaternion is zero, expected unit length", file=self.file, pointer=pointer)
+        if abs(n - 1.0) > ROTATION_UNIT_TOLERANCE:
+            self.warn("ROTATION_NORMALISED", f"rotation had length {n:.6g}; normalised", pointer)
+        return q / n
+
+    def _link_parents(self, nodes: list[Node]) -> None:
+        for i, node in enumerate(nodes):
+            for k, c in enumerate(node.children):
+                if c == i:
+                    raise self.error(f"node {i} lists itself as a child", "nodes", i, "children", k)
+                if nodes[c].parent != -1:
+                    raise self.error(f"node {c} has two parents: node {nodes[c].parent} and node {i}",
+                                     "nodes", i, "children", k)
+                nodes[c].parent = i
+        # With one parent each, a cycle is a parent chain that returns to a node: walk each chain once.
+        state = [0] * len(nodes)  # 0 unvisited, 1 on the current chain, 2 known to reach a root
+        for start in range(len(nodes)):
+            chain = []
+            j = start
+            while j != -1 and state[j] == 0:
+                state[j] = 1
+                chain.append(j)
+                j = nodes[j].parent
+            if j != -1 and state[j] == 1:
+                loop = chain[chain.index(j):]
+                loop_text = " -> ".join(str(x) for x in reversed(loop + [loop[0]]))
+                raise self.error(f"node hierarchy has a cycle: {loop_text}", "nodes", j)
+            for x in chain:
+                state[x] = 2
+
+    def _read_roots(self, nodes: list[Node]) -> list[int]:
+        js = self.js
+        scenes = js.array("scenes")
+        scene = js.index(js.doc, "scene", "scenes")
+        if scene is None and scenes:
+            scene = 0
+        if scene is None:
+            return [i for i, n in enumerate(nodes) if n.parent == -1]
+        roots = js.index_list(scenes[scene], "nodes", "nodes", "scenes", scene)
+        for k, r in enumerate(roots):
+            if nodes[r].parent != -1:
+                raise self.error(f"scene {scene} lists node {r} as a root, but it is a child of node "
+                                 f"{nodes[r].parent}", "scenes", scene, "nodes", k)
+        if len(set(roots)) != len(roots):
+            raise self.error(f"scene {scene} lists a node twice", "scenes", scene, "nodes")
+        return roots
+
+    # ------------------------------------------------------------------ skins
+    def _read_skins(self, nodes: list[Node]) -> list[Skin]:
+        js = self.js
+        skins = []
+        for s, sj in enumerate(js.array("skins")):
+            p = ("skins", s)
+            self.where = json_pointer(*p)
+            joints = js.index_list(sj, "joints", "nodes", *p)
+            if not joints:
+                raise self.error(f"skin {s} has no joints", *p, "joints")
+            seen: dict[int, int] = {}
+            for k, j in enumerate(joints):
+                if j in seen:
+                    raise self.error(f"skin {s} lists node {j} twice (joints {seen[j]} and {k})", *p, "joints", k)
+                seen[j] = k
+            skeleton = js.index(sj, "skeleton", "nodes", *p)
+            ibm = np.broadcast_to(np.eye(4), (len(joints), 4, 4)).copy()
+            ii = js.index(sj, "inverseBindMatrices", "accessors", *p)
+            ip = json_pointer(*p, "inverseBindMatrices")
+            if ii is not None:
+                typ, comp, _ = self.acc.describe(ii)
+                if typ != "MAT4" or comp != FLOAT:
+                    raise PsdError(f"inverse bind matrices accessor {ii} is {typ} componentType {comp}, "
+                                   "expected MAT4 of floats", file=self.file, pointer=ip)
+                c = self.acc.count(ii)
+                if c != len(joints):
+                    raise PsdError(f"skin {s} has {len(joints)} joints but {c} inverse bind matrices",
+                                   file=self.file, pointer=ip)
+                if not self.acc.has_data(ii):
+                    self.warn("IBM_NO_DATA", f"inverse bind matrices accessor {ii} has no data (all zeros); "
+                              "identity used", ip)
+                else:
+                    ibm = self.acc.floats(ii, ip).reshape(-1, 4, 4).transpose(0, 2, 1).copy()
+                    bad = np.flatnonzero(np.any(np.abs(ibm[:, 3] - [0.0, 0.0, 0.0, 1.0]) > IBM_ROW_TOLERANCE,
+                                                axis=1))
+                    if len(bad):
+                        j = int(bad[0])
+                        raise PsdError(f"inverse bind matrix {j} of skin {s} has last row {ibm[j, 3].tolist()}, "
+                                       "expected [0, 0, 0, 1]", file=self.file, pointer=ip)
+            self._check_common_root(s, joints, nodes, skeleton)
+            skins.append(Skin(name=_name(sj, f"skin_{s}"), joints=joints, inverse_bind_matrices=ibm,
+                              skeleton=skeleton))
+        return skins
+
+    def _check_common_root(self, s: int, joints: list[int], nodes: list[Node], skeleton: int | None) -> None:
+        def root(j: int) -> int:
+            while nodes[j].parent != -1:  # parents were checked acyclic
+                j = nodes[j].parent
+            return j
+
+        roots = {root(j) for j in joints}
+        if len(roots) > 1:
+            self.warn("SKIN_NO_COMMON_ROOT", f"joints of skin {s} belong to {len(roots)} separate hierarchies "
+                      f"(roots {sorted(roots)[:8]})", json_pointer("skins", s, "joints"))
+        if skeleton is not None:
+            for j in joints:
+                k = j
+                while k != -1 and k != skeleton:
+                    k = nodes[k].parent
+                if k == -1:
+                    self.warn("SKIN_SKELETON_NOT_ANCESTOR", f"skin {s} skeleton node {skeleton} is not an ancestor "
+                              f"of joint node {j}; skeleton is informative only", json_pointer("skins", s, "skeleton"))
+                    break
+
+    def _check_skinned_nodes(self, nodes: list[Node], meshes: list[Mesh], skins: list[Skin]) -> None:
+        for i, node in enumerate(nodes):
+            if node.mesh is None:
+                if node.skin is not None:
+                    self.warn("NODE_SKIN_IGNORED", f"node {i} has a skin but no mesh", json_pointer("nodes", i, "skin"))
+                continue
+            mesh = meshes[node.mesh]
+            skinned = [k for k, pr in enumerate(mesh.primitives) if pr.joints is not None]
+            if node.skin is None:
+                if skinned:
+                    self.warn("SKINNED_MESH_WITHOUT_SKIN", f"node {i} uses skinned mesh {node.mesh} without a skin; "
+                              "drawn unskinned", json_pointer("nodes", i))
+                continue
+            if not skinned:
+                self.warn("NODE_SKIN_IGNORED", f"node {i} has skin {node.skin} but mesh {node.mesh} has no "
+                          "JOINTS_0/WEIGHTS_0", json_pointer("nodes", i, "skin"))
+                continue
+            n_joints = len(skins[node.skin].joints)
+            for k in skinned:
+                pr = mesh.primitives[k]
+                bad = np.argwhere(pr.joints >= n_joints)
+                if len(bad):
+                    vtx, slot = (int(x) for x in bad[0])
+                    raise self.error(f"vertex {vtx} of mesh {node.mesh} primitive {k} uses joint {int(pr.joints[vtx, slot])}"
+                                     f", but skin {node.skin} (used by node {i}) has {n_joints} joints; "
+                                     f"{len(np.unique(bad[:, 0]))} vertices are out of range",
+                                     "meshes", node.mesh, "primitives", k, "attributes", f"JOINTS_{slot // 4}")
+
+    # ------------------------------------------------------------------ animations
+    def _read_animations(self, nodes: list[Node], meshes: list[Mesh]) -> list[Animation]:
+        js = self.js
+        out = []
+        for a, aj in enumerate(js.array("animations")):
+            p = ("animations", a)
+            self.where = json_pointer(*p)
+            samplers = aj.get("samplers", [])
+            channels_json = aj.get("channels", [])
+            if not isinstance(samplers, list) or not isinstance(channels_json, list):
+                raise self.error("animation samplers and channels must be arrays", *p)
+            channels = []
+            for c, cj in enumerate(channels_json):
+                cp = (*p, "channels", c)
+                self.where = json_pointer(*cp)
+                if not isinstance(cj, dict):
+                    raise self.error("channels must be objects", *cp)
+                si = js.int(cj, "sampler", *cp, required=True)
+                if si >= len(samplers) or not isinstance(samplers[si], dict):
+                    raise self.error(f"channel {c} refers to sampler {si}, which does not exist (the animation has "
+                                     f"{len(samplers)})", *cp, "sampler")
+                target = js.obj(cj, "target", *cp, required=True)
+                tp = (*cp, "target")
+                path = js.str(target, "path", *tp, required=True)
+                node = js.index(target, "node", "nodes", *tp)
+                if node is None or path not in (*_TARGET_PATHS, "weights"):
+                    self.warn("CHANNEL_IGNORED", f"channel {c} targets {path!r} of "
+                              f"{'no node' if node is None else f'node {node}'}; ignored", json_pointer(*tp))
+                    continue
+                sampler_input = samplers[si].get("input")
+                if isinstance(sampler_input, int) and 0 <= sampler_input < len(self.acc.accessors) \
+                        and not self.acc.has_data(sampler_input):
+                    self.warn("CHANNEL_IGNORED", f"channel {c}: sampler {si} input accessor {sampler_input} has no "
+                              "data (no bufferView, all zeros); ignored", json_pointer(*p, "samplers", si, "input"))
+                    continue
+                channels.append(self._channel(samplers[si], (*p, "samplers", si), node, path, nodes, meshes, tp))
+            out.append(Animation(name=_name(aj, f"animation_{a}"), channels=channels))
+        return out
+
+    def _channel(self, sj: dict, sp: tuple, node: int, path: str, nodes: list[Node], meshes: list[Mesh],
+                 tp: tuple) -> Channel:
+        js = self.js
+        interp = js.str(sj, "interpolation", *sp, default="LINEAR", choices=_INTERPOLATIONS)
+        ii = js.index(sj, "input", "accessors", *sp, required=True)
+        oi = js.index(sj, "output", "accessors", *sp, required=True)
+        ipp, opp = json_pointer(*sp, "input"), json_pointer(*sp, "output")
+        typ, comp, _ = self.acc.describe(ii)
+        if typ != "SCALAR" or comp != FLOAT:
+            raise PsdError(f"sampler input accessor {ii} is {typ} componentType {comp}, expected SCALAR floats",
+                           file=self.file, pointer=ipp)
+        times = self.acc.floats(ii, ipp)[:, 0]
+        if times[0] < 0:
+            raise PsdError(f"keyframe time 0 is {times[0]}, expected >= 0", file=self.file, pointer=ipp)
+        step = np.diff(times)
+        if np.any(step <= 0):
+            k = int(np.flatnonzero(step <= 0)[0]) + 1
+            raise PsdError(f"keyframe time {k} is {times[k]} after {times[k - 1]}, expected strictly increasing",
+                           file=self.file, pointer=ipp)
+        if path == "weights":
+            mesh = nodes[node].mesh
+            t = len(meshes[mesh].target_names) if mesh is not None else 0
+            if t == 0:
+                raise PsdError(f"channel animates morph weights of node {node}, which has no morph targets",
+                               file=self.file, pointer=json_pointer(*tp))
+            want_type, width = "SCALAR", t
+        else:
+            width = _TARGET_PATHS[path]
+            want_type = f"VEC{width}"
+        otyp, ocomp, onorm = self.acc.describe(oi)
+        if otyp != want_type or not (ocomp == FLOAT or onorm):
+            raise PsdError(f"sampler output accessor {oi} is {otyp} componentType {ocomp}, expected {want_type} "
+                           f"floats (or normalized integers) for {path}", file=self.file, pointer=opp)
+        keys = len(times) * (3 if interp == "CUBICSPLINE" else 1)
+        values = self.acc.floats(oi, opp)
+        if values.size != keys * width:
+            raise PsdError(f"sampler output has {values.size // width} values of width {width} but {len(times)} "
+                           f"keyframes need {keys}" + (" (CUBICSPLINE: 3 per key)" if interp == "CUBICSPLINE" else ""),
+                           file=self.file, pointer=opp)
+        values = values.reshape(keys, width).copy()
+        if path == "rotation":
+            rows = np.arange(1, keys, 3) if interp == "CUBICSPLINE" else np.arange(keys)
+            norms = np.linalg.norm(values[rows], axis=1)
+            if np.any(norms == 0):
+                k = int(rows[np.flatnonzero(norms == 0)[0]])
+                raise PsdError(f"rotation value {k} is a zero quaternion", file=self.file, pointer=opp)
+            values[rows] /= norms[:, None]
+        return Channel(node=node, path=path, interpolation=interp, times=times.copy(), values=values)
+
+
+# ---------------------------------------------------------------------- helpers
+def resolve_uri(uri: str, base_dir: str, *, file: str, pointer: str) -> str:
+    """The path of a relative buffer URI inside ``base_dir``, or PsdError.
+
+    Accepted: relative paths (percent-encoded per RFC 3986) that stay inside ``base_dir`` after decoding and after
+    resolving symbolic links. Refused: absolute paths, any scheme (``file:``, ``http:``, drive letters), ``..``
+    segments (also percent-encoded), backslashes, NUL, queries and fragments. Nothing is shell-expanded.
+    """
+
+    def refuse(why: str) -> PsdError:
+        return PsdError(f"buffer uri {uri!r} refused: {why}"[:400], file=file, pointer=pointer)
+
+    if not uri:
+        raise refuse("empty")
+    if ":" in uri:
+        raise refuse("URI schemes and drive letters are not allowed, only relative paths and data: URIs")
+    if "?" in uri or "#" in uri:
+        raise refuse("queries and fragments are not allowed")
+    try:
+        decoded = urllib.parse.unquote(uri, errors="strict")
+    except UnicodeDecodeError:
+        raise refuse("percent-encoding is not valid UTF-8") from None
+    if "\\" in decoded or "\0" in decoded:
+        raise refuse("backslashes and NUL are not allowed")
+    if decoded.startswith("/") or os.path.isabs(decoded):
+        raise refuse("absolute paths are not allowed")
+    if any(seg == ".." for seg in decoded.split("/")):
+        raise refuse("'..' segments are not allowed")
+    base_real = os.path.realpath(base_dir)
+    target = os.path.realpath(os.path.join(base_real, decoded))
+    if os.path.commonpath([base_real, target]) != base_real:
+        raise refuse(f"it resolves outside the asset's folder {base_real}")
+    if not os.path.exists(target):
+        raise PsdError(f"buffer file {uri!r} not found (looked for {target})", file=file, pointer=pointer)
+    if not os.path.isfile(target):
+        raise refuse("not a regular file")
+    return target
+
+
+def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split an affine ``(4, 4)`` matrix into translation ``(3,)``, unit quaternion ``(4,)`` xyzw and scale ``(3,)``.
+
+    Exact for ``T @ R @ S`` with positive or one negative scale (the sign goes to x); shear is not representable
+    (the matrix itself stays authoritative in :class:`Node`).
+    """
+    t = m[:3, 3].copy()
+    basis = m[:3, :3]
+    s = np.linalg.norm(basis, axis=0)
+    if np.linalg.det(basis) < 0:
+        s[0] = -s[0]
+    safe = np.where(s == 0, 1.0, s)
+    r = basis / safe
+    if np.any(s == 0):
+        return t, np.array([0.0, 0.0, 0.0, 1.0]), s
+    return t, quat_from_rotation_matrix(r), s
+
+
+def quat_from_rotation_matrix(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``[x, y, z, w]`` of a ``(3, 3)`` rotation matrix (Shepperd's method, largest pivot)."""
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    cands = [tr, r[0, 0], r[1, 1], r[2, 2]]
+    k = int(np.argmax(cands))
+    if k == 0:
+        w = np.sqrt(max(1.0 + tr, 0.0)) / 2
+        q = [(r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w), (r[1, 0] - r[0, 1]) / (4 * w), w]
+    elif k == 1:
+        x = np.sqrt(max(1.0 + r[0, 0] - r[1, 1] - r[2, 2], 0.0)) / 2
+        q = [x, (r[0, 1] + r[1, 0]) / (4 * x), (r[0, 2] + r[2, 0]) / (4 * x), (r[2, 1] - r[1, 2]) / (4 * x)]
+    elif k == 2:
+        y = np.sqrt(max(1.0 - r[0, 0] + r[1, 1] - r[2, 2], 0.0)) / 2
+        q = [(r[0, 1] + r[1, 0]) / (4 * y), y, (r[1, 2] + r[2, 1]) / (4 * y), (r[0, 2] - r[2, 0]) / (4 * y)]
+    else:
+        z = np.sqrt(max(1.0 - r[0, 0] - r[1, 1] + r[2, 2], 0.0)) / 2
+        q = [(r[0, 2] + r[2, 0]) / (4 * z), (r[1, 2] + r[2, 1]) / (4 * z), z, (r[1, 0] - r[0, 1]) / (4 * z)]
+    q = np.asarray(q, dtype=np.float64)
+    return q / np.linalg.norm(q)
+
+
+def _name(obj: dict, default: str) -> str:
+    name = obj.get("name")
+    return name if isinstance(name, str) else default

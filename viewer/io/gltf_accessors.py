@@ -1,0 +1,443 @@
+"""Bounded reading of glTF buffers, bufferViews and accessors.
+
+Every offset and length is checked in Python integers against the bytes really present *before* numpy sees the
+buffer, so a hostile file cannot make the reader slice past the end, allocate a huge array or read garbage.
+``min``/``max`` are never trusted. The only exception raised is :class:`viewer.errors.PsdError`.
+
+Structural checks (references, ranges, alignment, stride) run for every bufferView and accessor when the reader is
+built (:meth:`AccessorReader.validate_all`); data checks (finite numbers, sparse indices) run when an accessor is
+decoded, which happens only for accessors the scene uses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+
+from viewer.errors import PsdError, json_pointer
+
+# componentType -> (little-endian numpy dtype, byte size)
+COMPONENT_DTYPES: dict[int, np.dtype] = {
+    5120: np.dtype("<i1"),
+    5121: np.dtype("<u1"),
+    5122: np.dtype("<i2"),
+    5123: np.dtype("<u2"),
+    5125: np.dtype("<u4"),
+    5126: np.dtype("<f4"),
+}
+COMPONENT_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT",
+                   5125: "UNSIGNED_INT", 5126: "FLOAT"}
+# type -> (columns, rows); a non-matrix type is one column
+TYPE_SHAPES: dict[str, tuple[int, int]] = {
+    "SCALAR": (1, 1), "VEC2": (1, 2), "VEC3": (1, 3), "VEC4": (1, 4),
+    "MAT2": (2, 2), "MAT3": (3, 3), "MAT4": (4, 4),
+}
+FLOAT = 5126
+INDEX_COMPONENTS = (5121, 5123, 5125)
+ELEMENT_ARRAY_BUFFER = 34963
+MIN_STRIDE, MAX_STRIDE = 4, 252  # glTF 2.0, bufferView.byteStride
+
+
+def _is_int(value: object) -> bool:
+    """JSON integers; integral floats (``1.0``) are accepted as the glTF-Validator does."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, int):
+        return True
+    return isinstance(value, float) and value.is_integer()
+
+
+class Json:
+    """Typed access to the parsed glTF JSON, raising :class:`PsdError` with the file and pointer."""
+
+    def __init__(self, doc: dict, file: str | os.PathLike) -> None:
+        self.doc = doc
+        self.file = os.fspath(file)
+
+    def error(self, message: str, *parts: object) -> PsdError:
+        return PsdError(message, file=self.file, pointer=json_pointer(*parts) if parts else "/")
+
+    def array(self, name: str) -> list:
+        value = self.doc.get(name, [])
+        if not isinstance(value, list):
+            raise self.error(f"'{name}' must be an array, got {type(value).__name__}", name)
+        for i, item in enumerate(value):
+            if not isinstance(item, dict):
+                raise self.error(f"'{name}' entries must be objects, got {type(item).__name__}", name, i)
+        return value
+
+    def obj(self, container: dict, key: str, *parts: object, required: bool = False) -> dict | None:
+        value = container.get(key)
+        if value is None:
+            if required:
+                raise self.error(f"'{key}' is required", *parts, key)
+            return None
+        if not isinstance(value, dict):
+            raise self.error(f"'{key}' must be an object, got {type(value).__name__}", *parts, key)
+        return value
+
+    def int(self, container: dict, key: str, *parts: object, default: int | None = None, required: bool = False,
+            minimum: int | None = 0, maximum: int | None = None) -> int | None:
+        if key not in container:
+            if required:
+                raise self.error(f"'{key}' is required", *parts)
+            return default
+        value = container[key]
+        if not _is_int(value):
+            raise self.error(f"'{key}' must be an integer, got {value!r}"[:200], *parts, key)
+        value = int(value)
+        if minimum is not None and value < minimum:
+            raise self.error(f"'{key}' is {value}, expected >= {minimum}", *parts, key)
+        if maximum is not None and value > maximum:
+            raise self.error(f"'{key}' is {value}, expected <= {maximum}", *parts, key)
+        return value
+
+    def index(self, container: dict, key: str, target: str, *parts: object, required: bool = False) -> int | None:
+        """A reference into the top-level array ``target``; checked against its length."""
+        value = self.int(container, key, *parts, required=required, minimum=None)
+        if value is None:
+            return None
+        n = len(self.doc.get(target, []) or [])
+        if not 0 <= value < n:
+            valid = f"0..{n - 1}" if n else f"none: the file has no {target}"
+            raise self.error(f"'{key}' refers to {target[:-1] if target.endswith('s') else target} {value}, "
+                             f"which does not exist (valid: {valid})", *parts, key)
+        return value
+
+    def bool(self, container: dict, key: str, *parts: object, default: bool = False) -> bool:
+        value = container.get(key, default)
+        if not isinstance(value, bool):
+            raise self.error(f"'{key}' must be true or false, got {value!r}"[:200], *parts, key)
+        return value
+
+    def str(self, container: dict, key: str, *parts: object, default: str | None = None,
+            choices: tuple[str, ...] | None = None, required: bool = False) -> str | None:
+        if key not in container:
+            if required:
+                raise self.error(f"'{key}' is required", *parts)
+            return default
+        value = container[key]
+        if not isinstance(value, str):
+            raise self.error(f"'{key}' must be a string, got {value!r}"[:200], *parts, key)
+        if choices is not None and value not in choices:
+            raise self.error(f"'{key}' is {value!r}, expected one of {', '.join(choices)}"[:300], *parts, key)
+        return value
+
+    def numbers(self, container: dict, key: str, *parts: object, length: int | None = None) -> np.ndarray | None:
+        """A list of finite JSON numbers as float64, or None when absent."""
+        if key not in container:
+            return None
+        value = container[key]
+        ok = isinstance(value, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
+        if not ok:
+            raise self.error(f"'{key}' must be an array of numbers", *parts, key)
+        if length is not None and len(value) != length:
+            raise self.error(f"'{key}' has {len(value)} numbers, expected {length}", *parts, key)
+        try:
+            arr = np.array(value, dtype=np.float64)
+        except OverflowError:
+            raise self.error(f"'{key}' holds a number too large for float64", *parts, key) from None
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if len(bad):
+            raise self.error(f"'{key}' element {int(bad[0])} is {arr[bad[0]]}, expected a finite number", *parts, key)
+        return arr
+
+    def index_list(self, container: dict, key: str, target: str, *parts: object) -> list[int]:
+        value = container.get(key, [])
+        if not isinstance(value, list):
+            raise self.error(f"'{key}' must be an array of indices", *parts, key)
+        n = len(self.doc.get(target, []) or [])
+        out = []
+        for i, v in enumerate(value):
+            if not _is_int(v):
+                raise self.error(f"'{key}' entries must be integers, got {v!r}"[:200], *parts, key, i)
+            if not 0 <= int(v) < n:
+                raise self.error(f"'{key}' entry {i} refers to {target} {int(v)}, which does not exist "
+                                 f"(valid: 0..{n - 1})" if n else f"'{key}' entry {i} refers to {target} {int(v)}, "
+                                 f"but the file has no {target}", *parts, key, i)
+            out.append(int(v))
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class _View:
+    buffer: int
+    offset: int  # absolute offset in the buffer
+    length: int
+    stride: int | None
+
+
+@dataclasses.dataclass(frozen=True)
+class _Accessor:
+    view: int | None
+    offset: int  # accessor.byteOffset (relative to the view)
+    component: int
+    type: str
+    count: int
+    normalized: bool
+    sparse: dict | None
+
+
+class AccessorReader:
+    """Decodes accessors of one glTF document.
+
+    Parameters
+    ----------
+    js : Json
+        The parsed document.
+    buffers : list of bytes-like or None
+        The bytes of each buffer, already cut to its ``byteLength``; None for a buffer without data (no ``uri``
+        outside a GLB): reading from it is an error, declaring it is not.
+    max_elements : int
+        Cap on the total number of components decoded (all accessors together).
+    """
+
+    def __init__(self, js: Json, buffers: list, *, max_elements: int) -> None:
+        self.js = js
+        self.buffers = buffers
+        self.max_elements = max_elements
+        self.decoded_elements = 0
+        self.views: list[_View] = []
+        self.accessors: list[_Accessor] = []
+        self._cache: dict[int, np.ndarray] = {}
+
+    # ---------------------------------------------------------------- structure
+    def validate_all(self) -> None:
+        """Check every bufferView and accessor for references, ranges, alignment and stride (no data read)."""
+        js = self.js
+        buffer_lengths = [b.get("byteLength", 0) for b in js.array("buffers")]
+        for i, bv in enumerate(js.array("bufferViews")):
+            p = ("bufferViews", i)
+            b = js.index(bv, "buffer", "buffers", *p, required=True)
+            off = js.int(bv, "byteOffset", *p, default=0)
+            length = js.int(bv, "byteLength", *p, required=True, minimum=1)
+            stride = js.int(bv, "byteStride", *p, default=None, minimum=MIN_STRIDE, maximum=MAX_STRIDE)
+            if stride is not None and stride % 4:
+                raise js.error(f"bufferView {i} byteStride is {stride}, expected a multiple of 4", *p, "byteStride")
+            target = js.int(bv, "target", *p, default=None)
+            if target is not None and target not in (34962, ELEMENT_ARRAY_BUFFER):
+                raise js.error(f"bufferView {i} target is {target}, expected 34962 or 34963", *p, "target")
+            if target == ELEMENT_ARRAY_BUFFER and stride is not None:
+                raise js.error(f"bufferView {i} holds indices (target 34963) but defines byteStride {stride}; "
+                               "index data must be tightly packed", *p, "byteStride")
+            if off + length > buffer_lengths[b]:
+                raise js.error(f"bufferView {i} spans bytes {off}..{off + length} of buffer {b}, which has "
+                               f"{buffer_lengths[b]}", *p, "byteLength")
+            self.views.append(_View(b, off, length, stride))
+        for i, acc in enumerate(js.array("accessors")):
+            self.accessors.append(self._validate_accessor(i, acc))
+
+    def _validate_accessor(self, i: int, acc: dict) -> _Accessor:
+        js = self.js
+        p = ("accessors", i)
+        comp = js.int(acc, "componentType", *p, required=True)
+        if comp not in COMPONENT_DTYPES:
+            raise js.error(f"accessor {i} componentType is {comp}, expected one of "
+                           f"{', '.join(map(str, COMPONENT_DTYPES))}", *p, "componentType")
+        typ = js.str(acc, "type", *p, required=True, choices=tuple(TYPE_SHAPES))
+        count = js.int(acc, "count", *p, required=True, minimum=1)
+        normalized = js.bool(acc, "normalized", *p)
+        if normalized and comp in (FLOAT, 5125):
+            raise js.error(f"accessor {i} is normalized but its componentType is {COMPONENT_NAMES[comp]}; "
+                           "only 8- and 16-bit integers can be normalized", *p, "normalized")
+        ncomp = _ncomp(typ)
+        if count * ncomp > self.max_elements:
+            raise js.error(f"accessor {i} declares {count} x {ncomp} components, over the limit of "
+                           f"{self.max_elements}", *p, "count")
+        view = js.index(acc, "bufferView", "bufferViews", *p)
+        offset = js.int(acc, "byteOffset", *p, default=0)
+        if view is None and "byteOffset" in acc:
+            raise js.error(f"accessor {i} has a byteOffset but no bufferView", *p, "byteOffset")
+        if view is not None:
+            self._check_range(i, p, view, offset, comp, typ, count)
+        sparse = js.obj(acc, "sparse", *p)
+        if sparse is not None:
+            self._validate_sparse(i, p, sparse, comp, typ, count)
+        return _Accessor(view, offset, comp, typ, count, normalized, sparse)
+
+    def _check_range(self, i: int, p: tuple, view: int, offset: int, comp: int, typ: str, count: int,
+                     *, what: str = "accessor", packed: bool = False) -> None:
+        js = self.js
+        bv = self.views[view]
+        csize = COMPONENT_DTYPES[comp].itemsize
+        elem = element_size(comp, typ)
+        if offset % csize:
+            raise js.error(f"{what} {i} byteOffset {offset} is not a multiple of its component size {csize}",
+                           *p, "byteOffset")
+        if (bv.offset + offset) % csize:
+            raise js.error(f"{what} {i} starts at byte {bv.offset + offset} of buffer {bv.buffer}, not a multiple "
+                           f"of its component size {csize}", *p)
+        stride = bv.stride
+        if stride is not None and packed:
+            raise js.error(f"{what} {i} uses bufferView {view}, which defines byteStride {stride}; "
+                           "sparse data must be tightly packed", *p, "bufferView")
+        if stride is not None:
+            if stride < elem:
+                raise js.error(f"{what} {i} elements are {elem} bytes but bufferView {view} byteStride is {stride}",
+                               *p, "bufferView")
+            if stride % csize:
+                raise js.error(f"bufferView {view} byteStride {stride} is not a multiple of the component size "
+                               f"{csize} of {what} {i}", *p, "bufferView")
+        step = stride if stride is not None else elem
+        end = offset + step * (count - 1) + elem
+        if end > bv.length:
+            raise js.error(f"{what} {i} reads bytes {offset}..{end} of bufferView {view}, which has {bv.length}", *p)
+
+    def _validate_sparse(self, i: int, p: tuple, sparse: dict, comp: int, typ: str, count: int) -> None:
+        js = self.js
+        sp = (*p, "sparse")
+        scount = js.int(sparse, "count", *sp, required=True, minimum=1)
+        if scount > count:
+            raise js.error(f"accessor {i} sparse count {scount} exceeds the accessor count {count}", *sp, "count")
+        ind = js.obj(sparse, "indices", *sp, required=True)
+        val = js.obj(sparse, "values", *sp, required=True)
+        ip, vp = (*sp, "indices"), (*sp, "values")
+        iview = js.index(ind, "bufferView", "bufferViews", *ip, required=True)
+        icomp = js.int(ind, "componentType", *ip, required=True)
+        if icomp not in INDEX_COMPONENTS:
+            raise js.error(f"accessor {i} sparse indices componentType is {icomp}, expected 5121, 5123 or 5125",
+                           *ip, "componentType")
+        self._check_range(i, ip, iview, js.int(ind, "byteOffset", *ip, default=0), icomp, "SCALAR", scount,
+                          what="sparse indices of accessor", packed=True)
+        vview = js.index(val, "bufferView", "bufferViews", *vp, required=True)
+        self._check_range(i, vp, vview, js.int(val, "byteOffset", *vp, default=0), comp, typ, scount,
+                          what="sparse values of accessor", packed=True)
+
+    # ---------------------------------------------------------------- data
+    def count(self, i: int) -> int:
+        return self.accessors[i].count
+
+    def describe(self, i: int) -> tuple[str, int, bool]:
+        """``(type, componentType, normalized)`` of accessor ``i``."""
+        a = self.accessors[i]
+        return a.type, a.component, a.normalized
+
+    def has_data(self, i: int) -> bool:
+        """False for an accessor with neither bufferView nor sparse (all zeros by the spec)."""
+        a = self.accessors[i]
+        return a.view is not None or a.sparse is not None
+
+    def raw(self, i: int, used_by: str = "") -> np.ndarray:
+        """Accessor ``i`` in its component dtype, shape ``(count, ncomp)`` (matrices column-major flattened).
+
+        Raises PsdError for non-finite floats and bad sparse indices. The result is cached and read-only.
+        """
+        if i in self._cache:
+            return self._cache[i]
+        a = self.accessors[i]
+        ncomp = _ncomp(a.type)
+        self.decoded_elements += a.count * ncomp
+        if self.decoded_elements > self.max_elements:
+            raise self.js.error(f"decoding accessor {i} brings the total to {self.decoded_elements} components, "
+                                f"over the limit of {self.max_elements}{_used(used_by)}", "accessors", i)
+        dtype = COMPONENT_DTYPES[a.component]
+        if a.view is None:
+            out = np.zeros((a.count, ncomp), dtype=dtype)
+        else:
+            out = self._strided(i, a.view, a.offset, a.component, a.type, a.count, used_by).copy()
+        if a.sparse is not None:
+            self._apply_sparse(i, a, out, used_by)
+        if a.component == FLOAT:
+            bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
+            if len(bad):
+                e = int(bad[0])
+                raise self.js.error(f"accessor {i} element {e} is {out[e].tolist()}, expected finite numbers "
+                                    f"({len(bad)} elements are not finite){_used(used_by)}", "accessors", i)
+        out.flags.writeable = False
+        self._cache[i] = out
+        return out
+
+    def floats(self, i: int, used_by: str = "") -> np.ndarray:
+        """Accessor ``i`` as float64 ``(count, ncomp)``, normalized integers mapped by the glTF formulas."""
+        a = self.accessors[i]
+        raw = self.raw(i, used_by)
+        if not a.normalized or a.component == FLOAT:
+            return raw.astype(np.float64)
+        return dequantize(raw, a.component)
+
+    def _buffer(self, i: int, view: int, used_by: str) -> memoryview:
+        bv = self.views[view]
+        data = self.buffers[bv.buffer]
+        if data is None:
+            raise self.js.error(f"accessor {i} reads buffer {bv.buffer}, which has no data (no uri and not the "
+                                f"GLB binary chunk){_used(used_by)}", "buffers", bv.buffer)
+        return memoryview(data)
+
+    def _strided(self, i: int, view: int, offset: int, comp: int, typ: str, count: int, used_by: str) -> np.ndarray:
+        """A zero-copy view of already bounds-checked data (see :meth:`_check_range`)."""
+        bv = self.views[view]
+        data = self._buffer(i, view, used_by)
+        dtype = COMPONENT_DTYPES[comp]
+        cols, rows = TYPE_SHAPES[typ]
+        csize = dtype.itemsize
+        col_stride = _column_stride(comp, typ)
+        stride = bv.stride if bv.stride is not None else element_size(comp, typ)
+        start = bv.offset + offset
+        end = start + stride * (count - 1) + element_size(comp, typ)
+        if end > len(data):  # the buffer's bytes were checked against byteLength; this guards the invariant
+            raise self.js.error(f"accessor {i} reads bytes {start}..{end} of buffer {bv.buffer}, which has "
+                                f"{len(data)}{_used(used_by)}", "accessors", i)
+        arr = np.ndarray((count, cols, rows), dtype=dtype, buffer=data, offset=start,
+                         strides=(stride, col_stride, csize))
+        return arr.reshape(count, cols * rows) if cols == 1 else arr.reshape(count, cols * rows).copy()
+
+    def _apply_sparse(self, i: int, a: _Accessor, out: np.ndarray, used_by: str) -> None:
+        js = self.js
+        sp = a.sparse
+        scount = int(sp["count"])
+        ind, val = sp["indices"], sp["values"]
+        idx = self._strided(i, int(ind["bufferView"]), int(ind.get("byteOffset", 0)), int(ind["componentType"]),
+                            "SCALAR", scount, used_by)[:, 0].astype(np.int64)
+        if np.any(idx >= a.count):
+            k = int(np.flatnonzero(idx >= a.count)[0])
+            raise js.error(f"accessor {i} sparse index {k} is {int(idx[k])}, expected < count {a.count}"
+                           f"{_used(used_by)}", "accessors", i, "sparse", "indices")
+        if scount > 1 and np.any(np.diff(idx) <= 0):
+            k = int(np.flatnonzero(np.diff(idx) <= 0)[0]) + 1
+            raise js.error(f"accessor {i} sparse index {k} is {int(idx[k])} after {int(idx[k - 1])}, expected "
+                           f"strictly increasing indices{_used(used_by)}", "accessors", i, "sparse", "indices")
+        values = self._strided(i, int(val["bufferView"]), int(val.get("byteOffset", 0)), a.component, a.type,
+                               scount, used_by)
+        out[idx] = values
+
+
+def dequantize(raw: np.ndarray, component: int) -> np.ndarray:
+    """Normalized integers to float64 by the glTF 2.0 formulas (section 3.11).
+
+    ``BYTE: max(c / 127, -1)``, ``UNSIGNED_BYTE: c / 255``, ``SHORT: max(c / 32767, -1)``,
+    ``UNSIGNED_SHORT: c / 65535``.
+    """
+    x = raw.astype(np.float64)
+    if component == 5120:
+        return np.maximum(x / 127.0, -1.0)
+    if component == 5121:
+        return x / 255.0
+    if component == 5122:
+        return np.maximum(x / 32767.0, -1.0)
+    if component == 5123:
+        return x / 65535.0
+    raise ValueError(f"componentType {component} cannot be normalized")
+
+
+def _ncomp(typ: str) -> int:
+    cols, rows = TYPE_SHAPES[typ]
+    return cols * rows
+
+
+def _column_stride(comp: int, typ: str) -> int:
+    """Bytes between matrix columns: columns start on 4-byte boundaries (MAT2 of bytes, MAT3 of bytes/shorts)."""
+    cols, rows = TYPE_SHAPES[typ]
+    size = COMPONENT_DTYPES[comp].itemsize * rows
+    return size if cols == 1 else -(-size // 4) * 4
+
+
+def element_size(comp: int, typ: str) -> int:
+    """Bytes of one element, including the column padding of small matrices."""
+    cols, _ = TYPE_SHAPES[typ]
+    return _column_stride(comp, typ) * cols
+
+
+def _used(used_by: str) -> str:
+    return f", used by {used_by}" if used_by else ""
