@@ -1,0 +1,486 @@
+"""Pose-space RBF interpolation (Lewis et al. 2000), with the polynomial tail of Shape by Example (Sloan et al. 2001).
+
+Solve once::
+
+    [ Ψ + sλI   P ] [ w ]   [ D ]        Ψ_ij = ψ(‖x_i − x_j‖),  P_i = [1, x_i1 .. x_iD] (degree 1), [1] (degree 0)
+    [ Pᵀ        0 ] [ b ] = [ 0 ]        D : (N, M) example values, M = 3V corrective numbers
+
+with one factorisation shared by all M right-hand sides (float64). ``s`` is the kernel's definiteness sign
+(``viewer.core.kernels.DEFINITENESS_SIGN``: −1 for linear and multiquadric, +1 otherwise) so that smoothing
+``λ > 0`` always regularises. Per frame the displacement is ``d(x) = a(x) · C`` with activations
+``a(x) = [ψ(‖x − x_k‖) ..., 1, x_1 .. x_D]`` (:func:`rbf_activations`) and coefficients ``C = [w; b]``.
+
+``sigma="auto"`` picks σ by leave-one-out cross-validation with Rippa's closed form (docs/interpolation.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings as _warnings
+from dataclasses import field
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from viewer.core.kernels import (
+    DEFINITENESS_SIGN,
+    KERNELS,
+    MIN_POLYNOMIAL_DEGREE,
+    SHAPE_KERNELS,
+    check_kernel_name,
+)
+from viewer.errors import PsdError
+
+# Two examples closer than this (normalised pose units) make Ψ numerically singular: refused unless smoothing > 0.
+MIN_EXAMPLE_DISTANCE = 1e-6
+# A 2-norm condition number above this loses more than ~10 of float64's ~16 digits: warn.
+CONDITION_WARN = 1e10
+# A relative residual ‖A C − B‖ / ‖B‖ above this means the solve did not reproduce its own system: warn.
+RESIDUAL_WARN = 1e-6
+# Coefficients this many times larger than the values they reproduce cancel when summed in float32 on the GPU
+# (~7 digits): fewer than ~3 digits of the displacement survive. Warn.
+FLOAT32_GAIN_WARN = 1e4
+# "auto" σ is searched in this range, as multiples of the median nearest-neighbour distance of the examples.
+AUTO_SIGMA_RANGE = (0.05, 20.0)
+# Points of the coarse log-spaced grid that brackets the bounded scalar search.
+AUTO_SIGMA_GRID = 25
+# A Rippa denominator (A⁻¹)_kk this small relative to max |A⁻¹| means the reduced system is singular: LOO undefined.
+LOO_DENOMINATOR_EPS = 1e-13
+POLYNOMIAL_DEGREES = (-1, 0, 1)
+
+
+@dataclasses.dataclass
+class SolveDiagnostics:
+    """What the solve found out about itself.
+
+    condition_number : 2-norm condition number of the (augmented) system matrix
+    relative_residual : ‖A C − B‖_F / ‖B‖_F of the solve (0 when B = 0)
+    sigma_chosen_by_loo : True when ``sigma="auto"`` chose σ
+    loo_error : leave-one-out RMS error over all examples and all M columns (None when N < 2 or undefined)
+    warnings : human-readable findings (near-duplicates with smoothing, conditioning, ill-posed kernel choice)
+    nearest_pair : (name_a, name_b, distance) of the two closest examples, None when N < 2
+    """
+
+    condition_number: float
+    relative_residual: float
+    sigma_chosen_by_loo: bool = False
+    loo_error: float | None = None
+    warnings: list[str] = field(default_factory=list)
+    nearest_pair: tuple[str, str, float] | None = None
+
+
+@dataclasses.dataclass
+class RbfSolution:
+    """A solved RBF interpolant.
+
+    centers : (N, D) float64 example poses (normalised units)
+    coefficients : (N + P, M) float64, the N RBF weights then the P polynomial coefficients (constant, x_1 .. x_D)
+    kernel : str, a key of ``viewer.core.kernels.KERNELS``
+    sigma : float, the shape parameter used (1.0 for kernels without one)
+    smoothing : float λ ≥ 0
+    polynomial : −1 (none), 0 (constant), 1 (affine)
+    diagnostics : SolveDiagnostics
+    """
+
+    centers: np.ndarray
+    coefficients: np.ndarray
+    kernel: str
+    sigma: float
+    smoothing: float
+    polynomial: int
+    diagnostics: SolveDiagnostics
+
+    def vertex_coefficients(self) -> np.ndarray:
+        """The coefficients in the project's vertex-major layout, for M = 3V values stored as ``(V, 3)`` per example.
+
+        Returns
+        -------
+        (V, N + P, 3) float32
+        """
+        k, m = self.coefficients.shape
+        if m % 3:
+            raise PsdError(f"{m} values per example is not a multiple of 3, expected 3 per vertex")
+        return np.ascontiguousarray(self.coefficients.reshape(k, m // 3, 3).transpose(1, 0, 2), dtype=np.float32)
+
+
+# --------------------------------------------------------------------------------------------------------- pieces
+
+
+def polynomial_size(polynomial: int, dims: int) -> int:
+    """Number P of polynomial basis functions: 0, 1 or ``dims + 1``."""
+    return 0 if polynomial < 0 else (1 if polynomial == 0 else dims + 1)
+
+
+def polynomial_basis(x: np.ndarray, polynomial: int) -> np.ndarray:
+    """The polynomial basis ``[1, x_1 .. x_D]`` (degree 1), ``[1]`` (degree 0), ``[]`` (−1).
+
+    Parameters
+    ----------
+    x : (Q, D) float
+
+    Returns
+    -------
+    (Q, P) same float dtype as ``x``
+    """
+    x = np.asarray(x)
+    ones = np.ones((len(x), 1), dtype=x.dtype)
+    if polynomial < 0:
+        return ones[:, :0]
+    if polynomial == 0:
+        return ones
+    return np.concatenate([ones, x], axis=1)
+
+
+def pairwise_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances ``‖a_i − b_j‖``: (Q, D), (N, D) → (Q, N), computed from differences (no cancellation)."""
+    diff = np.asarray(a)[:, None, :] - np.asarray(b)[None, :, :]
+    return np.sqrt(np.einsum("qnd,qnd->qn", diff, diff))
+
+
+def system_matrix(centers: np.ndarray, *, kernel: str, sigma: float, smoothing: float, polynomial: int) -> np.ndarray:
+    """The (augmented) interpolation matrix ``[[Ψ + sλI, P], [Pᵀ, 0]]``.
+
+    Parameters
+    ----------
+    centers : (N, D) float64
+
+    Returns
+    -------
+    (N + P, N + P) float64, symmetric
+    """
+    centers = np.asarray(centers, dtype=np.float64)
+    n, d = centers.shape
+    psi = KERNELS[kernel](pairwise_distances(centers, centers), sigma)
+    psi[np.diag_indices(n)] += DEFINITENESS_SIGN[kernel] * smoothing
+    p = polynomial_basis(centers, polynomial)
+    k = p.shape[1]
+    out = np.zeros((n + k, n + k))
+    out[:n, :n] = psi
+    out[:n, n:] = p
+    out[n:, :n] = p.T
+    return out
+
+
+def _example_names(names, n: int) -> list[str]:
+    if names is None:
+        return [f"example {i}" for i in range(n)]
+    names = [str(s) for s in names]
+    if len(names) != n:
+        raise PsdError(f"{len(names)} example names for {n} examples, expected one name per example")
+    return names
+
+
+def _as_values(values, n: int) -> np.ndarray:
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim == 0 or values.shape[0] != n:
+        raise PsdError(f"values have shape {values.shape}, expected {n} rows (one per example)")
+    return values.reshape(n, -1)
+
+
+def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: float, polynomial: int):
+    """Check the examples and options shared by plain and weighted PSD.
+
+    Raises :class:`PsdError` for non-finite poses, zero examples, too few examples for the polynomial, examples
+    that do not span the polynomial's dimensions, bad options, or near-duplicate examples without smoothing.
+
+    Returns
+    -------
+    centers : (N, D) float64
+    names : list of N str
+    nearest_pair : (name_a, name_b, distance) or None
+    warnings : list of str
+    """
+    check_kernel_name(kernel)
+    centers = np.asarray(centers, dtype=np.float64)
+    if centers.ndim != 2:
+        raise PsdError(f"example poses have shape {centers.shape}, expected (N, D)")
+    n, d = centers.shape
+    if n < 1:
+        raise PsdError("the pose space has no examples, expected at least 1")
+    names = _example_names(names, n)
+    bad = np.flatnonzero(~np.isfinite(centers).all(axis=1))
+    if bad.size:
+        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite pose {centers[bad[0]].tolist()}")
+    if polynomial not in POLYNOMIAL_DEGREES:
+        raise PsdError(f"polynomial degree {polynomial!r}, expected one of -1, 0, 1")
+    if not (np.isfinite(smoothing) and smoothing >= 0):
+        raise PsdError(f"smoothing {smoothing!r}, expected a finite number >= 0")
+    if not isinstance(sigma, str) and not (np.isfinite(sigma) and sigma > 0):
+        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'")
+    if isinstance(sigma, str) and sigma != "auto":
+        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'")
+    p = polynomial_size(polynomial, d)
+    if n < p:
+        raise PsdError(f"{n} examples cannot fit a degree-{polynomial} polynomial in {d} dimensions, "
+                       f"expected at least {p} examples (or a lower polynomial degree)")
+    if polynomial == 1 and d > 0:
+        rank = np.linalg.matrix_rank(polynomial_basis(centers, 1))
+        if rank < p:
+            raise PsdError(f"the examples span only {rank - 1} of the {d} pose dimensions (they lie on a line or plane, "
+                           f"or an axis has no example away from 0): a degree-1 polynomial is not determined, "
+                           f"expected polynomial 0 or -1, or examples along every axis")
+    warnings: list[str] = []
+    nearest = None
+    if n >= 2:
+        dist = pairwise_distances(centers, centers)
+        dist[np.diag_indices(n)] = np.inf
+        i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        i, j = min(i, j), max(i, j)
+        nearest = (names[i], names[j], float(dist[i, j]))
+        close = int(np.count_nonzero(np.triu(dist < MIN_EXAMPLE_DISTANCE, 1)))
+        if close:
+            what = (f"examples {names[i]!r} and {names[j]!r} are {dist[i, j]:.3g} apart, closer than "
+                    f"{MIN_EXAMPLE_DISTANCE:g} normalised units" + (f" ({close} such pairs)" if close > 1 else ""))
+            if smoothing <= 0:
+                raise PsdError(what + ": the interpolation matrix is singular; remove or move one of them, "
+                               "or set smoothing > 0 to regularise")
+            warnings.append(what + f"; smoothing {smoothing:g} blends them")
+    if polynomial < MIN_POLYNOMIAL_DEGREE[kernel]:
+        need = MIN_POLYNOMIAL_DEGREE[kernel]
+        warnings.append(f"kernel {kernel!r} is only conditionally positive definite: polynomial >= {need} is the "
+                        f"well-posed choice (got {polynomial}); the solve may be singular or oscillate")
+    return centers, names, nearest, warnings
+
+
+def float32_gain_warning(coefficients: np.ndarray, values: np.ndarray) -> str | None:
+    """A warning when max |coefficient| exceeds :data:`FLOAT32_GAIN_WARN` × max |value|, else None."""
+    top = float(np.abs(values).max(initial=0.0))
+    gain = float(np.abs(coefficients).max(initial=0.0)) / top if top > 0 else 0.0
+    if gain <= FLOAT32_GAIN_WARN:
+        return None
+    return (f"coefficients reach {gain:.3g} x the largest example value: float32 evaluation keeps only about "
+            f"{max(0.0, 7 - np.log10(gain)):.0f} significant digits of the displacement; lower sigma or set "
+            "smoothing > 0")
+
+
+def _factor_and_solve(a: np.ndarray, rhs: np.ndarray, *, spd: bool) -> np.ndarray:
+    """One factorisation of ``a`` shared by all columns of ``rhs``; Cholesky where ``a`` is SPD, else LU."""
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
+        try:
+            if spd:
+                try:
+                    return scipy.linalg.cho_solve(scipy.linalg.cho_factor(a, check_finite=False), rhs,
+                                                  check_finite=False)
+                except np.linalg.LinAlgError:
+                    pass  # not numerically SPD (e.g. σ far too wide): LU below
+            return scipy.linalg.lu_solve(scipy.linalg.lu_factor(a, check_finite=False), rhs, check_finite=False)
+        except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning, ValueError):
+            return np.full_like(rhs, np.nan)
+
+
+def _rippa(a: np.ndarray, n: int, gram: np.ndarray, m: int) -> float:
+    """Mean squared leave-one-out error from Rippa's closed form, via an SVD of ``a`` (inf where undefined).
+
+    ``gram = D Dᵀ`` (N, N) lets the cost run in O(N³) whatever M is: ‖c_k‖² = (A⁻¹)_k,:N · G · (A⁻¹)_k,:Nᵀ.
+    """
+    try:
+        u, s, vt = np.linalg.svd(a)
+    except np.linalg.LinAlgError:
+        return np.inf
+    if not np.isfinite(s).all() or s[-1] <= 0 or s[0] / s[-1] > CONDITION_WARN:
+        return np.inf
+    inv = (vt.T / s) @ u.T
+    rows = inv[:n, :n]
+    denom = np.diag(inv)[:n]
+    if np.any(np.abs(denom) <= LOO_DENOMINATOR_EPS * np.abs(inv).max()):
+        return np.inf
+    norms = np.einsum("ki,ij,kj->k", rows, gram, rows)
+    return float(np.sum(norms / denom**2) / (n * m))
+
+
+def leave_one_out_errors(centers, values, *, kernel: str = "gaussian", sigma: float = 1.0, smoothing: float = 0.0,
+                         polynomial: int = -1) -> np.ndarray:
+    """Leave-one-out errors by Rippa's closed form ``e_k = c_k / (A⁻¹)_kk`` (k < N).
+
+    ``e_k`` is the value at example k minus the prediction at ``x_k`` of the interpolant fitted to the other N − 1
+    examples (same kernel, σ, λ, polynomial).
+
+    Parameters
+    ----------
+    centers : (N, D) float
+    values : (N, M) float
+
+    Returns
+    -------
+    (N, M) float64
+    """
+    centers = np.asarray(centers, dtype=np.float64)
+    n = len(centers)
+    values = _as_values(values, n)
+    a = system_matrix(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial)
+    inv = scipy.linalg.inv(a)
+    return (inv[:n, :n] @ values) / np.diag(inv)[:n, None]
+
+
+def _median_nearest_distance(centers: np.ndarray) -> float:
+    dist = pairwise_distances(centers, centers)
+    dist[np.diag_indices(len(centers))] = np.inf
+    nearest = dist.min(axis=1)
+    nearest = nearest[nearest >= MIN_EXAMPLE_DISTANCE]
+    return float(np.median(nearest)) if nearest.size else 0.0
+
+
+def choose_sigma(centers: np.ndarray, values: np.ndarray, *, kernel: str, smoothing: float, polynomial: int):
+    """σ minimising the mean squared LOO error over all M columns: coarse log grid, then a bounded search.
+
+    Returns
+    -------
+    sigma : float, or None when LOO is undefined everywhere in the range
+    cost : float, the mean squared LOO error at ``sigma``
+    """
+    n = len(centers)
+    m = values.shape[1]
+    h = _median_nearest_distance(centers)
+    if h <= 0:
+        return None, np.inf
+    gram = values @ values.T
+
+    def cost(log_sigma: float) -> float:
+        a = system_matrix(centers, kernel=kernel, sigma=float(np.exp(log_sigma)), smoothing=smoothing,
+                          polynomial=polynomial)
+        return _rippa(a, n, gram, m)
+
+    grid = np.linspace(np.log(AUTO_SIGMA_RANGE[0] * h), np.log(AUTO_SIGMA_RANGE[1] * h), AUTO_SIGMA_GRID)
+    costs = np.array([cost(g) for g in grid])
+    if not np.isfinite(costs).any():
+        return None, np.inf
+    best = int(np.argmin(costs))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, len(grid) - 1)]
+    result = scipy.optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
+                                            options={"xatol": 1e-3})
+    if np.isfinite(result.fun) and result.fun <= costs[best]:
+        return float(np.exp(result.x)), float(result.fun)
+    return float(np.exp(grid[best])), float(costs[best])
+
+
+# --------------------------------------------------------------------------------------------------------- solve
+
+
+def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str = 1.0, smoothing: float = 0.0,
+              polynomial: int = -1, names=None) -> RbfSolution:
+    """Solve the PSD interpolation system once for all M value columns.
+
+    Parameters
+    ----------
+    centers : (N, D) float, example poses in normalised units
+    values : (N, M) float (or (N, ...), flattened per example), e.g. M = 3V corrective displacements
+    kernel : str, a key of ``viewer.core.kernels.KERNELS``
+    sigma : float > 0 or ``"auto"`` (leave-one-out choice; kernels without a shape parameter use 1 and warn)
+    smoothing : float λ ≥ 0 added (with the kernel's definiteness sign) to the diagonal
+    polynomial : −1 none, 0 constant, 1 affine tail ``[1, x_1 .. x_D]``
+    names : sequence of N str, used in messages (default ``"example k"``)
+
+    Returns
+    -------
+    RbfSolution
+
+    Raises
+    ------
+    PsdError
+        non-finite poses or values (naming the example), no examples, too few or degenerate examples for the
+        polynomial, two examples closer than :data:`MIN_EXAMPLE_DISTANCE` with smoothing 0 (naming both),
+        or a singular system.
+    """
+    centers, names, nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
+                                                            smoothing=smoothing, polynomial=polynomial)
+    n, d = centers.shape
+    values = _as_values(values, n)
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad.size:
+        col = int(np.flatnonzero(~np.isfinite(values[bad[0]]))[0])
+        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite value at column {col}")
+    m = values.shape[1]
+    smoothing = float(smoothing)
+
+    by_loo = False
+    loo_mse = None
+    if isinstance(sigma, str):
+        if kernel not in SHAPE_KERNELS:
+            warnings.append(f"sigma 'auto' has no effect on kernel {kernel!r} (it has no shape parameter): sigma = 1")
+            sigma = 1.0
+        elif n < 2:
+            warnings.append("sigma 'auto' needs at least 2 examples for leave-one-out: sigma = 1")
+            sigma = 1.0
+        else:
+            chosen, loo_mse = choose_sigma(centers, values, kernel=kernel, smoothing=smoothing,
+                                           polynomial=polynomial)
+            if chosen is None:
+                warnings.append("sigma 'auto': leave-one-out is undefined or ill-conditioned for every sigma in "
+                                f"{AUTO_SIGMA_RANGE[0]:g}..{AUTO_SIGMA_RANGE[1]:g} x the example spacing: sigma = 1")
+                sigma, loo_mse = 1.0, None
+            else:
+                sigma, by_loo = chosen, True
+    sigma = float(sigma)
+
+    a = system_matrix(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial)
+    p = a.shape[0] - n
+    rhs = np.concatenate([values, np.zeros((p, m))], axis=0)
+    spd = p == 0 and kernel in ("gaussian", "inverse_multiquadric")
+    coefficients = _factor_and_solve(a, rhs, spd=spd)
+    cond = float(np.linalg.cond(a))
+    if not np.isfinite(coefficients).all():
+        raise PsdError(f"the interpolation system is singular (condition number {cond:.3g}) for kernel {kernel!r}, "
+                       f"sigma {sigma:g}, polynomial {polynomial}: expected distinct examples and a well-posed kernel "
+                       f"choice; set smoothing > 0 or change sigma/polynomial")
+    scale = np.linalg.norm(rhs)
+    residual = float(np.linalg.norm(a @ coefficients - rhs) / scale) if scale > 0 else 0.0
+    if cond > CONDITION_WARN:
+        if kernel in SHAPE_KERNELS:
+            advice = (f"the {kernel} kernel is too wide for the example spacing: lower sigma (now {sigma:g}) "
+                      "or set smoothing > 0")
+        else:
+            advice = "examples are too close together for this kernel: set smoothing > 0 or move examples apart"
+        where = f"; nearest examples {nearest[0]!r} and {nearest[1]!r} are {nearest[2]:.3g} apart" if nearest else ""
+        warnings.append(f"condition number {cond:.3g} exceeds {CONDITION_WARN:g}: {advice}{where}")
+    warn = float32_gain_warning(coefficients, values)
+    if warn:
+        warnings.append(warn)
+    if residual > RESIDUAL_WARN:
+        warnings.append(f"relative residual {residual:.3g} exceeds {RESIDUAL_WARN:g}: the solve is inaccurate")
+
+    if loo_mse is None and n >= 2:
+        cost = _rippa(a, n, values @ values.T, m)
+        loo_mse = cost if np.isfinite(cost) else None
+    diagnostics = SolveDiagnostics(
+        condition_number=cond,
+        relative_residual=residual,
+        sigma_chosen_by_loo=by_loo,
+        loo_error=None if loo_mse is None else float(np.sqrt(loo_mse)),
+        warnings=warnings,
+        nearest_pair=nearest,
+    )
+    return RbfSolution(centers=centers, coefficients=coefficients, kernel=kernel, sigma=sigma, smoothing=smoothing,
+                       polynomial=int(polynomial), diagnostics=diagnostics)
+
+
+# ---------------------------------------------------------------------------------------------------- per frame
+
+
+def rbf_activations(solution_or_params, x) -> np.ndarray:
+    """Activations ``[ψ(‖x − x_k‖) for k < N, 1, x_1 .. x_D]`` (the polynomial part only when polynomial ≥ 0).
+
+    Parameters
+    ----------
+    solution_or_params : RbfSolution or any object with ``centers`` (N, D), ``kernel``, ``sigma``, ``polynomial``
+    x : (D,) or (Q, D) float, pose(s) in normalised units
+
+    Returns
+    -------
+    (N + P,) or (Q, N + P) float64
+    """
+    centers = np.asarray(solution_or_params.centers, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
+    single = x.ndim == 1
+    q = x.reshape(1, -1) if single else x
+    if q.ndim != 2 or q.shape[1] != centers.shape[1]:
+        raise PsdError(f"pose has shape {x.shape}, expected ({centers.shape[1]},) or (Q, {centers.shape[1]})")
+    psi = KERNELS[solution_or_params.kernel](pairwise_distances(q, centers), float(solution_or_params.sigma))
+    out = np.concatenate([psi, polynomial_basis(q, int(solution_or_params.polynomial))], axis=1)
+    return out[0] if single else out
+
+
+def evaluate_rbf(solution: RbfSolution, x) -> np.ndarray:
+    """The interpolant ``activations(x) @ coefficients``: (D,) → (M,), (Q, D) → (Q, M), float64."""
+    return rbf_activations(solution, x) @ solution.coefficients

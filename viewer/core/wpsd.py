@@ -1,0 +1,249 @@
+"""Weighted pose-space deformation (Kurihara & Miyata 2004): a per-vertex pose distance.
+
+Each vertex v measures pose distance with its own axis weights ``W[v, a]`` (its skin weight on axis a's joint)::
+
+    r_v(x, c)² = Σ_a W[v, a] (x_a − c_a)²  =  ‖√W_v ⊙ (x − c)‖²
+
+so vertex v solves an ordinary RBF problem in the weighted coordinates ``y = √W_v ⊙ x``, with the polynomial tail
+``[1, √W_v1 x_1 .. √W_vA x_A]`` in those coordinates. The ``√W`` factors are folded into the stored linear
+coefficients, so evaluation uses the plain, pose-only basis ``[1, u_1 .. u_A]`` (:func:`weighted_activations`).
+
+A vertex with zero weight on an axis sees two examples that differ only in that axis as one point: its system is
+singular. Each per-vertex system is solved with an eigendecomposition pseudo-inverse (relative cutoff
+:data:`PINV_RCOND`), which gives the least-squares, minimum-norm answer: coincident examples get the average of
+their values, and a zero-weight axis gets a zero linear coefficient (the vertex ignores that axis).
+Vertices with identical weight rows (rigidly bound ones) share one decomposition.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer.core.kernels import DEFINITENESS_SIGN, KERNELS
+from viewer.core.rbf import (
+    CONDITION_WARN,
+    MIN_EXAMPLE_DISTANCE,
+    float32_gain_warning,
+    polynomial_size,
+    validate_pose_space,
+)
+from viewer.errors import PsdError
+
+# Eigenvalues below this fraction of the largest |eigenvalue| of a per-vertex system are dropped (pseudo-inverse):
+# the directions a plain solve would flag with a condition number above CONDITION_WARN.
+PINV_RCOND = 1.0 / CONDITION_WARN
+# Distinct weight rows decomposed per batch (memory ~ GROUP_CHUNK · (N+P)² · 8 bytes · a few).
+GROUP_CHUNK = 2048
+# Vertices whose coefficients are formed per batch.
+VERTEX_CHUNK = 8192
+
+
+def axis_weights(joints, weights, axis_joint_indices) -> np.ndarray:
+    """Per-vertex weight of each pose-space axis: the vertex's total skin weight on the axis's joint.
+
+    Parameters
+    ----------
+    joints : (V, K) int, indices into the skin's joint list
+    weights : (V, K) float, the matching skin weights
+    axis_joint_indices : list of A entries, int (index into the skin's joint list) or None (an abstract axis,
+        not driven by a joint: weight 1 on every vertex)
+
+    Returns
+    -------
+    (V, A) float32
+    """
+    joints = np.asarray(joints)
+    weights = np.asarray(weights, dtype=np.float32)
+    if joints.shape != weights.shape or joints.ndim != 2:
+        raise PsdError(f"skin joints {joints.shape} and weights {weights.shape}, expected the same (V, K) shape")
+    out = np.empty((len(joints), len(axis_joint_indices)), dtype=np.float32)
+    for a, j in enumerate(axis_joint_indices):
+        if j is None:
+            out[:, a] = 1.0
+        elif isinstance(j, (int, np.integer)) and j >= 0:
+            out[:, a] = np.where(joints == j, weights, np.float32(0)).sum(axis=1)
+        else:
+            raise PsdError(f"axis {a} names joint index {j!r}, expected an index >= 0 into the skin's joints or None")
+    return out
+
+
+def _group_systems(centers: np.ndarray, diff2: np.ndarray, w: np.ndarray, *, kernel: str, sigma: float,
+                   smoothing: float, polynomial: int) -> np.ndarray:
+    """Per-group system matrices in weighted coordinates.
+
+    Returns
+    -------
+    systems : (G, N+P, N+P) float64 for the (G, A) weight rows ``w``
+    min_distance : (G,) float64, the smallest weighted distance between two examples
+    """
+    n, a_dims = centers.shape
+    g = len(w)
+    p = polynomial_size(polynomial, a_dims)
+    r = np.sqrt(np.maximum(np.einsum("ija,ga->gij", diff2, w), 0.0))
+    min_distance = (r + np.diag(np.full(n, np.inf))).min(axis=(1, 2)) if n > 1 else np.full(g, np.inf)
+    out = np.zeros((g, n + p, n + p))
+    psi = KERNELS[kernel](r, sigma)
+    psi[:, np.arange(n), np.arange(n)] += DEFINITENESS_SIGN[kernel] * smoothing
+    out[:, :n, :n] = psi
+    if p:
+        out[:, :n, n] = 1.0
+        out[:, n, :n] = 1.0
+        if p > 1:
+            weighted = np.sqrt(w)[:, None, :] * centers[None, :, :]  # (G, N, A)
+            out[:, :n, n + 1:] = weighted
+            out[:, n + 1:, :n] = weighted.transpose(0, 2, 1)
+    return out, min_distance
+
+
+def _pseudo_inverse(systems: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric pseudo-inverses by eigh with relative cutoff :data:`PINV_RCOND`; also which were rank-deficient."""
+    lam, vec = np.linalg.eigh(systems)
+    cutoff = PINV_RCOND * np.abs(lam).max(axis=1, keepdims=True)
+    keep = np.abs(lam) > cutoff
+    inv_lam = np.divide(1.0, lam, out=np.zeros_like(lam), where=keep)
+    return (vec * inv_lam[:, None, :]) @ vec.transpose(0, 2, 1), ~keep.all(axis=1)
+
+
+def _group_inverses(systems: np.ndarray, singular: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverses of the per-group systems: LU inverse where regular, the pseudo-inverse where singular.
+
+    ``singular`` flags the groups known to be singular (coincident examples, zero polynomial column); any other
+    group whose LU inverse is non-finite or whose 1-norm condition number exceeds :data:`CONDITION_WARN` is
+    redone with :func:`_pseudo_inverse` too (eigh costs ~5x an LU inverse, so it is used only where needed).
+
+    Returns
+    -------
+    inverses : (G, n, n) float64
+    rank_deficient : (G,) bool, groups where the pseudo-inverse dropped directions
+    """
+    inverses = np.empty_like(systems)
+    use_pinv = np.asarray(singular, dtype=bool).copy()
+    regular = np.flatnonzero(~use_pinv)
+    if regular.size:
+        try:
+            with np.errstate(all="ignore"):
+                inv = np.linalg.inv(systems[regular])
+                cond = np.abs(systems[regular]).sum(axis=1).max(axis=1) * np.abs(inv).sum(axis=1).max(axis=1)
+            inverses[regular] = inv
+            use_pinv[regular[~(np.isfinite(cond) & (cond <= CONDITION_WARN))]] = True
+        except np.linalg.LinAlgError:  # an exactly singular matrix in the batch: decompose them all
+            use_pinv[regular] = True
+    rank_deficient = np.zeros(len(systems), dtype=bool)
+    if use_pinv.any():
+        inverses[use_pinv], rank_deficient[use_pinv] = _pseudo_inverse(systems[use_pinv])
+    return inverses, rank_deficient
+
+
+def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gaussian", sigma: float = 1.0,
+                   smoothing: float = 0.0, polynomial: int = -1, names=None, report: list | None = None) -> np.ndarray:
+    """Solve weighted PSD: one small system per distinct weight row, batched.
+
+    Parameters
+    ----------
+    centers : (N, A) float, example poses in normalised units
+    displacements : (N, V, 3) float, corrective displacement of every vertex at every example
+    axis_weights : (V, A) float ≥ 0, from :func:`axis_weights`
+    kernel, sigma, smoothing, polynomial : as ``viewer.core.rbf.solve_rbf`` (sigma must be a number here; pick it
+        with ``solve_rbf(..., sigma="auto")`` on the unweighted problem if wanted)
+    names : N example names for messages
+    report : list, optional; findings are appended as str (e.g. how many vertices had singular systems)
+
+    Returns
+    -------
+    (V, N + P, 3) float32 coefficients, vertex-major; the linear ones already carry the √W factors, so
+    ``d_v = Σ_k weighted_activations(...)[v, k] · C[v, k]``.
+
+    Raises
+    ------
+    PsdError
+        as ``solve_rbf`` for the examples (non-finite, duplicates without smoothing, too few for the polynomial),
+        and for mismatched shapes, non-finite displacements or negative / non-finite weights.
+    """
+    if isinstance(sigma, str):
+        raise PsdError(f"sigma {sigma!r} for weighted PSD, expected a number > 0 (choose it first with "
+                       "solve_rbf(..., sigma='auto') on the unweighted examples)")
+    centers, names, _nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
+                                                             smoothing=smoothing, polynomial=polynomial)
+    n, a_dims = centers.shape
+    disp = np.asarray(displacements, dtype=np.float64)
+    w = np.asarray(axis_weights, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != a_dims:
+        raise PsdError(f"axis weights have shape {w.shape}, expected (V, {a_dims})")
+    v_count = len(w)
+    if disp.shape != (n, v_count, 3):
+        raise PsdError(f"displacements have shape {disp.shape}, expected ({n}, {v_count}, 3)")
+    bad = np.flatnonzero(~np.isfinite(disp).reshape(n, -1).all(axis=1))
+    if bad.size:
+        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has non-finite displacements")
+    if not (np.isfinite(w).all() and (w >= 0).all()):
+        v = int(np.flatnonzero(~(np.isfinite(w) & (w >= 0)).all(axis=1))[0])
+        raise PsdError(f"axis weights of vertex {v} are {w[v].tolist()}, expected finite numbers >= 0")
+    sigma, smoothing = float(sigma), float(smoothing)
+    p = polynomial_size(polynomial, a_dims)
+
+    groups, inverse = np.unique(w, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(inverse, kind="stable")
+    starts = np.searchsorted(inverse[order], np.arange(len(groups) + 1))
+    diff2 = (centers[:, None, :] - centers[None, :, :]) ** 2
+    out = np.empty((v_count, n + p, 3), dtype=np.float32)
+    deficient_vertices = 0
+    deficient_groups = 0
+    for g0 in range(0, len(groups), GROUP_CHUNK):
+        g1 = min(g0 + GROUP_CHUNK, len(groups))
+        chunk = groups[g0:g1]
+        systems, min_distance = _group_systems(centers, diff2, chunk, kernel=kernel, sigma=sigma,
+                                               smoothing=smoothing, polynomial=polynomial)
+        singular = min_distance < MIN_EXAMPLE_DISTANCE
+        if p > 1:
+            singular |= (chunk == 0).any(axis=1)  # a zero column in the weighted polynomial basis
+        pinv, deficient = _group_inverses(systems, singular)
+        pinv = np.ascontiguousarray(pinv[:, :, :n])  # the right-hand side is zero in the polynomial rows
+        deficient_groups += int(deficient.sum())
+        deficient_vertices += int((starts[g0 + 1:g1 + 1] - starts[g0:g1])[deficient].sum())
+        for s0 in range(starts[g0], starts[g1], VERTEX_CHUNK):
+            idx = order[s0:min(s0 + VERTEX_CHUNK, starts[g1])]
+            rhs = disp[:, idx, :].transpose(1, 0, 2)  # (Vc, N, 3)
+            coef = np.matmul(pinv[inverse[idx] - g0], rhs)  # (Vc, N+P, 3)
+            if p > 1:
+                coef[:, n + 1:, :] *= np.sqrt(w[idx])[:, :, None]  # fold √W into the linear coefficients
+            out[idx] = coef
+    if deficient_vertices:
+        warnings.append(f"{deficient_vertices} vertices ({deficient_groups} distinct weightings) have singular "
+                        "per-vertex systems (zero weight on an axis makes examples coincide): solved by least "
+                        "squares, coincident examples get their average")
+    warn = float32_gain_warning(out, disp)
+    if warn:
+        warnings.append(warn)
+    if report is not None:
+        report.extend(warnings)
+    return out
+
+
+def weighted_activations(params, u) -> np.ndarray:
+    """Per-vertex activations of weighted PSD.  GLSL twin: ``weighted_activations`` (the shader's per-vertex path).
+
+    ``a[v, k] = ψ(r_v(u, c_k))`` for k < N with ``r_v(u, c)² = Σ_a W[v, a] (u_a − c_a)²``, then the polynomial
+    basis ``[1, u_1 .. u_A]`` (only when ``params.polynomial >= 0``; ``[1]`` for degree 0), the same for every vertex.
+
+    Parameters
+    ----------
+    params : viewer.core.frame.WeightedParams
+    u : (A,) float, the normalised pose
+
+    Returns
+    -------
+    (V, N + P) float32
+    """
+    centers = np.asarray(params.centers, dtype=np.float32)
+    w = np.asarray(params.axis_weights, dtype=np.float32)
+    u = np.asarray(u, dtype=np.float32).reshape(-1)
+    d = u[None, :] - centers  # (N, A)
+    r = np.sqrt(w @ (d * d).T)  # (V, N)
+    psi = KERNELS[params.kernel](r, np.float32(params.sigma)).astype(np.float32)
+    if params.polynomial < 0:
+        return psi
+    v = len(w)
+    basis = np.ones((v, 1), dtype=np.float32) if params.polynomial == 0 else \
+        np.broadcast_to(np.concatenate([[np.float32(1)], u]).astype(np.float32), (v, len(u) + 1))
+    return np.concatenate([psi, basis], axis=1)
