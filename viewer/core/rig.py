@@ -17,7 +17,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -162,6 +162,7 @@ class Rig:
         node = scene.nodes[mesh_node]
         self.skin_index = node.skin
         self._rest_pose = skeleton.NodePose.rest(scene)
+        self._solve: Solve | None = None
 
     # ----------------------------------------------------------------- description
     @property
@@ -203,9 +204,25 @@ class Rig:
         return mode
 
     # ----------------------------------------------------------------- solving
-    @functools.cached_property
+    @property
     def solved(self) -> Solve:
-        """Solve the pose space once (PSD mode). Raises PsdError for a degenerate pose space."""
+        """The pose-space solve (computed on first use, then cached)."""
+        return self.solve()
+
+    def solve(self, progress: Callable[[float], None] | None = None) -> Solve:
+        """Solve the pose space once (PSD mode); later calls return the cached result.
+
+        ``progress`` receives fractions in [0, 1] (weighted PSD solves per vertex and can take seconds). Safe to call
+        from a worker thread; the rig is not changed until the solve has finished. Raises PsdError for a degenerate
+        pose space.
+        """
+        if self._solve is None:
+            self._solve = self._compute_solve(progress)
+        if progress is not None:
+            progress(1.0)
+        return self._solve
+
+    def _compute_solve(self, progress: Callable[[float], None] | None) -> Solve:
         ps = self.pose_space
         if ps is None:
             raise PsdError("this file has no pose space (extras.psd)", file=self.source, pointer="/extras/psd")
@@ -242,13 +259,13 @@ class Rig:
             return Solve(coeffs, ncoeffs, names, centers, resolved, solution, None, solution.diagnostics, warnings)
 
         aw = self.axis_weights()
-        both = np.concatenate([disp, ndisp], axis=2)  # (N, V, 6): one per-vertex solve for both
-        wc = wpsd.solve_weighted(centers, both, aw, kernel=settings.kernel, sigma=resolved.sigma,
-                                 smoothing=settings.smoothing, polynomial=settings.polynomial, names=names)
+        options = dict(kernel=settings.kernel, sigma=resolved.sigma, smoothing=settings.smoothing,
+                       polynomial=settings.polynomial, names=names)
+        wc = wpsd.solve_weighted(centers, disp, aw, **options)
+        wn = wpsd.solve_weighted(centers, ndisp, aw, **options)
         params = WeightedParams(centers.astype(np.float32), aw, settings.kernel, float(resolved.sigma),
                                 settings.polynomial)
-        return Solve(np.ascontiguousarray(wc[:, :, :3]), np.ascontiguousarray(wc[:, :, 3:]), names, centers,
-                     resolved, solution, params, solution.diagnostics, warnings)
+        return Solve(wc, wn, names, centers, resolved, solution, params, solution.diagnostics, warnings)
 
     def axis_weights(self) -> np.ndarray:
         """Per-vertex weight of each axis for weighted PSD, ``(V, A) float32`` (docs/interpolation.md)."""
