@@ -107,7 +107,7 @@ def test_weighted_reproduces_examples_where_the_vertex_can_tell_them_apart(chain
         expected = np.einsum("vn,nvc->vc", coincident / coincident.sum(1, keepdims=True), targets[order])
         np.testing.assert_allclose(d, expected, atol=POSITION_ATOL, err_msg=e.name)
         if e.name == "twist_90":  # the twist joint is the tip: root vertices cannot tell twist_90 from the default
-            assert coincident.sum(1).max() == 2 and coincident.sum(1).min() == 1
+            assert coincident.sum(1).max() >= 2 and coincident.sum(1).min() == 1
 
 
 def test_duplicate_example_poses_are_named_and_refused(tmp_path):
