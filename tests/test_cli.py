@@ -1,0 +1,103 @@
+"""The ``psd`` command line: outputs equal the library's, bad input is one line on stderr with exit status 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rig_factory import write_chain_rig
+from viewer.cli import main
+from viewer.core.rig import load_rig
+
+
+@pytest.fixture
+def rig_path(tmp_path):
+    path = tmp_path / "chain.glb"
+    write_chain_rig(path)
+    return path
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_pose_writes_what_the_rig_computes(rig_path, tmp_path, capsys):
+    out = tmp_path / "v.npy"
+    code, _, err = run(capsys, "pose", rig_path, "--pose", "bend=45", "--pose", "twist=-30", "--vertices", out)
+    assert code == 0, err
+    v = np.load(out)
+    assert v.dtype == np.float32 and v.shape == (72, 3)
+    np.testing.assert_array_equal(v, load_rig(rig_path).deform({"bend": 45, "twist": -30}, mode="psd"))
+
+
+def test_pose_solver_overrides_and_modes(rig_path, tmp_path, capsys):
+    out = tmp_path / "v.npy"
+    rig = load_rig(rig_path)
+    cases = [
+        (["--mode", "ssd"], rig.deform({"bend": 80}, mode="ssd")),
+        (["--kernel", "thin_plate", "--polynomial", "1"],
+         rig.with_solver(kernel="thin_plate", polynomial=1).deform({"bend": 80})),
+        (["--method", "shepard", "--power", "3"], rig.with_solver(method="shepard", power=3.0).deform({"bend": 80})),
+        (["--weighted"], rig.with_solver(weighted=True).deform({"bend": 80})),
+        (["--sigma", "auto"], rig.with_solver(sigma="auto").deform({"bend": 80})),
+        (["--mode", "blend", "--weights", "0,1,0,0"], rig.deform({"bend": 80}, mode="blend", weights=[0, 1, 0, 0])),
+    ]
+    for extra, expected in cases:
+        code, _, err = run(capsys, "pose", rig_path, "--pose", "bend=80", *extra, "--vertices", out)
+        assert code == 0, (extra, err)
+        np.testing.assert_array_equal(np.load(out), expected, err_msg=str(extra))
+
+
+def test_example_option(rig_path, tmp_path, capsys):
+    out = tmp_path / "v.npy"
+    assert run(capsys, "pose", rig_path, "--example", "bend_120", "--vertices", out)[0] == 0
+    np.testing.assert_array_equal(np.load(out), load_rig(rig_path).deform({"bend": 120}))
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["pose", "{rig}", "--pose", "elbow=3", "--vertices", "{out}"], "unknown pose axis 'elbow'"),
+    (["pose", "{rig}", "--pose", "bend", "--vertices", "{out}"], "AXIS=VALUE"),
+    (["pose", "{rig}", "--pose", "bend=abc", "--vertices", "{out}"], "not a number"),
+    (["pose", "{rig}", "--example", "nope", "--vertices", "{out}"], "unknown example 'nope'"),
+    (["pose", "{rig}", "--sigma", "wide", "--vertices", "{out}"], "--sigma"),
+    (["pose", "{rig}", "--sigma", "-2", "--vertices", "{out}"], "sigma"),
+    (["pose", "{rig}", "--mode", "blend", "--weights", "1,2", "--vertices", "{out}"], "4 morph targets"),
+    (["pose", "{rig}", "--animation", "walk", "--vertices", "{out}"], "unknown animation 'walk'"),
+    (["pose", "{missing}", "--vertices", "{out}"], "missing.glb"),
+    (["pose", "{rig}"], "--vertices"),
+    (["info", "{garbage}"], "garbage.glb"),
+])
+def test_bad_input_is_one_line_and_status_2(rig_path, tmp_path, capsys, argv, needle):
+    garbage = tmp_path / "garbage.glb"
+    garbage.write_bytes(b"glTF\x02\x00\x00\x00junk")
+    subs = {"rig": rig_path, "out": tmp_path / "o.npy", "missing": tmp_path / "missing.glb", "garbage": garbage}
+    argv = [a.format(**subs) for a in argv]
+    try:
+        code, out, err = run(capsys, *argv)
+    except SystemExit as e:  # argparse usage errors exit from inside parse_args
+        code = e.code
+        out, err = capsys.readouterr()
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], err
+    assert "Traceback" not in err
+
+
+def test_info_reports_the_solve(rig_path, capsys):
+    code, out, _ = run(capsys, "info", rig_path, "--sigma", "auto")
+    assert code == 0
+    for needle in ("pose space: 3 axes, 4 examples", "axis bend: [0, 120]", "example twist_90", "condition number",
+                   "leave-one-out", "correctives:", "MiB"):
+        assert needle in out, needle
+
+
+def test_module_entry_point_runs(rig_path):
+    res = subprocess.run([sys.executable, "-m", "viewer", "info", str(rig_path)], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "pose space" in res.stdout
