@@ -16,8 +16,8 @@ from viewer.errors import PsdError
 def shepard_activations(centers, x, *, power: float = 2.0) -> np.ndarray:
     """Normalised inverse-distance weights of the examples at pose(s) ``x``.
 
-    Computed as ``(r_min / r_k)^p`` normalised, which neither divides by zero at an example nor underflows far
-    away. Where ``x`` coincides with examples (r = 0) the weight is shared equally among those (one-hot for one).
+    Computed as ``(r_min / r_k)^p`` normalised (distances pre-scaled per query), which neither divides by zero
+    at an example nor overflows or underflows far away. Where ``x`` coincides with examples (r = 0) the weight is shared equally among those (one-hot for one).
 
     Parameters
     ----------
@@ -39,7 +39,9 @@ def shepard_activations(centers, x, *, power: float = 2.0) -> np.ndarray:
         raise PsdError(f"pose has shape {x.shape} for {len(centers)} examples of shape {centers.shape[1:]}, "
                        "expected (D,) or (Q, D) matching the examples and at least one example")
     diff = q[:, None, :] - centers[None, :, :]
-    r = np.sqrt(np.einsum("qnd,qnd->qn", diff, diff))
+    scale = np.abs(diff).max(axis=(1, 2), keepdims=True)  # per query: r / scale cannot overflow when squared
+    diff = np.divide(diff, scale, out=np.zeros_like(diff), where=scale > 0)
+    r = np.sqrt(np.einsum("qnd,qnd->qn", diff, diff))  # distances / scale: only their ratios matter
     r_min = r.min(axis=1, keepdims=True)
     at_example = r_min[:, 0] == 0
     ratio = np.divide(r_min, r, out=np.zeros_like(r), where=r > 0)
