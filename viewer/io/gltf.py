@@ -19,6 +19,9 @@ Choices where the spec leaves room or files are commonly broken:
   (``ROTATION_NORMALISED``).
 - An inverse-bind-matrix accessor without data (no bufferView, no sparse: all zeros by the spec) is replaced by
   identities with ``IBM_NO_DATA``; an IBM whose last row is not ``[0, 0, 0, 1]`` is an error.
+- Roots are the nodes of ``scenes[scene]`` (``scenes[0]`` when ``scene`` is absent), else every parentless node.
+- Accessor *data* is decoded (and checked finite) only when geometry, a skin or an animation uses it; the structure
+  of every bufferView and accessor is checked up front.
 - Unknown ``extensionsRequired`` give ``EXTENSION_REQUIRED_IGNORED``; mesh compression extensions are an error.
 """
 
@@ -794,18 +797,14 @@ class _Loader:
                     self.warn("CHANNEL_IGNORED", f"channel {c} targets {path!r} of "
                               f"{'no node' if node is None else f'node {node}'}; ignored", json_pointer(*tp))
                     continue
-                sampler_input = samplers[si].get("input")
-                if isinstance(sampler_input, int) and 0 <= sampler_input < len(self.acc.accessors) \
-                        and not self.acc.has_data(sampler_input):
-                    self.warn("CHANNEL_IGNORED", f"channel {c}: sampler {si} input accessor {sampler_input} has no "
-                              "data (no bufferView, all zeros); ignored", json_pointer(*p, "samplers", si, "input"))
-                    continue
-                channels.append(self._channel(samplers[si], (*p, "samplers", si), node, path, nodes, meshes, tp))
+                channel = self._channel(samplers[si], (*p, "samplers", si), node, path, nodes, meshes, tp)
+                if channel is not None:
+                    channels.append(channel)
             out.append(Animation(name=_name(aj, f"animation_{a}"), channels=channels))
         return out
 
     def _channel(self, sj: dict, sp: tuple, node: int, path: str, nodes: list[Node], meshes: list[Mesh],
-                 tp: tuple) -> Channel:
+                 tp: tuple) -> Channel | None:
         js = self.js
         interp = js.str(sj, "interpolation", *sp, default="LINEAR", choices=_INTERPOLATIONS)
         ii = js.index(sj, "input", "accessors", *sp, required=True)
@@ -814,14 +813,6 @@ class _Loader:
         typ, comp, _ = self.acc.describe(ii)
         if typ != "SCALAR" or comp != FLOAT:
             raise PsdError(f"sampler input accessor {ii} is {typ} componentType {comp}, expected SCALAR floats",
-                           file=self.file, pointer=ipp)
-        times = self.acc.floats(ii, ipp)[:, 0]
-        if times[0] < 0:
-            raise PsdError(f"keyframe time 0 is {times[0]}, expected >= 0", file=self.file, pointer=ipp)
-        step = np.diff(times)
-        if np.any(step <= 0):
-            k = int(np.flatnonzero(step <= 0)[0]) + 1
-            raise PsdError(f"keyframe time {k} is {times[k]} after {times[k - 1]}, expected strictly increasing",
                            file=self.file, pointer=ipp)
         if path == "weights":
             mesh = nodes[node].mesh
@@ -837,6 +828,18 @@ class _Loader:
         if otyp != want_type or not (ocomp == FLOAT or onorm):
             raise PsdError(f"sampler output accessor {oi} is {otyp} componentType {ocomp}, expected {want_type} "
                            f"floats (or normalized integers) for {path}", file=self.file, pointer=opp)
+        if not self.acc.has_data(ii):
+            self.warn("CHANNEL_IGNORED", f"sampler input accessor {ii} has no data (no bufferView: all zeros); "
+                      "channel ignored", ipp)
+            return None
+        times = self.acc.floats(ii, ipp)[:, 0]
+        if times[0] < 0:
+            raise PsdError(f"keyframe time 0 is {times[0]}, expected >= 0", file=self.file, pointer=ipp)
+        step = np.diff(times)
+        if np.any(step <= 0):
+            k = int(np.flatnonzero(step <= 0)[0]) + 1
+            raise PsdError(f"keyframe time {k} is {times[k]} after {times[k - 1]}, expected strictly increasing",
+                           file=self.file, pointer=ipp)
         keys = len(times) * (3 if interp == "CUBICSPLINE" else 1)
         values = self.acc.floats(oi, opp)
         if values.size != keys * width:
