@@ -53,6 +53,11 @@ def test_simple_skin_both_encodings_agree():
     pa, pb = a.meshes[0].primitives[0], b.meshes[0].primitives[0]
     for name in ("positions", "indices", "joints", "weights"):
         np.testing.assert_array_equal(getattr(pa, name), getattr(pb, name))
+    # the glTF tutorial's SimpleSkin (javagl): weight pairs step 1, 0.75, 0.5, 0.25, 0 along the strip; joint 1's
+    # inverse bind matrix undoes its bind translation of +1 in y
+    np.testing.assert_array_equal(pa.weights[::2, :2], [[1, 0], [0.75, 0.25], [0.5, 0.5], [0.25, 0.75], [0, 1]])
+    np.testing.assert_array_equal(a.skins[0].inverse_bind_matrices[1][:3, 3], [0, -1, 0])
+    np.testing.assert_array_equal(a.skins[0].inverse_bind_matrices[0], np.eye(4))
     # skinAnimation keys are unit quaternions after loading
     ch = a.animations[0].channels[0]
     np.testing.assert_allclose(np.linalg.norm(ch.values, axis=1), 1.0, atol=1e-12)
@@ -475,12 +480,15 @@ def test_relative_uri_with_percent_encoding_loads(tmp_path):
     np.testing.assert_array_equal(s.meshes[0].primitives[0].positions, np.ones((3, 3)))
 
 
-@pytest.mark.parametrize("uri", [
-    "../secret.bin", "sub/../../secret.bin", "%2e%2e/secret.bin", "..%2fsecret.bin", "SECRET_ABS",
-    "file:///etc/passwd", "http://example.com/a.bin", "C:/a.bin", "\\\\server\\a.bin", "~/secret.bin",
-    "$HOME/secret.bin", "link.bin", "data:image/png;base64,AAAA", "data:application/octet-stream,AAAA",
+@pytest.mark.parametrize("uri, why", [
+    ("../secret.bin", "'..' segments"), ("sub/../../secret.bin", "'..' segments"),
+    ("%2e%2e/secret.bin", "'..' segments"), ("..%2fsecret.bin", "'..' segments"), ("SECRET_ABS", "absolute"),
+    ("file:///etc/passwd", "schemes"), ("http://example.com/a.bin", "schemes"), ("C:/a.bin", "drive letters"),
+    ("\\\\server\\a.bin", "backslashes"), ("link.bin", "outside the asset's folder"),
+    ("~/secret.bin", "not found"), ("$HOME/secret.bin", "not found"),  # taken literally, never expanded
+    ("data:image/png;base64,AAAA", "media type"), ("data:application/octet-stream,AAAA", "malformed"),
 ])
-def test_uri_escapes_refused(tmp_path, uri):
+def test_uri_escapes_refused(tmp_path, uri, why):
     asset = tmp_path / "asset"
     asset.mkdir()
     secret = tmp_path / "secret.bin"
@@ -490,7 +498,7 @@ def test_uri_escapes_refused(tmp_path, uri):
         uri = os.fspath(secret)
     with pytest.raises(PsdError) as e:
         load_scene(write_gltf(asset, external_doc(uri)))
-    assert "/buffers/0/uri" in str(e.value)
+    assert "/buffers/0/uri" in str(e.value) and why in str(e.value)
 
 
 def test_missing_buffer_file_names_uri(tmp_path):
