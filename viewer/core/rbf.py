@@ -217,8 +217,8 @@ def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: f
     if polynomial == 1 and d > 0:
         rank = np.linalg.matrix_rank(polynomial_basis(centers, 1))
         if rank < p:
-            raise PsdError(f"the examples span only {rank - 1} of the {d} pose dimensions (they lie on a line or plane, "
-                           f"or an axis has no example away from 0): a degree-1 polynomial is not determined, "
+            raise PsdError(f"the examples span only {rank - 1} of the {d} pose dimensions (they lie on a line or "
+                           f"plane, or an axis has no example away from 0): a degree-1 polynomial is not determined, "
                            f"expected polynomial 0 or -1, or examples along every axis")
     warnings: list[str] = []
     nearest = None
