@@ -189,3 +189,13 @@ def test_bad_input_is_a_psd_error():
     nan[7, 1, 0] = np.nan
     with pytest.raises(PsdError, match="'pose7'"):
         solve_weighted(centers, nan, weights, names=names)
+
+
+def test_channels_solve_together():
+    """Positions and normals side by side (C = 6) give the same coefficients as two C = 3 solves."""
+    centers, disp, weights = random_problem(10, v=15)
+    other = np.random.default_rng(3).normal(size=disp.shape)
+    both = solve_weighted(centers, np.concatenate([disp, other], axis=2), weights, sigma=0.7, polynomial=1)
+    for half, values in ((both[:, :, :3], disp), (both[:, :, 3:], other)):
+        alone = solve_weighted(centers, values, weights, sigma=0.7, polynomial=1)
+        np.testing.assert_allclose(half, alone, rtol=0, atol=RTOL_COEFFICIENTS * np.abs(alone).max())

@@ -141,7 +141,8 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     Parameters
     ----------
     centers : (N, A) float, example poses in normalised units
-    displacements : (N, V, 3) float, corrective displacement of every vertex at every example
+    displacements : (N, V, 3) float, corrective displacement of every vertex at every example; (N, V, C) for any
+        C works the same (e.g. C = 6: position and normal deltas side by side share one solve)
     axis_weights : (V, A) float ≥ 0, from :func:`axis_weights`
     kernel, sigma, smoothing, polynomial : as ``viewer.core.rbf.solve_rbf`` (sigma must be a number here; pick it
         with ``solve_rbf(..., sigma="auto")`` on the unweighted problem if wanted)
@@ -150,7 +151,7 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
 
     Returns
     -------
-    (V, N + P, 3) float32 coefficients, vertex-major; the linear ones already carry the √W factors, so
+    (V, N + P, 3) (or (V, N + P, C)) float32 coefficients, vertex-major; the linear ones already carry the √W factors, so
     ``d_v = Σ_k weighted_activations(...)[v, k] · C[v, k]``.
 
     Raises
@@ -170,8 +171,9 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     if w.ndim != 2 or w.shape[1] != a_dims:
         raise PsdError(f"axis weights have shape {w.shape}, expected (V, {a_dims})")
     v_count = len(w)
-    if disp.shape != (n, v_count, 3):
+    if disp.ndim != 3 or disp.shape[:2] != (n, v_count) or disp.shape[2] < 1:
         raise PsdError(f"displacements have shape {disp.shape}, expected ({n}, {v_count}, 3)")
+    channels = disp.shape[2]
     bad = np.flatnonzero(~np.isfinite(disp).reshape(n, -1).all(axis=1))
     if bad.size:
         raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has non-finite displacements")
@@ -186,7 +188,7 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     order = np.argsort(inverse, kind="stable")
     starts = np.searchsorted(inverse[order], np.arange(len(groups) + 1))
     diff2 = (centers[:, None, :] - centers[None, :, :]) ** 2
-    out = np.empty((v_count, n + p, 3), dtype=np.float32)
+    out = np.empty((v_count, n + p, channels), dtype=np.float32)
     deficient_vertices = 0
     deficient_groups = 0
     for g0 in range(0, len(groups), GROUP_CHUNK):
@@ -203,8 +205,8 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
         deficient_vertices += int((starts[g0 + 1:g1 + 1] - starts[g0:g1])[deficient].sum())
         for s0 in range(starts[g0], starts[g1], VERTEX_CHUNK):
             idx = order[s0:min(s0 + VERTEX_CHUNK, starts[g1])]
-            rhs = disp[:, idx, :].transpose(1, 0, 2)  # (Vc, N, 3)
-            coef = np.matmul(pinv[inverse[idx] - g0], rhs)  # (Vc, N+P, 3)
+            rhs = disp[:, idx, :].transpose(1, 0, 2)  # (Vc, N, C)
+            coef = np.matmul(pinv[inverse[idx] - g0], rhs)  # (Vc, N+P, C)
             if p > 1:
                 coef[:, n + 1:, :] *= np.sqrt(w[idx])[:, :, None]  # fold √W into the linear coefficients
             out[idx] = coef
