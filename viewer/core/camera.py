@@ -1,0 +1,138 @@
+"""An orbit camera: pure numpy camera math, no GL.
+
+Conventions (CONVENTIONS.md): right-handed, +Y up, column vectors, the camera looks down its own −Z. Angles are
+degrees at this boundary (the UI and the CLI speak degrees). At azimuth 0 and elevation 0 the eye sits on the
++Z side of the target looking towards −Z; positive azimuth swings the eye towards +X, positive elevation lifts
+it towards +Y.
+
+Matrices are ``(4, 4) float64`` for column vectors (``clip = P @ V @ [x, y, z, 1]``); transpose them for pyrr
+(row vectors). The projection is OpenGL's (clip z in [−w, w]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+ELEVATION_LIMIT_DEG = 89.0  # orbit stops short of the poles, where "up" would flip
+NEAR_FRACTION = 0.01  # near plane = distance * NEAR_FRACTION
+FAR_FACTOR = 100.0  # far plane = distance * FAR_FACTOR (depth ratio 1e4: ample for a 24-bit depth buffer)
+FRAMING_MARGIN = 1.15  # framing leaves this much room around the bounding sphere
+
+
+@dataclasses.dataclass
+class Camera:
+    """Orbit camera around ``target``.
+
+    Parameters
+    ----------
+    azimuth_deg, elevation_deg : float
+        Eye direction from the target, degrees.
+    distance : float
+        Eye to target, scene units (> 0).
+    target : (3,) float
+    fov_deg : float
+        Vertical field of view, degrees.
+    """
+
+    azimuth_deg: float
+    elevation_deg: float
+    distance: float
+    target: np.ndarray
+    fov_deg: float = 35.0
+
+    def __post_init__(self) -> None:
+        self.target = np.asarray(self.target, dtype=np.float64).reshape(3)
+
+    # ---- frame -------------------------------------------------------------------------------------------------
+    def direction(self) -> np.ndarray:
+        """Unit vector from the target to the eye, ``(3,) float64``."""
+        az, el = math.radians(self.azimuth_deg), math.radians(self.elevation_deg)
+        return np.array([math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az)])
+
+    def eye(self) -> np.ndarray:
+        """Eye position, ``(3,) float64``."""
+        return self.target + self.distance * self.direction()
+
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Camera axes in world space: ``right``, ``up``, ``back`` (unit, right-handed; the camera looks along −back)."""
+        back = self.direction()
+        right = np.cross([0.0, 1.0, 0.0], back)
+        right /= np.linalg.norm(right)
+        up = np.cross(back, right)
+        return right, up, back
+
+    def near_far(self) -> tuple[float, float]:
+        return self.distance * NEAR_FRACTION, self.distance * FAR_FACTOR
+
+    # ---- matrices ----------------------------------------------------------------------------------------------
+    def view_matrix(self) -> np.ndarray:
+        """World → camera, ``(4, 4) float64`` (a look-at with +Y up)."""
+        right, up, back = self.basis()
+        eye = self.eye()
+        m = np.eye(4)
+        m[0, :3], m[1, :3], m[2, :3] = right, up, back
+        m[:3, 3] = -m[:3, :3] @ eye
+        return m
+
+    def projection_matrix(self, aspect: float) -> np.ndarray:
+        """Camera → clip, OpenGL perspective, ``(4, 4) float64``.
+
+        Parameters
+        ----------
+        aspect : float
+            Viewport width / height.
+        """
+        near, far = self.near_far()
+        f = 1.0 / math.tan(math.radians(self.fov_deg) / 2.0)
+        m = np.zeros((4, 4))
+        m[0, 0] = f / aspect
+        m[1, 1] = f
+        m[2, 2] = (far + near) / (near - far)
+        m[2, 3] = 2.0 * far * near / (near - far)
+        m[3, 2] = -1.0
+        return m
+
+    def view_projection(self, aspect: float) -> np.ndarray:
+        return self.projection_matrix(aspect) @ self.view_matrix()
+
+    # ---- construction and interaction (mutate in place, return self) -------------------------------------------
+    @classmethod
+    def framing(cls, lo, hi, *, azimuth_deg: float = 30.0, elevation_deg: float = 15.0, fov_deg: float = 35.0,
+                aspect: float = 1.0) -> Camera:
+        """A camera that sees the box ``[lo, hi]`` whole, looking at its centre.
+
+        Parameters
+        ----------
+        lo, hi : (3,) float
+            Bounding box corners.
+        aspect : float
+            Viewport width / height; a narrow viewport (< 1) moves the eye back so the box fits horizontally.
+        """
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6)
+        half = math.radians(fov_deg) / 2.0
+        half = min(half, math.atan(math.tan(half) * min(aspect, 1.0)))
+        distance = FRAMING_MARGIN * radius / math.sin(half)
+        return cls(azimuth_deg, elevation_deg, distance, 0.5 * (lo + hi), fov_deg)
+
+    def orbit(self, d_azimuth_deg: float, d_elevation_deg: float) -> Camera:
+        """Turn around the target; elevation is clamped to ±:data:`ELEVATION_LIMIT_DEG`."""
+        self.azimuth_deg = (self.azimuth_deg + d_azimuth_deg + 180.0) % 360.0 - 180.0
+        self.elevation_deg = float(np.clip(self.elevation_deg + d_elevation_deg, -ELEVATION_LIMIT_DEG, ELEVATION_LIMIT_DEG))
+        return self
+
+    def pan(self, dx: float, dy: float) -> Camera:
+        """Move the target in the view plane by ``dx``, ``dy`` times the distance (screen right and up)."""
+        right, up, _ = self.basis()
+        self.target = self.target + self.distance * (dx * right + dy * up)
+        return self
+
+    def zoom(self, factor: float) -> Camera:
+        """Divide the distance by ``factor`` (> 1 moves closer)."""
+        if not factor > 0:
+            raise ValueError(f"zoom factor must be > 0, got {factor}")
+        self.distance = self.distance / factor
+        return self

@@ -1,0 +1,138 @@
+"""The one place that creates OpenGL contexts.
+
+Two ways in, both OpenGL 3.3 core or newer:
+
+- :func:`create_headless_context` — a standalone context through EGL (no display; Mesa llvmpipe on CI).
+- :func:`wrap_current_context` — the context a window (glfw) made current, wrapped by moderngl.
+
+Limits the renderer checks *before* it uploads anything are read once into :class:`GLLimits`. ``ctx.error`` is
+sticky (PERFORMANCE.md trap 5): :func:`clear_errors` drains it before the call one means to check,
+:func:`check_errors` raises :class:`~viewer.errors.GLBackendError` naming what was being done.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import moderngl
+
+from viewer.errors import GLBackendError
+
+REQUIRED_VERSION = 330  # OpenGL 3.3 core: texelFetch, integer attributes, transform feedback, geometry shaders
+
+_INSTALL_HINT = "install libegl1 and Mesa (apt-get install libegl1 libgl1-mesa-dri) or run with --backend cpu"
+
+
+def create_headless_context(*, backend: str = "egl") -> moderngl.Context:
+    """A standalone OpenGL 3.3+ context with no window.
+
+    Parameters
+    ----------
+    backend : str
+        The glcontext backend to try; ``"egl"`` is the headless one.
+
+    Returns
+    -------
+    moderngl.Context
+
+    Raises
+    ------
+    GLBackendError
+        When no context can be made, with the backend tried and how to fix it.
+    """
+    try:
+        ctx = moderngl.create_context(standalone=True, backend=backend, require=REQUIRED_VERSION)
+    except Exception as error:  # glcontext raises plain Exception / OSError / moderngl.Error by platform
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise GLBackendError(
+            f"could not create an OpenGL 3.3 context through EGL (tried backend {backend}): {reason}; {_INSTALL_HINT}"
+        ) from error
+    _check_version(ctx, f"backend {backend}")
+    return ctx
+
+
+def wrap_current_context() -> moderngl.Context:
+    """Wrap the OpenGL context a window made current (the interactive viewer's glfw window).
+
+    Raises
+    ------
+    GLBackendError
+        When there is no current context or it is older than 3.3.
+    """
+    try:
+        ctx = moderngl.create_context(require=REQUIRED_VERSION)
+    except Exception as error:
+        raise GLBackendError(
+            f"could not use the window's OpenGL context (needs OpenGL 3.3 core): {error}; "
+            "update the graphics driver or run with --backend cpu"
+        ) from error
+    _check_version(ctx, "the window's context")
+    return ctx
+
+
+def _check_version(ctx: moderngl.Context, where: str) -> None:
+    if ctx.version_code < REQUIRED_VERSION:
+        version = ctx.info.get("GL_VERSION", str(ctx.version_code))
+        ctx.release()
+        raise GLBackendError(f"OpenGL {version} from {where} is older than the 3.3 the viewer needs; {_INSTALL_HINT}")
+
+
+@dataclasses.dataclass(frozen=True)
+class GLLimits:
+    """The limits of one context that decide texture layouts and uniform array sizes."""
+
+    max_texture_size: int  # GL_MAX_TEXTURE_SIZE: width and height of a 2-D texture (16384 on llvmpipe)
+    max_vertex_texture_units: int  # GL_MAX_VERTEX_TEXTURE_IMAGE_UNITS
+    max_vertex_uniform_vectors: int  # GL_MAX_VERTEX_UNIFORM_VECTORS (vec4 slots)
+    max_samples: int  # GL_MAX_SAMPLES (MSAA)
+    renderer: str
+
+    @classmethod
+    def of(cls, ctx: moderngl.Context) -> GLLimits:
+        info = ctx.info
+        vectors = info.get("GL_MAX_VERTEX_UNIFORM_VECTORS") or info.get("GL_MAX_VERTEX_UNIFORM_COMPONENTS", 1024) // 4
+        return cls(
+            max_texture_size=int(info["GL_MAX_TEXTURE_SIZE"]),
+            max_vertex_texture_units=int(info.get("GL_MAX_VERTEX_TEXTURE_IMAGE_UNITS", 16)),
+            max_vertex_uniform_vectors=int(vectors),
+            max_samples=int(info.get("GL_MAX_SAMPLES", 0)),
+            renderer=str(info.get("GL_RENDERER", "unknown")),
+        )
+
+
+def clear_errors(ctx: moderngl.Context) -> None:
+    """Drain the sticky GL error flag(s) so the next :func:`check_errors` sees only what follows."""
+    for _ in range(16):  # a driver may queue one flag per error kind
+        if ctx.error == "GL_NO_ERROR":
+            return
+
+
+def check_errors(ctx: moderngl.Context, what: str) -> None:
+    """Raise :class:`GLBackendError` if a GL error is pending, naming ``what`` was being done."""
+    error = ctx.error
+    if error != "GL_NO_ERROR":
+        clear_errors(ctx)
+        raise GLBackendError(f"OpenGL reported {error} after {what} (renderer {ctx.info.get('GL_RENDERER', '?')})")
+
+
+def parking_framebuffer(ctx: moderngl.Context) -> moderngl.Framebuffer:
+    """A 1×1 framebuffer owned by the context (kept in ``ctx.extra["psd_parking_fbo"]``), never released by us.
+
+    Two uses: transform feedback on a standalone EGL context writes nothing unless *some* framebuffer is bound
+    (PERFORMANCE.md trap 1); and before releasing a framebuffer that is bound, bind this one instead, because
+    moderngl re-binds ``ctx.fbo`` after creating objects and a deleted name there is ``GL_INVALID_OPERATION``.
+    """
+    if ctx.extra is None:
+        ctx.extra = {}
+    store = ctx.extra if isinstance(ctx.extra, dict) else {}
+    fbo = store.get("psd_parking_fbo")
+    if fbo is None:
+        fbo = ctx.simple_framebuffer((1, 1))
+        store["psd_parking_fbo"] = fbo
+    return fbo
+
+
+def release_framebuffer(ctx: moderngl.Context, fbo: moderngl.Framebuffer, restore: moderngl.Framebuffer | None) -> None:
+    """Release ``fbo`` and bind ``restore`` (or the parking framebuffer when there is none)."""
+    (restore if restore is not None and restore is not fbo else parking_framebuffer(ctx)).use()
+    fbo.release()
