@@ -259,13 +259,14 @@ class Rig:
             return Solve(coeffs, ncoeffs, names, centers, resolved, solution, None, solution.diagnostics, warnings)
 
         aw = self.axis_weights()
-        options = dict(kernel=settings.kernel, sigma=resolved.sigma, smoothing=settings.smoothing,
-                       polynomial=settings.polynomial, names=names)
-        wc = wpsd.solve_weighted(centers, disp, aw, **options)
-        wn = wpsd.solve_weighted(centers, ndisp, aw, **options)
+        both = np.concatenate([disp, ndisp], axis=2)  # (N, V, 6): one per-vertex solve for positions and normals
+        wc = wpsd.solve_weighted(centers, both, aw, kernel=settings.kernel, sigma=resolved.sigma,
+                                 smoothing=settings.smoothing, polynomial=settings.polynomial, names=names,
+                                 report=warnings)
         params = WeightedParams(centers.astype(np.float32), aw, settings.kernel, float(resolved.sigma),
                                 settings.polynomial)
-        return Solve(wc, wn, names, centers, resolved, solution, params, solution.diagnostics, warnings)
+        return Solve(np.ascontiguousarray(wc[:, :, :3]), np.ascontiguousarray(wc[:, :, 3:]), names, centers,
+                     resolved, solution, params, solution.diagnostics, warnings)
 
     def axis_weights(self) -> np.ndarray:
         """Per-vertex weight of each axis for weighted PSD, ``(V, A) float32`` (docs/interpolation.md)."""

@@ -1,0 +1,215 @@
+"""``psd render``: single frames, side-by-side comparisons and contact sheets, headless.
+
+Everything is solved on the CPU first (``Rig``); one headless context is made for the whole job; one
+:class:`MeshRenderer` per mode is uploaded once and then only re-posed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Mapping
+
+import numpy as np
+
+from viewer.core.camera import Camera
+from viewer.core.geometry import bounding_box
+from viewer.errors import PsdError
+from viewer.gpu.context import create_headless_context
+from viewer.gpu.images import contact_sheet, heat_legend, label_image, render_with, save_png, side_by_side
+from viewer.gpu.renderer import DrawStyle, MeshRenderer
+
+DEFAULT_AZIMUTH = 20.0  # degrees: a three-quarter view shows depth without hiding the bend plane
+DEFAULT_ELEVATION = 12.0
+SHEET_CELL = (300, 300)  # default panel size of a contact sheet (pixels)
+MODE_LABELS = {"ssd": "SSD", "psd": "PSD", "blend": "blend"}
+
+
+def parse_size(text: str, *, option: str = "--size") -> tuple[int, int]:
+    """``"960x720"`` → ``(960, 720)``; limits keep a typo from allocating gigabytes."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise PsdError(f"{option} {text!r} is not WIDTHxHEIGHT, e.g. 960x720") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise PsdError(f"{option} {text!r}: width and height must be 16..8192 pixels")
+    return w, h
+
+
+def parse_camera(text: str, lo: np.ndarray, hi: np.ndarray) -> Camera:
+    """``"AZIMUTH,ELEVATION,DISTANCE"`` (degrees, degrees, scene units) around the centre of ``lo..hi``."""
+    try:
+        az, el, dist = (float(x) for x in text.split(","))
+    except ValueError:
+        raise PsdError(f"--camera {text!r} is not AZIMUTH,ELEVATION,DISTANCE, e.g. 20,12,1.5") from None
+    if not all(np.isfinite([az, el, dist])) or dist <= 0:
+        raise PsdError(f"--camera {text!r}: expected finite angles and a distance > 0")
+    return Camera(az, el, dist, (np.asarray(lo) + np.asarray(hi)) / 2)
+
+
+def pose_label(rig, values: Mapping[str, float] | None, mode: str) -> str:
+    """``"PSD  elbow=90 twist=0"``: the mode and the axis values, as a rigger reads them."""
+    text = MODE_LABELS.get(mode, mode)
+    if rig.pose_space is not None and values is not None:
+        full = rig.pose_space.complete(values)
+        text += "  " + " ".join(f"{k}={v:.3g}" for k, v in full.items())
+    return text
+
+
+class _Job:
+    """One context and one renderer per mode, re-posed per panel."""
+
+    def __init__(self, rig, style: DrawStyle):
+        self.rig = rig
+        self.style = style
+        self.ctx = create_headless_context()
+        self.renderers: dict[str, MeshRenderer] = {}
+
+    def renderer(self, mode: str) -> MeshRenderer:
+        if mode not in self.renderers:
+            self.renderers[mode] = MeshRenderer(self.ctx, self.rig.static_inputs(mode))
+        return self.renderers[mode]
+
+    def panel(self, request: Mapping, camera: Camera, size: tuple[int, int]) -> np.ndarray:
+        r = self.renderer(request["mode"])
+        r.update(self.rig.frame_inputs(request.get("pose"), mode=request["mode"], weights=request.get("weights"),
+                                       animation=request.get("animation"), time=request.get("time", 0.0)))
+        return render_with(self.ctx, lambda vp: r.draw(camera, vp, style=self.style), size)
+
+    def close(self) -> None:
+        for r in self.renderers.values():
+            r.release()
+        self.ctx.release()
+
+
+@contextlib.contextmanager
+def _job(rig, style: DrawStyle) -> Iterator[_Job]:
+    job = _Job(rig, style)
+    try:
+        yield job
+    finally:
+        job.close()
+
+
+def _bounds(rig, requests) -> tuple[np.ndarray, np.ndarray]:
+    """Union of the CPU-deformed bounding boxes (one framing for every panel: panels stay comparable)."""
+    boxes = [bounding_box(rig.deform(r.get("pose"), mode=r["mode"], weights=r.get("weights"),
+                                     animation=r.get("animation"), time=r.get("time", 0.0))) for r in requests]
+    return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+
+
+def _camera(args, lo, hi) -> Camera:
+    if getattr(args, "camera", None):
+        return parse_camera(args.camera, lo, hi)
+    return Camera.framing(lo, hi, azimuth_deg=DEFAULT_AZIMUTH, elevation_deg=DEFAULT_ELEVATION)
+
+
+def _style(args) -> DrawStyle:
+    return DrawStyle(heatmap=bool(getattr(args, "heatmap", False)), wireframe=bool(getattr(args, "wireframe", False)))
+
+
+def _with_legend(image: np.ndarray, job: _Job, mode: str) -> np.ndarray:
+    """Heat-map images carry their colour scale (metres of rest-space displacement)."""
+    if not job.style.heatmap or mode == "ssd":
+        return image
+    scale = job.style.heatmap_scale or job.renderer(mode).auto_heatmap_scale()
+    legend = heat_legend(min(image.shape[1], 320), 34, scale, unit=" m")
+    out = np.empty((image.shape[0] + legend.shape[0], image.shape[1], 4), np.uint8)
+    out[:] = (24, 25, 28, 255)
+    out[: image.shape[0]] = image
+    out[image.shape[0]:, : legend.shape[1]] = legend
+    return out
+
+
+def render_command(rig, args, request: Mapping | None) -> int:
+    """``psd render``: a frame, a ``--compare`` pair, or a ``--sheet``."""
+    style = _style(args)
+    if args.sheet:
+        cell = parse_size(args.size) if args.size != "960x720" else SHEET_CELL
+        image = render_sheet(rig, cell=cell, style=style, camera_arg=args.camera)
+        save_png(args.out, image)
+        print(f"wrote {args.out}: contact sheet {image.shape[1]}x{image.shape[0]}")
+        return 0
+    size = parse_size(args.size)
+    requests = [dict(request)]
+    if args.compare:
+        other = dict(request, mode=rig.check_mode(args.compare))
+        if args.compare == "blend" and other.get("weights") is None and rig.pose_space is not None:
+            other["weights"] = None  # the file's own morph weights: plain shape interpolation as authored
+        requests = [other, dict(request)]
+    lo, hi = _bounds(rig, requests)
+    camera = _camera(args, lo, hi)
+    with _job(rig, style) as job:
+        panel_size = size if len(requests) == 1 else (size[0] // 2, size[1])
+        panels = [_with_legend(job.panel(r, camera, panel_size), job, r["mode"]) for r in requests]
+    if len(panels) == 1:
+        image = label_image(panels[0], pose_label(rig, request.get("pose"), request["mode"]))
+    else:
+        image = side_by_side(panels, [pose_label(rig, r.get("pose"), r["mode"]) for r in requests])
+    save_png(args.out, image)
+    print(f"wrote {args.out}: {image.shape[1]}x{image.shape[0]}")
+    return 0
+
+
+def sheet_poses(rig) -> list[tuple[dict[str, float], int | None, tuple[int | None, int] | None]]:
+    """Columns of a contact sheet: the default pose, then each example preceded by the midpoint between it and the
+    column before (midpoints that coincide with a pose already shown are skipped).
+
+    Returns ``(pose, example index or None, (a, b) for a midpoint or None)`` per column; ``a`` is None for the default.
+    """
+    ps = rig.pose_space
+    columns: list = [(ps.default_pose(), None, None)]
+    seen = [ps.normalise({})]
+    previous: int | None = None
+    for k, e in enumerate(ps.examples):
+        a = ps.normalise(ps.examples[previous].pose) if previous is not None else seen[0]
+        b = ps.normalise(e.pose)
+        mid = (a + b) / 2
+        if all(np.linalg.norm(mid - s) > 1e-9 for s in seen):
+            columns.append((ps.denormalise(mid), None, (previous, k)))
+            seen.append(mid)
+        if all(np.linalg.norm(b - s) > 1e-9 for s in seen):
+            columns.append((ps.complete(e.pose), k, None))
+            seen.append(b)
+        previous = k
+    return columns
+
+
+def render_sheet(rig, *, cell: tuple[int, int] = SHEET_CELL, style: DrawStyle | None = None,
+                 camera_arg: str | None = None) -> np.ndarray:
+    """Contact sheet: top row SSD (skinned rigs) or the keys blended directly (unskinned, e.g. a face), bottom row
+    PSD, at each example and midway between consecutive examples; every panel labelled with its pose."""
+    style = style or DrawStyle()
+    if rig.pose_space is None or not rig.pose_space.examples:
+        raise PsdError("--sheet needs a rig with examples (extras.psd); this file has none", file=rig.source,
+                       pointer="/extras/psd/examples")
+    columns = sheet_poses(rig)
+    n_targets = len(rig.geometry.targets)
+    top, bottom = [], []
+    for pose, k, pair in columns:
+        if rig.is_skinned:
+            top.append({"pose": pose, "mode": "ssd"})
+        else:
+            # The keys blended directly: one-hot at an example, 50/50 between two (the default key is the rest shape).
+            w = np.zeros(n_targets)
+            for idx in ([k] if k is not None else list(pair or ())):
+                if idx is not None:
+                    w[rig.pose_space.examples[idx].target] += 1.0 if k is not None else 0.5
+            top.append({"pose": pose, "mode": "blend", "weights": w})
+        bottom.append({"pose": pose, "mode": "psd"})
+    lo, hi = _bounds(rig, top + bottom)
+    camera = (parse_camera(camera_arg, lo, hi) if camera_arg
+              else Camera.framing(lo, hi, azimuth_deg=DEFAULT_AZIMUTH, elevation_deg=DEFAULT_ELEVATION))
+    with _job(rig, style) as job:
+        images = [job.panel(r, camera, cell) for r in top + bottom]
+    labels = []
+    for row, requests in (("SSD" if rig.is_skinned else "keys", top), ("PSD", bottom)):
+        for (pose, k, pair), r in zip(columns, requests):
+            name = rig.pose_space.examples[k].name if k is not None else ("between" if pair else "default")
+            values = " ".join(f"{a}={v:.3g}" for a, v in pose.items())
+            labels.append(f"{row} {name}: {values}")
+    return contact_sheet(images, labels, columns=len(columns))
+
+
+def render_sheet_file(rig, out_path) -> None:
+    """The no-display fallback of ``psd view``: write the rig's contact sheet as a PNG."""
+    save_png(out_path, render_sheet(rig))
