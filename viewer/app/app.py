@@ -1,0 +1,475 @@
+"""The viewer window: hello_imgui (GLFW + OpenGL 3.3 core) with docked panels and a moderngl 3-D viewport.
+
+Layout: Controls (left), Viewport (centre), Analysis (right), Log (bottom left). The GL context is the window's,
+wrapped once through :func:`viewer.gpu.context.wrap_current_context`. Each frame: install finished solves
+(:meth:`ViewerState.poll`), run the script step if any, advance the animation clock, handle keys, draw the panels;
+the viewport renders the mesh into a texture ImGui shows. Screenshots read the whole window's back buffer just
+before the swap, so they hold the mesh *and* the panels.
+
+Scripts (tests, ``--frames``): ``script(app, frame_index)`` runs at the start of every frame and may call state
+methods, :meth:`ViewerApp.capture` and :meth:`ViewerApp.exit`. With ``deterministic=True`` each frame first waits
+for the worker, so a scripted frame always shows the solve it asked for.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+from imgui_bundle import hello_imgui, imgui, immapp, implot
+
+from viewer.app import panels
+from viewer.app.settings import Settings, save_settings
+from viewer.app.state import LIGHTING_PRESETS, VIEW_MODES, ViewerState
+from viewer.errors import PsdError
+
+log = logging.getLogger("psd.viewer")
+
+ORBIT_DEG_PER_PIXEL = 0.4
+PAN_PER_PIXEL = 0.0015  # fraction of the camera distance per pixel
+ZOOM_PER_WHEEL = 1.12
+FRAME_TIME_SMOOTHING = 0.1  # exponential moving average weight of the newest frame time
+SCREENSHOT_DIR = "out"
+
+
+class ViewerApp:
+    """One viewer session.
+
+    Parameters
+    ----------
+    state : ViewerState
+    size : (width, height)
+        Window size in screen pixels.
+    frames : int, optional
+        Exit after this many frames (``--frames``).
+    screenshot : str, optional
+        Save the whole window after the last frame.
+    script : callable(app, frame_index), optional
+    deterministic : bool
+        Wait for the worker at the start of each frame (scripts, ``--frames``).
+    settings : Settings, optional
+        Remembered on exit (window size, last file, display) when given.
+    """
+
+    def __init__(self, state: ViewerState, *, size: tuple[int, int] = (1280, 800), frames: int | None = None,
+                 screenshot: str | None = None, script: Callable | None = None, deterministic: bool = False,
+                 settings: Settings | None = None):
+        self.state = state
+        self.size = (int(size[0]), int(size[1]))
+        self.frames = frames
+        self.screenshot = screenshot
+        self.script = script
+        self.deterministic = deterministic or frames is not None or script is not None
+        self.settings = settings
+        self.frame_index = 0
+        self.ctx = None
+        self.viewport = None
+        self.viewport_rect: tuple[int, int, int, int] | None = None  # x, y, w, h in window pixels, top-left origin
+        self.captures: dict[str, dict] = {}
+        self._capture_tags: list[str] = []
+        self.frame_ms = 0.0
+        self._last_frame = None
+        self._open_path = ""
+        self._show_open = False
+        self._dialog = None
+        self._exit = False
+        self.exit_code = 0
+        self.gl_error: str | None = None
+        self._drop_callback = None  # kept alive: glfw holds only a C pointer to it
+
+    # ============================================================== public helpers for scripts
+    def capture(self, tag: str) -> None:
+        """Read the whole window at the end of this frame into ``captures[tag]``: ``{"image": (H, W, 3) uint8 top
+        row first, "viewport": (x, y, w, h) of the 3-D image in that picture, "sides": the split halves}``."""
+        self._capture_tags.append(tag)
+
+    def exit(self) -> None:
+        self._exit = True
+
+    # ============================================================== hello_imgui wiring
+    def _runner_params(self) -> hello_imgui.RunnerParams:
+        rp = hello_imgui.RunnerParams()
+        rp.app_window_params.window_title = f"PSD viewer - {self.state.rig_name}"
+        rp.app_window_params.window_geometry.size = self.size
+        rp.app_window_params.restore_previous_geometry = False
+        rp.ini_disable = True  # layout is fixed; what is remembered lives in settings.json
+        rp.fps_idling.enable_idling = False
+        rp.imgui_window_params.default_imgui_window_type = \
+            hello_imgui.DefaultImGuiWindowType.provide_full_screen_dock_space
+        rp.imgui_window_params.show_menu_bar = True
+        rp.imgui_window_params.show_menu_app = False
+        rp.imgui_window_params.show_menu_view = False
+        rp.imgui_window_params.show_status_bar = True
+        rp.imgui_window_params.show_status_fps = False
+        rp.imgui_window_params.remember_status_bar_settings = False
+        rp.imgui_window_params.tweaked_theme.theme = hello_imgui.ImGuiTheme_.imgui_colors_dark
+        rp.callbacks.post_init = self._post_init
+        rp.callbacks.show_gui = self._show_gui
+        rp.callbacks.show_menus = self._show_menus
+        rp.callbacks.show_status = self._show_status
+        rp.callbacks.before_swap = self._before_swap
+        rp.callbacks.before_exit = self._before_exit
+        rp.callbacks.setup_imgui_config = self._setup_imgui_config
+        rp.docking_params = self._docking()
+        return rp
+
+    @staticmethod
+    def _setup_imgui_config() -> None:
+        hello_imgui.imgui_default_settings.setup_default_imgui_config()
+        io = imgui.get_io()
+        io.config_flags &= ~imgui.ConfigFlags_.nav_enable_keyboard  # the arrow keys pose the rig
+
+    def _docking(self) -> hello_imgui.DockingParams:
+        d = hello_imgui.DockingParams()
+        split_left = hello_imgui.DockingSplit("MainDockSpace", "LeftSpace", imgui.Dir.left, 0.25)
+        split_right = hello_imgui.DockingSplit("MainDockSpace", "RightSpace", imgui.Dir.right, 0.36)
+        split_log = hello_imgui.DockingSplit("LeftSpace", "LogSpace", imgui.Dir.down, 0.2)
+        d.docking_splits = [split_left, split_right, split_log]
+
+        def window(label, space, gui, flags=0):
+            w = hello_imgui.DockableWindow(label, space, gui)
+            w.can_be_closed = False
+            w.imgui_window_flags = flags
+            return w
+
+        no_scroll = imgui.WindowFlags_.no_scrollbar | imgui.WindowFlags_.no_scroll_with_mouse
+        d.dockable_windows = [
+            window("Controls", "LeftSpace", lambda: panels.controls_panel(self.state)),
+            window("Log", "LogSpace", lambda: panels.log_panel(self.state)),
+            window("Viewport", "MainDockSpace", self._viewport_window, no_scroll),
+            window("Analysis", "RightSpace", lambda: panels.analysis_panel(self.state)),
+        ]
+        d.layout_condition = hello_imgui.DockingLayoutCondition.application_start
+        return d
+
+    def run(self) -> int:
+        """Open the window and run until closed (or the frame budget / script ends). Returns an exit status."""
+        addons = immapp.AddOnsParams()
+        addons.with_implot = True
+        immapp.run(self._runner_params(), addons)
+        self.state.close()
+        if self.gl_error:
+            return 1
+        return self.exit_code
+
+    # ============================================================== callbacks
+    def _post_init(self) -> None:
+        from viewer.app.viewport import Viewport
+        from viewer.gpu.context import wrap_current_context
+
+        try:
+            self.ctx = wrap_current_context()
+            self.viewport = Viewport(self.ctx)
+        except PsdError as e:
+            self.gl_error = str(e)
+            self.state.report_error(f"OpenGL: {e}")
+        self.state.info(f"OpenGL {self.ctx.info.get('GL_VERSION', '?')} on {self.ctx.info.get('GL_RENDERER', '?')}"
+                        if self.ctx is not None else "no OpenGL context: the 3-D view is off")
+        self._install_drop_callback()
+
+    def _install_drop_callback(self) -> None:
+        try:
+            import glfw  # after imgui_bundle: pyGLFW then uses imgui_bundle's own libglfw (one GLFW state)
+            from imgui_bundle import glfw_utils
+
+            window = glfw_utils.glfw_window_hello_imgui()
+
+            def on_drop(_window, paths):
+                if paths:
+                    self.state.open_file(paths[0])
+
+            self._drop_callback = on_drop
+            glfw.set_drop_callback(window, on_drop)
+        except Exception as e:  # noqa: BLE001 — drag and drop is a convenience; the Open box still works
+            self.state.warn(f"drag and drop is unavailable: {e}")
+
+    def _show_gui(self) -> None:
+        now = time.perf_counter()
+        if self._last_frame is not None:
+            dt = now - self._last_frame
+            self.frame_ms += FRAME_TIME_SMOOTHING * (1000.0 * dt - self.frame_ms) if self.frame_ms else 1000.0 * dt
+        else:
+            dt = 0.0
+        self._last_frame = now
+        if self.deterministic:
+            self.state.wait_idle()
+        self.state.poll()
+        if self.script is not None:
+            try:
+                self.script(self, self.frame_index)
+            except Exception as e:  # noqa: BLE001 — a failing script ends the run with status 1, traced
+                log.exception("viewer script failed at frame %d", self.frame_index)
+                self.state.report_error(f"script failed at frame {self.frame_index}: {e}")
+                self.exit_code = 1
+                self._exit = True
+            if self.deterministic:
+                self.state.wait_idle()
+        self.state.advance(imgui.get_io().delta_time if not self.deterministic else 1.0 / 60.0)
+        self._keyboard()
+        self._open_dialog()
+        self.state.frame_count += 1
+        self.frame_index += 1
+        last = self.frames is not None and self.frame_index >= self.frames
+        if last and self.screenshot:
+            self.state.request_screenshot(self.screenshot)
+        if last or self._exit:
+            hello_imgui.get_runner_params().app_shall_exit = True
+
+    def _viewport_window(self) -> None:
+        state = self.state
+        avail = imgui.get_content_region_avail()
+        w, h = int(avail.x), int(avail.y)
+        origin = imgui.get_cursor_screen_pos()
+        if w < 8 or h < 8:
+            return
+        if self.viewport is None:
+            imgui.text_colored(panels.ERROR_COLOR, f"3-D view unavailable: {self.gl_error or 'no OpenGL context'}")
+            return
+        scale = imgui.get_io().display_framebuffer_scale
+        fw, fh = max(1, int(w * scale.x)), max(1, int(h * scale.y))
+        texture = None
+        try:
+            texture = self.viewport.render(state, (fw, fh))
+        except PsdError as e:
+            state.report_error(f"rendering failed: {e}")
+        if texture is not None:
+            imgui.image(imgui.ImTextureRef(texture.glo), imgui.ImVec2(w, h), imgui.ImVec2(0, 1), imgui.ImVec2(1, 0))
+        self.viewport_rect = (int(origin.x * scale.x), int(origin.y * scale.y), fw, fh)
+        imgui.set_cursor_screen_pos(origin)
+        buttons = (imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right
+                   | imgui.ButtonFlags_.mouse_button_middle)
+        imgui.invisible_button("##viewport-input", imgui.ImVec2(w, h), buttons)
+        io = imgui.get_io()
+        if imgui.is_item_active():
+            dx, dy = io.mouse_delta.x, io.mouse_delta.y
+            if imgui.is_mouse_down(imgui.MouseButton_.left) and not io.key_shift:
+                state.orbit(-dx * ORBIT_DEG_PER_PIXEL, dy * ORBIT_DEG_PER_PIXEL)
+            elif imgui.is_mouse_down(imgui.MouseButton_.right) or imgui.is_mouse_down(imgui.MouseButton_.middle) \
+                    or io.key_shift:
+                state.pan(-dx * PAN_PER_PIXEL, dy * PAN_PER_PIXEL)
+        if imgui.is_item_hovered() and io.mouse_wheel:
+            state.zoom(ZOOM_PER_WHEEL ** io.mouse_wheel)
+        if state.overlay:
+            self._overlay(origin, w, h)
+
+    def _overlay(self, origin, w: int, h: int) -> None:
+        state = self.state
+        draw = imgui.get_window_draw_list()
+        white = imgui.get_color_u32(imgui.ImVec4(0.92, 0.93, 0.95, 1.0))
+        dim = imgui.get_color_u32(imgui.ImVec4(0.0, 0.0, 0.0, 0.45))
+        pad = 8
+
+        def label(x, y, text, color=white):
+            size = imgui.calc_text_size(text)
+            draw.add_rect_filled(imgui.ImVec2(x - 4, y - 2), imgui.ImVec2(x + size.x + 4, y + size.y + 2), dim, 4.0)
+            draw.add_text(imgui.ImVec2(x, y), color, text)
+
+        def describe(side):
+            p = state.view(side)
+            mode = state.mode if side == "main" else state.compare_mode
+            text = VIEW_MODES[mode].label
+            if p is not None and not state.is_current(side):
+                text += "  (previous solve)"
+            return text
+
+        if state.split:
+            half = w // 2
+            label(origin.x + pad, origin.y + pad, describe("compare"))
+            label(origin.x + half + pad, origin.y + pad, describe("main"))
+            draw.add_line(imgui.ImVec2(origin.x + half, origin.y), imgui.ImVec2(origin.x + half, origin.y + h),
+                          imgui.get_color_u32(imgui.ImVec4(0.0, 0.0, 0.0, 0.8)), 2.0)
+        else:
+            label(origin.x + pad, origin.y + pad, describe("main"))
+        busy = panels.spinner_text(state)
+        if busy:
+            label(origin.x + pad, origin.y + h - 26, busy, imgui.get_color_u32(panels.WARN_COLOR))
+        if state.heatmap:
+            label(origin.x + w - 118, origin.y + pad, "heat map |d|")
+
+    def _show_menus(self) -> None:
+        state = self.state
+        if imgui.begin_menu("File"):
+            if imgui.menu_item("Open...", "Ctrl+O", False)[0]:
+                self._show_open = True
+            if self.settings is not None and self.settings.recent_files and imgui.begin_menu("Recent"):
+                for p in self.settings.recent_files:
+                    if imgui.menu_item(p, "", False)[0]:
+                        state.open_file(p)
+                imgui.end_menu()
+            if imgui.menu_item("Screenshot", "P", False)[0]:
+                state.request_screenshot(self._screenshot_name())
+            imgui.separator()
+            if imgui.menu_item("Quit", "", False)[0]:
+                self._exit = True
+                hello_imgui.get_runner_params().app_shall_exit = True
+            imgui.end_menu()
+        if imgui.begin_menu("View"):
+            for text, key, value, apply in (
+                    ("Split view", "S", state.split, lambda v: state.set_split(v)),
+                    ("Heat map", "H", state.heatmap, lambda v: state.set_display(heatmap=v)),
+                    ("Wireframe", "W", state.wireframe, lambda v: state.set_display(wireframe=v)),
+                    ("Labels", "O", state.overlay, lambda v: state.set_display(overlay=v))):
+                if imgui.menu_item(text, key, value)[0]:
+                    apply(not value)
+            if imgui.menu_item("Frame mesh", "F", False)[0]:
+                state.frame_mesh(self._aspect())
+            imgui.end_menu()
+
+    def _show_status(self) -> None:
+        fps = imgui.get_io().framerate
+        imgui.text(f"{fps:5.1f} fps  {self.frame_ms:5.1f} ms/frame")
+        imgui.same_line()
+        imgui.text_colored(panels.DIM_COLOR, f"  {self.state.rig_name}: {self.state.base_rig.vertex_count} vertices")
+        busy = panels.spinner_text(self.state)
+        if busy:
+            imgui.same_line()
+            imgui.text_colored(panels.WARN_COLOR, "  " + busy)
+        if self.state.error:
+            imgui.same_line()
+            imgui.text_colored(panels.ERROR_COLOR, "  " + self.state.error.splitlines()[0][:120])
+
+    def _before_swap(self) -> None:
+        if not (self._capture_tags or self.state.screenshot_requests) or self.ctx is None:
+            return
+        io = imgui.get_io()
+        w = int(io.display_size.x * io.display_framebuffer_scale.x)
+        h = int(io.display_size.y * io.display_framebuffer_scale.y)
+        screen = self.ctx.detect_framebuffer(0)
+        data = screen.read(viewport=(0, 0, w, h), components=3, alignment=1)
+        image = np.ascontiguousarray(np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1])
+        sides = dict(self.viewport.side_viewports) if self.viewport is not None else {}
+        for tag in self._capture_tags:
+            self.captures[tag] = {"image": image, "viewport": self.viewport_rect, "sides": sides}
+        self._capture_tags.clear()
+        for path in self.state.screenshot_requests:
+            try:
+                from viewer.gpu.images import save_png
+
+                save_png(path, image)
+                self.state.info(f"saved the window to {path} ({w}x{h})")
+            except OSError as e:
+                self.state.report_error(f"could not save the screenshot {path}: {e}")
+        self.state.screenshot_requests.clear()
+
+    def _before_exit(self) -> None:
+        if self.viewport is not None:
+            self.viewport.release()
+        if self.settings is not None:
+            io = imgui.get_io()
+            self.settings.window_size = (int(io.display_size.x), int(io.display_size.y))
+            self.settings.remember_file(self.state.path)
+            self.settings.lighting = self.state.lighting
+            self.settings.background = tuple(self.state.background)
+            save_settings(self.settings)
+
+    # ============================================================== input helpers
+    def _aspect(self) -> float:
+        if self.viewport_rect is None:
+            return 1.0
+        w, h = self.viewport_rect[2], self.viewport_rect[3]
+        if self.state.split:
+            w //= 2
+        return w / max(h, 1)
+
+    def _screenshot_name(self) -> str:
+        return os.path.join(SCREENSHOT_DIR, f"{self.state.rig_name}_{time.strftime('%Y%m%d_%H%M%S')}.png")
+
+    def _keyboard(self) -> None:
+        io = imgui.get_io()
+        if io.want_text_input:
+            return
+        state = self.state
+        key = imgui.Key
+        pressed = lambda k: imgui.is_key_pressed(k, True)  # noqa: E731
+        step = 10.0 if io.key_shift else 1.0
+        axes = list(state.pad_axes() or [a.name for a in state.axes][:2])
+        if axes:
+            if pressed(key.right_arrow):
+                state.nudge_axis(axes[0], step)
+            if pressed(key.left_arrow):
+                state.nudge_axis(axes[0], -step)
+            if len(axes) > 1 and pressed(key.up_arrow):
+                state.nudge_axis(axes[1], step)
+            if len(axes) > 1 and pressed(key.down_arrow):
+                state.nudge_axis(axes[1], -step)
+        if io.key_ctrl:
+            if imgui.is_key_pressed(key.o, False):
+                self._show_open = True
+            return
+        once = lambda k: imgui.is_key_pressed(k, False)  # noqa: E731
+        names = state.base_rig.example_names
+        for i in range(min(9, len(names))):
+            if once(getattr(key, f"_{i + 1}")):
+                state.go_to_example(names[i])
+        if once(key.r):
+            state.reset_pose()
+        if once(key.f):
+            state.frame_mesh(self._aspect())
+        if once(key.w):
+            state.set_display(wireframe=not state.wireframe)
+        if once(key.h):
+            state.set_display(heatmap=not state.heatmap)
+        if once(key.s):
+            state.set_split(not state.split)
+        if once(key.o):
+            state.set_display(overlay=not state.overlay)
+        if once(key.l):
+            i = LIGHTING_PRESETS.index(state.lighting)
+            state.set_display(lighting=LIGHTING_PRESETS[(i + 1) % len(LIGHTING_PRESETS)])
+        if once(key.m):
+            modes = state.available_modes()
+            state.set_mode(modes[(modes.index(state.mode) + 1) % len(modes)])
+        if once(key.space):
+            state.play(not state.playing)
+        if once(key.p) or once(key.f12):
+            state.request_screenshot(self._screenshot_name())
+        if once(key.escape):
+            state.error = None
+
+    def _open_dialog(self) -> None:
+        """File > Open: a path box, a Browse button (native dialog when one is installed), recent files."""
+        state = self.state
+        if self._show_open:
+            imgui.open_popup("Open a glTF / GLB file")
+            self._open_path = self._open_path or os.path.dirname(state.path)
+            self._show_open = False
+        if self._dialog is not None and self._dialog.ready(0):
+            result = self._dialog.result()
+            self._dialog = None
+            if result:
+                self._open_path = result[0]
+        if imgui.begin_popup_modal("Open a glTF / GLB file", None, imgui.WindowFlags_.always_auto_resize)[0]:
+            imgui.set_next_item_width(520)
+            entered, self._open_path = imgui.input_text("##path", self._open_path,
+                                                        imgui.InputTextFlags_.enter_returns_true)
+            imgui.same_line()
+            if imgui.button("Browse..."):
+                self._browse()
+            if imgui.button("Open") or entered:
+                path = os.path.expanduser(self._open_path.strip())
+                if os.path.isfile(path):
+                    state.open_file(path)
+                    imgui.close_current_popup()
+                else:
+                    state.report_error(f"no such file: {path}")
+            imgui.same_line()
+            if imgui.button("Cancel"):
+                imgui.close_current_popup()
+            imgui.text_colored(panels.DIM_COLOR, "or drop a file on the window")
+            imgui.end_popup()
+
+    def _browse(self) -> None:
+        try:
+            from imgui_bundle import portable_file_dialogs as pfd
+
+            if not pfd.settings.available():
+                self.state.warn("no native file dialog here (zenity / kdialog); type the path instead")
+                return
+            self._dialog = pfd.open_file("Open a glTF / GLB file", os.path.dirname(self._open_path or "."),
+                                         ["glTF files", "*.glb *.gltf", "All files", "*"])
+        except Exception as e:  # noqa: BLE001 — native dialogs are optional
+            self.state.warn(f"native file dialog failed: {e}; type the path instead")
+

@@ -1,0 +1,110 @@
+"""``psd view``: open the viewer, or render a contact sheet where there is no display.
+
+:func:`run_view` is what ``viewer.cli`` calls. It loads the rig first (a bad file is one line and status 2, as for
+every command), checks that a window can be made, and otherwise falls back to
+``viewer.gpu.jobs.render_sheet_file`` so a headless machine still gets a picture.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+
+from viewer.errors import PsdError
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+DEFAULT_SIZE = "1280x800"  # viewer/cli.py's --size default: when it is unchanged the remembered size wins
+
+log = logging.getLogger("psd.viewer")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"1280x800"`` → ``(1280, 800)``; PsdError naming the option otherwise."""
+    from viewer.app.settings import MAX_WINDOW, MIN_WINDOW
+
+    w, sep, h = str(text).lower().partition("x")
+    try:
+        size = (int(w), int(h)) if sep else None
+    except ValueError:
+        size = None
+    if size is None or not (MIN_WINDOW[0] <= size[0] <= MAX_WINDOW[0] and MIN_WINDOW[1] <= size[1] <= MAX_WINDOW[1]):
+        raise PsdError(f"--size {text!r}: expected WIDTHxHEIGHT between {MIN_WINDOW[0]}x{MIN_WINDOW[1]} and "
+                       f"{MAX_WINDOW[0]}x{MAX_WINDOW[1]}, e.g. {DEFAULT_SIZE}")
+    return size
+
+
+def display_problem() -> str | None:
+    """Why no window can be opened here (None when one can): no DISPLAY, glfw.init fails, or no GL 3.3 window."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display (DISPLAY is not set)"
+    import imgui_bundle  # noqa: F401 — first, so pyGLFW binds imgui_bundle's libglfw
+    import glfw
+
+    if not glfw.init():
+        return "glfw could not initialise the display"
+    try:
+        glfw.window_hint(glfw.VISIBLE, glfw.FALSE)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, glfw.TRUE)
+        window = glfw.create_window(64, 64, "psd probe", None, None)
+        if not window:
+            return "no OpenGL 3.3 core window could be created on this display"
+        glfw.destroy_window(window)
+        return None
+    finally:
+        glfw.default_window_hints()
+        glfw.terminate()
+
+
+def _fallback(rig, args) -> int:
+    from viewer.gpu import jobs
+
+    out = args.fallback or os.path.join("out", f"{_rig_name(rig.source)}_sheet.png")
+    jobs.render_sheet_file(rig, out)
+    print(f"psd view: rendered a contact sheet to {out} instead", flush=True)
+    return EXIT_OK
+
+
+def _rig_name(path: str) -> str:
+    return os.path.splitext(os.path.basename(str(path)))[0]
+
+
+def run_view(args, rig_path: str) -> int:
+    """Open the interactive viewer on ``rig_path`` (``psd view``); returns the exit status.
+
+    ``args`` carries ``rig`` (None: reopen the last file, else the bundled arm), ``frames``, ``screenshot``, ``size``
+    and ``fallback`` as ``viewer.cli`` parses them.
+    """
+    from viewer.app.settings import load_settings
+    from viewer.core.rig import load_rig
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        settings = load_settings()
+        if getattr(args, "rig", None) is None and settings.last_file and os.path.isfile(settings.last_file):
+            rig_path = settings.last_file
+            print(f"psd view: reopening {rig_path}", flush=True)
+        size = parse_size(args.size)
+        if args.size == DEFAULT_SIZE:
+            size = settings.window_size
+        if args.frames is not None and args.frames < 1:
+            raise PsdError(f"--frames {args.frames}: expected a positive number of frames")
+        rig = load_rig(rig_path)
+        problem = display_problem()
+        if problem is not None:
+            print(f"psd view: {problem}; cannot open a window", flush=True)
+            return _fallback(rig, args)
+        from viewer.app.app import ViewerApp
+        from viewer.app.state import ViewerState
+
+        state = ViewerState(rig, rig_path)
+        app = ViewerApp(state, size=size, frames=args.frames, screenshot=args.screenshot,
+                        settings=settings if args.frames is None else None)
+        return app.run()
+    except PsdError as e:
+        print(f"psd: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT

@@ -1,0 +1,378 @@
+"""The viewer's panels: ImGui / ImPlot widgets that read :class:`~viewer.app.state.ViewerState` and call its methods.
+
+Every change goes through a state method (``set_axis``, ``set_mode``, ``go_to_example``, ``set_solver``, ...), the
+same ones scripted tests call. Panels keep no state of their own beyond widget scratch values.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from imgui_bundle import imgui, implot
+
+from viewer.app.state import LIGHTING_PRESETS, VIEW_MODES, ViewerState
+from viewer.core.posespace import KERNEL_NAMES
+
+ERROR_COLOR = imgui.ImVec4(1.0, 0.45, 0.40, 1.0)
+WARN_COLOR = imgui.ImVec4(1.0, 0.80, 0.35, 1.0)
+DIM_COLOR = imgui.ImVec4(0.65, 0.67, 0.72, 1.0)
+CURRENT_COLOR = imgui.ImVec4(0.98, 0.85, 0.30, 1.0)
+EXAMPLE_COLOR = imgui.ImVec4(0.45, 0.75, 1.0, 1.0)
+SPINNER = "|/-\\"
+PLOT_HEIGHT = 190
+SMOOTHING_MAX = 1.0
+SIGMA_RANGE = (0.02, 5.0)
+
+
+def spinner_text(state: ViewerState) -> str:
+    """One line describing the worker's job: spinner, what, elapsed seconds, progress if known."""
+    if not state.jobs:
+        return ""
+    job = state.jobs[0]
+    spin = SPINNER[int(time.perf_counter() * 8) % len(SPINNER)]
+    frac = f" {100 * job.progress:.0f}%" if job.progress is not None else ""
+    more = f" (+{len(state.jobs) - 1} queued)" if len(state.jobs) > 1 else ""
+    return f"{spin} {job.what}... {job.elapsed:.1f} s{frac}{more}"
+
+
+# ============================================================== left column
+def controls_panel(state: ViewerState) -> None:
+    if state.base_rig.pose_space is not None and state.axes:
+        if imgui.collapsing_header("Pose", imgui.TreeNodeFlags_.default_open):
+            pose_section(state)
+        if state.base_rig.example_names and imgui.collapsing_header("Examples", imgui.TreeNodeFlags_.default_open):
+            examples_section(state)
+    if imgui.collapsing_header("Compare", imgui.TreeNodeFlags_.default_open):
+        compare_section(state)
+    if state.base_rig.pose_space is not None and imgui.collapsing_header("Tune solver",
+                                                                         imgui.TreeNodeFlags_.default_open):
+        tune_section(state)
+    if state.base_rig.scene.animations and imgui.collapsing_header("Animation", imgui.TreeNodeFlags_.default_open):
+        animation_section(state)
+    if VIEW_MODES[state.mode].rig_mode == "blend" or (state.split and VIEW_MODES[state.compare_mode].rig_mode == "blend"):
+        if imgui.collapsing_header("Keys (morph weights)"):
+            weights_section(state)
+    if imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
+        view_section(state)
+
+
+def pose_section(state: ViewerState) -> None:
+    shown = state.effective_pose()
+    animated = state.animation is not None
+    for axis in state.axes:
+        imgui.push_id(axis.name)
+        unit = "°" if axis.joint is not None else ""
+        driven = animated and axis.joint is not None
+        imgui.set_next_item_width(-72)
+        if driven:
+            imgui.begin_disabled()
+        fmt = "%.1f" + unit if axis.joint is not None else "%.2f"
+        changed, value = imgui.slider_float(axis.name, float(shown.get(axis.name, axis.default)), axis.min, axis.max,
+                                            fmt)
+        if changed:
+            state.set_axis(axis.name, value)
+        if driven:
+            imgui.end_disabled()
+            if imgui.is_item_hovered(imgui.HoveredFlags_.allow_when_disabled):
+                imgui.set_tooltip("driven by the animation")
+        imgui.same_line()
+        if imgui.small_button("reset"):
+            state.reset_axis(axis.name)
+        imgui.pop_id()
+    if imgui.button("Reset pose"):
+        state.reset_pose()
+    imgui.same_line()
+    imgui.text_colored(DIM_COLOR, "arrows nudge, shift ×10")
+    pad = state.pad_axes()
+    if pad is not None:
+        pose_pad(state, pad)
+
+
+def pose_pad(state: ViewerState, pad: tuple[str, str]) -> None:
+    """A 2-D pad over two abstract axes: drag the yellow point; examples are labelled blue markers."""
+    ax, ay = (state.base_rig.pose_space.axis(n) for n in pad)
+    side = min(imgui.get_content_region_avail().x, 280.0)
+    if implot.begin_plot("##pad", imgui.ImVec2(side, side), implot.Flags_.no_legend | implot.Flags_.no_menus):
+        implot.setup_axes(ax.name, ay.name)
+        implot.setup_axes_limits(ax.min, ax.max, ay.min, ay.max, imgui.Cond_.always)
+        names, xs, ys = [], [], []
+        for e in state.base_rig.pose_space.examples:
+            p = state.base_rig.example_pose(e.name)
+            names.append(e.name)
+            xs.append(p[ax.name])
+            ys.append(p[ay.name])
+        if names:
+            spec = implot.Spec(marker=implot.Marker_.circle, marker_size=5, fill_color=EXAMPLE_COLOR,
+                               line_color=EXAMPLE_COLOR)
+            implot.plot_scatter("examples", np.asarray(xs, float), np.asarray(ys, float), spec)
+            for n, x, y in zip(names, xs, ys):
+                implot.plot_text(n, x, y, imgui.ImVec2(0, -12))
+        shown = state.effective_pose()
+        changed, x, y, *_ = implot.drag_point(0, float(shown[ax.name]), float(shown[ay.name]), CURRENT_COLOR, 7)
+        if changed:
+            state.set_axis(ax.name, x)
+            state.set_axis(ay.name, y)
+        implot.end_plot()
+
+
+def examples_section(state: ViewerState) -> None:
+    acts = state.activations()
+    for i, name in enumerate(state.base_rig.example_names):
+        label = f"{i + 1}  {name}" if i < 9 else f"   {name}"
+        if imgui.button(f"go##{name}"):
+            state.go_to_example(name)
+        imgui.same_line()
+        a = acts.get(name)
+        imgui.text(label + (f"   ({a:+.2f})" if a is not None else ""))
+    imgui.text_colored(DIM_COLOR, "keys 1-9 go to an example")
+
+
+def compare_section(state: ViewerState) -> None:
+    modes = state.available_modes()
+    labels = [VIEW_MODES[m].label for m in modes]
+    changed, i = imgui.combo("mode", modes.index(state.mode), labels)
+    if changed:
+        state.set_mode(modes[i])
+    changed, on = imgui.checkbox("split view", state.split)
+    if changed:
+        state.set_split(on)
+    if state.split:
+        imgui.same_line()
+        imgui.set_next_item_width(-1)
+        changed, j = imgui.combo("##left", modes.index(state.compare_mode), labels)
+        if changed:
+            state.set_compare_mode(modes[j])
+        imgui.text_colored(DIM_COLOR, f"left: {VIEW_MODES[state.compare_mode].label}   "
+                                      f"right: {VIEW_MODES[state.mode].label}")
+
+
+_scratch: dict[str, float] = {}  # slider values while dragging, applied on release (one re-solve per edit)
+
+
+def _released_slider(label: str, value: float, lo: float, hi: float, fmt: str, flags: int = 0) -> float | None:
+    """A slider that shows the dragged value but returns it only when released (None meanwhile)."""
+    shown = _scratch.get(label, value)
+    _changed, shown = imgui.slider_float(label, shown, lo, hi, fmt, flags)
+    if imgui.is_item_active():
+        _scratch[label] = shown
+        return None
+    _scratch.pop(label, None)
+    return shown if imgui.is_item_deactivated_after_edit() else None
+
+
+def tune_section(state: ViewerState) -> None:
+    s = state.solver
+    if VIEW_MODES[state.mode].key == "shepard":
+        power = _released_slider("power", float(s.power), 0.5, 8.0, "%.2f")
+        if power is not None:
+            state.set_solver(power=power)
+    kernels = list(KERNEL_NAMES)
+    changed, k = imgui.combo("kernel", kernels.index(s.kernel), kernels)
+    if changed:
+        state.set_solver(kernel=kernels[k])
+    auto = s.sigma == "auto"
+    changed, auto_new = imgui.checkbox("auto sigma (LOO)", auto)
+    if changed:
+        resolved = state.diagnostics().get("sigma", 0.5)
+        state.set_solver(sigma="auto" if auto_new else float(resolved))
+    if not auto:
+        imgui.same_line()
+        imgui.set_next_item_width(-1)
+        sigma = _released_slider("##sigma", float(s.sigma), *SIGMA_RANGE, "sigma %.3f", imgui.SliderFlags_.logarithmic)
+        if sigma is not None:
+            state.set_solver(sigma=sigma)
+    lam = _released_slider("smoothing", float(s.smoothing), 0.0, SMOOTHING_MAX, "%.4g",
+                           imgui.SliderFlags_.logarithmic)
+    if lam is not None:
+        state.set_solver(smoothing=lam)
+    degrees = [-1, 0, 1]
+    names = ["none", "constant", "linear"]
+    changed, d = imgui.combo("polynomial", degrees.index(s.polynomial), names)
+    if changed:
+        state.set_solver(polynomial=degrees[d])
+    text = spinner_text(state)
+    if text:
+        job = state.jobs[0]
+        if job.progress is not None:
+            imgui.progress_bar(job.progress, imgui.ImVec2(-1, 0), text)
+        else:
+            imgui.text_colored(WARN_COLOR, text)
+
+
+def animation_section(state: ViewerState) -> None:
+    names = ["(none: sliders)"] + state.animation_names()
+    current = 0 if state.animation is None else state.animation + 1
+    changed, i = imgui.combo("clip", current, names)
+    if changed:
+        state.set_animation(None if i == 0 else i - 1)
+    if state.animation is None:
+        return
+    if imgui.button("Pause" if state.playing else "Play"):
+        state.play(not state.playing)
+    imgui.same_line()
+    imgui.set_next_item_width(-1)
+    d = state.animation_duration()
+    changed, t = imgui.slider_float("##time", float(state.time), 0.0, max(d, 1e-6), "%.2f s")
+    if changed:
+        state.play(False)
+        state.set_time(t)
+    changed, speed = imgui.slider_float("speed", float(state.speed), 0.0, 4.0, "%.2f×")
+    if changed:
+        state.set_speed(speed)
+
+
+def weights_section(state: ViewerState) -> None:
+    g = state.base_rig.geometry
+    weights = state.blend_weights if state.blend_weights is not None else list(state.base_rig.morph_weights())
+    if imgui.button("use the file's weights"):
+        state.use_file_weights()
+    for i in range(len(g.targets)):
+        name = g.target_names[i] if i < len(g.target_names) and g.target_names[i] else f"target {i}"
+        value = float(weights[i]) if i < len(weights) else 0.0
+        changed, v = imgui.slider_float(f"{name}##w{i}", value, 0.0, 1.0, "%.2f")
+        if changed:
+            state.set_blend_weight(i, v)
+
+
+def view_section(state: ViewerState) -> None:
+    changed, v = imgui.checkbox("heat map (H)", state.heatmap)
+    if changed:
+        state.set_display(heatmap=v)
+    imgui.same_line()
+    changed, v = imgui.checkbox("wireframe (W)", state.wireframe)
+    if changed:
+        state.set_display(wireframe=v)
+    if state.heatmap:
+        auto = state.heatmap_scale is None
+        changed, a = imgui.checkbox("auto scale", auto)
+        if changed:
+            state.set_display(heatmap_scale=None if a else 0.05)
+        if not auto:
+            imgui.same_line()
+            imgui.set_next_item_width(-1)
+            changed, sc = imgui.slider_float("##hscale", float(state.heatmap_scale), 1e-4, 1.0, "%.4f",
+                                             imgui.SliderFlags_.logarithmic)
+            if changed:
+                state.set_display(heatmap_scale=sc)
+    presets = list(LIGHTING_PRESETS)
+    changed, i = imgui.combo("lighting", presets.index(state.lighting), presets)
+    if changed:
+        state.set_display(lighting=presets[i])
+    changed, col = imgui.color_edit3("background", list(state.background), imgui.ColorEditFlags_.no_inputs)
+    if changed:
+        state.set_display(background=col)
+    imgui.same_line()
+    changed, v = imgui.checkbox("labels", state.overlay)
+    if changed:
+        state.set_display(overlay=v)
+    if imgui.button("Frame mesh (F)"):
+        state.frame_mesh()
+    c = state.camera
+    imgui.text_colored(DIM_COLOR, f"az {c.azimuth_deg:.0f}°  el {c.elevation_deg:.0f}°  dist {c.distance:.3g}")
+
+
+# ============================================================== right column
+def analysis_panel(state: ViewerState) -> None:
+    p = state.analysis()
+    if p is None:
+        imgui.text_colored(WARN_COLOR, spinner_text(state) or "no pose space in this file")
+        return
+    diagnostics_section(state)
+    activation_bars(state)
+    sweep_section(state)
+
+
+def diagnostics_section(state: ViewerState) -> None:
+    d = state.diagnostics()
+    if not d:
+        return
+    imgui.text(d["settings"])
+    if "condition_number" in d:
+        color = ERROR_COLOR if d["ill_conditioned"] else imgui.ImVec4(0.6, 0.9, 0.6, 1.0)
+        imgui.text_colored(color, f"condition number {d['condition_number']:.3g}")
+        imgui.same_line()
+        by = " (auto, LOO)" if d["sigma_chosen_by_loo"] else ""
+        imgui.text(f"sigma = {d['sigma']:.4g}{by}")
+        if d.get("loo_error") is not None:
+            imgui.text_colored(DIM_COLOR, f"LOO error {d['loo_error']:.3g}   residual {d['relative_residual']:.2g}")
+        if d["ill_conditioned"]:
+            imgui.text_colored(ERROR_COLOR, "ill-conditioned: raise smoothing or lower sigma")
+        if d.get("nearest_pair"):
+            a, b, dist = d["nearest_pair"]
+            imgui.text_colored(DIM_COLOR, f"closest examples: {a} - {b} ({dist:.3g})")
+    for w in d["warnings"]:
+        imgui.push_text_wrap_pos(0.0)
+        imgui.text_colored(WARN_COLOR, f"{w}")
+        imgui.pop_text_wrap_pos()
+
+
+def activation_bars(state: ViewerState) -> None:
+    """Horizontal bars: every example's activation at the shown pose (``Rig.example_activations``)."""
+    acts = state.activations()
+    state.plotted = dict(acts)
+    if not acts:
+        return
+    names = list(acts)
+    values = np.array([acts[n] for n in names], dtype=np.float64)
+    positions = np.arange(len(names), dtype=np.float64)
+    height = max(PLOT_HEIGHT * 0.7, 28.0 * len(names) + 50)
+    if implot.begin_plot("Activations at this pose", imgui.ImVec2(-1, height),
+                         implot.Flags_.no_legend | implot.Flags_.no_menus | implot.Flags_.no_mouse_text):
+        implot.setup_axes("", "", 0, implot.AxisFlags_.invert)
+        lo = min(-0.1, float(values.min()) - 0.05)
+        hi = max(1.1, float(values.max()) + 0.05)
+        implot.setup_axis_limits(implot.ImAxis_.x1, lo, hi, imgui.Cond_.always)
+        implot.setup_axis_limits(implot.ImAxis_.y1, -0.6, len(names) - 0.4, imgui.Cond_.always)
+        implot.setup_axis_ticks(implot.ImAxis_.y1, positions.tolist(), names)
+        spec = implot.Spec(flags=implot.BarsFlags_.horizontal, fill_color=EXAMPLE_COLOR, line_color=EXAMPLE_COLOR)
+        implot.plot_bars("activation", values, positions, 0.6, spec)  # horizontal: xs are the values
+        for y, v in zip(positions, values):
+            implot.plot_text(f"{v:+.2f}", float(max(v, 0.0)), float(y), imgui.ImVec2(22, 0))
+        implot.end_plot()
+
+
+def sweep_section(state: ViewerState) -> None:
+    axes = [a.name for a in state.axes]
+    if not axes:
+        return
+    imgui.set_next_item_width(160)
+    changed, i = imgui.combo("sweep axis", axes.index(state.sweep_axis) if state.sweep_axis in axes else 0, axes)
+    if changed:
+        state.set_sweep_axis(axes[i])
+    xs, curves = state.sweep()
+    if not curves:
+        return
+    axis = state.base_rig.pose_space.axis(state.sweep_axis)
+    if implot.begin_plot("Activation along the sweep", imgui.ImVec2(-1, PLOT_HEIGHT + 40), implot.Flags_.no_menus):
+        implot.setup_axes(f"{axis.name}" + (" (°)" if axis.joint is not None else ""), "activation")
+        implot.setup_axis_limits(implot.ImAxis_.x1, axis.min, axis.max, imgui.Cond_.always)
+        implot.setup_legend(implot.Location_.north_east)
+        implot.setup_axis_limits(implot.ImAxis_.y1, min(-0.2, min(float(c.min()) for c in curves.values())),
+                                 max(1.2, max(float(c.max()) for c in curves.values())), imgui.Cond_.always)
+        for name, ys in curves.items():
+            implot.plot_line(name, xs, ys, implot.Spec(line_weight=2.0))
+        x = float(state.effective_pose()[axis.name])
+        changed, x, *_ = implot.drag_line_x(1, x, CURRENT_COLOR, 1.5)
+        if changed and not (state.animation is not None and axis.joint is not None):
+            state.set_axis(axis.name, x)
+        implot.end_plot()
+
+
+def log_panel(state: ViewerState) -> None:
+    if state.error:
+        imgui.push_text_wrap_pos(0.0)
+        imgui.text_colored(ERROR_COLOR, state.error)
+        imgui.pop_text_wrap_pos()
+        if imgui.small_button("dismiss (Esc)"):
+            state.error = None
+        imgui.separator()
+    colors = {"info": DIM_COLOR, "warning": WARN_COLOR, "error": ERROR_COLOR}
+    imgui.begin_child("##log")
+    for level, text in state.messages[-100:]:
+        imgui.push_text_wrap_pos(0.0)
+        imgui.text_colored(colors.get(level, DIM_COLOR), text)
+        imgui.pop_text_wrap_pos()
+    if imgui.get_scroll_y() >= imgui.get_scroll_max_y() - 4:
+        imgui.set_scroll_here_y(1.0)
+    imgui.end_child()
