@@ -1,27 +1,54 @@
-"""``psd pose --backend gpu``: the same contract as the CPU backend, positions read back by transform feedback."""
+"""Deform a rig on the GPU and read the vertices back (``psd pose --backend gpu``, tests).
+
+The positions come from transform feedback of ``shaders/mesh.vert``, the program that draws, so they are what
+the viewer shows.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
+import moderngl
 import numpy as np
 
 from viewer.gpu.context import create_headless_context
 from viewer.gpu.renderer import MeshRenderer
 
 
-def deform_gpu(rig, pose=None, *, mode=None, weights=None, animation=None, time=0.0) -> np.ndarray:
-    """World-space positions ``(V, 3) float32`` of ``rig`` at a pose, computed by the vertex shader.
+def deform_gpu_with_normals(rig, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
+                            weights: Sequence[float] | None = None, animation: int | None = None, time: float = 0.0,
+                            ctx: moderngl.Context | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """GPU twin of ``Rig.deform_with_normals``: ``(V, 3) float32`` world positions and unit normals.
 
-    Loading and solving happen on the CPU before any GL call, so a GL failure (raised as GLBackendError with the
-    backend tried and the fix) loses nothing: ``--backend cpu`` gives the same answer.
+    Parameters
+    ----------
+    rig : viewer.core.rig.Rig
+    pose, mode, weights, animation, time
+        As ``Rig.frame_inputs``.
+    ctx : moderngl.Context, optional
+        A context to use; by default a headless one is created and released.
+
+    Raises
+    ------
+    GLBackendError
+        When no context can be made or the mesh does not fit the context's limits.
     """
-    mode = rig.check_mode(mode)
-    static = rig.static_inputs(mode)
-    frame = rig.frame_inputs(pose, mode=mode, weights=weights, animation=animation, time=time)
-    ctx = create_headless_context()
-    renderer = MeshRenderer(ctx, static)
+    own = ctx is None
+    ctx = create_headless_context() if own else ctx
+    renderer = None
     try:
-        renderer.update(frame)
-        return renderer.read_positions()
+        renderer = MeshRenderer(ctx, rig.static_inputs(mode))
+        renderer.update(rig.frame_inputs(pose, mode=mode, weights=weights, animation=animation, time=time))
+        return renderer.read_positions(), renderer.read_normals()
     finally:
-        renderer.release()
-        ctx.release()
+        if renderer is not None:
+            renderer.release()
+        if own:
+            ctx.release()
+
+
+def deform_gpu(rig, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
+               weights: Sequence[float] | None = None, animation: int | None = None, time: float = 0.0,
+               ctx: moderngl.Context | None = None) -> np.ndarray:
+    """GPU twin of ``Rig.deform``: world-space deformed positions ``(V, 3) float32``."""
+    return deform_gpu_with_normals(rig, pose, mode=mode, weights=weights, animation=animation, time=time, ctx=ctx)[0]
