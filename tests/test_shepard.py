@@ -79,5 +79,8 @@ def test_weights_are_a_partition_of_unity(centers, x, power):
     w = shepard_activations(centers, x, power=power)
     assert np.all(w >= 0)
     assert abs(w.sum() - 1) < ATOL_SUM
-    nearest = np.argmin(np.linalg.norm(centers - x, axis=1))
+    # Distances scaled first: tiny offsets (1e-286) would underflow to 0 when squared and tie with exact hits.
+    diff = centers - x
+    scale = np.abs(diff).max() or 1.0
+    nearest = np.argmin(np.linalg.norm(diff / scale, axis=1))
     assert w[nearest] == pytest.approx(w.max())
