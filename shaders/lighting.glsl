@@ -43,5 +43,5 @@ vec3 studio_lighting(vec3 n, vec3 v, vec3 albedo, vec3 key_dir, vec3 fill_dir, v
 
 // A single light at the eye over a flat ambient: the plainest look, for inspecting shape.
 vec3 headlight_lighting(vec3 n, vec3 v, vec3 albedo) {
-    return albedo * 0.18 + directional(n, v, v, vec3(1.6), albedo, 32.0, 0.2);
+    return albedo * 0.15 + directional(n, v, v, vec3(1.15), albedo, 32.0, 0.15);
 }

@@ -48,6 +48,7 @@ LIGHTING_IDS = {"studio": 0, "headlight": 1, "normals": 2}
 MAX_SKIN_SETS = 4  # JOINTS_0..3 / WEIGHTS_0..3: 16 influences per vertex
 UNIFORM_VECTOR_MARGIN = 32  # vec4 slots kept for the matrices and scalars besides the arrays
 HEATMAP_SAMPLE = 4096  # vertices sampled on the CPU to choose an automatic heat-map scale
+HEATMAP_PERCENTILE = 98.0  # automatic heat-map scale: this percentile of the moving vertices' |corrective|
 HEATMAP_FLOOR = 1e-3  # automatic heat-map scale is at least this fraction of the rest bounding-box diagonal
 DEFAULT_COLOR = (0.78, 0.76, 0.74, 1.0)  # sRGB clay
 
@@ -61,8 +62,9 @@ class DrawStyle:
     """How :meth:`MeshRenderer.draw` shades.
 
     heatmap : colour by |pose-space corrective| (rest space) instead of the material colour.
-    heatmap_scale : displacement that maps to the top of the ramp (scene units); None: the frame's largest
-        displacement, estimated on a vertex sample, at least ``HEATMAP_FLOOR`` × the bounding-box diagonal.
+    heatmap_scale : displacement that maps to the top of the ramp (rest-space units); None: automatic, the
+        ``HEATMAP_PERCENTILE`` percentile of |corrective| over the moving vertices of a fixed vertex sample (CPU),
+        at least ``HEATMAP_FLOOR`` × the rest bounding-box diagonal.
     wireframe : overlay triangle edges (single pass, geometry shader).
     lighting : ``"studio"`` (key + fill + rim), ``"headlight"`` or ``"normals"`` (normal as colour).
     background : sRGB clear colour, components in [0, 1].
@@ -426,7 +428,7 @@ class MeshRenderer:
         _shade(self.ctx, program, vao, camera, viewport, style, scale, clear)
 
     def auto_heatmap_scale(self) -> float:
-        """Largest |corrective| of the current frame over a fixed vertex sample (CPU), floored (see DrawStyle)."""
+        """The automatic heat-map scale of the current frame (see :class:`DrawStyle`)."""
         if self._heat_scale is not None and self._heat_scale[0] == self._version:
             return self._heat_scale[1]
         from viewer.core.deform import pose_space_displacement
@@ -444,8 +446,10 @@ class MeshRenderer:
                 params = dataclasses.replace(self.static.weighted,
                                              axis_weights=np.asarray(self.static.weighted.axis_weights)[sample])
                 activations = weighted_activations(params, activations)
-            d = pose_space_displacement(coefficients, activations)
-            value = max(floor, float(np.linalg.norm(d, axis=1).max()))
+            magnitude = np.linalg.norm(pose_space_displacement(coefficients, activations), axis=1)
+            moving = magnitude[magnitude > floor]
+            if len(moving):  # a percentile, so one spike does not turn the rest of the map blue
+                value = float(np.percentile(moving, HEATMAP_PERCENTILE))
         self._heat_scale = (self._version, value)
         return value
 
