@@ -13,6 +13,7 @@ for the worker, so a scripted frame always shows the solve it asked for.
 
 from __future__ import annotations
 
+import copy
 import logging
 import os
 import time
@@ -76,6 +77,7 @@ class ViewerApp:
         self._show_open = False
         self._dialog = None
         self._exit = False
+        self._framed: tuple | None = None  # (generation, split, size) the camera was last framed for
         self.exit_code = 0
         self.gl_error: str | None = None
         self._drop_callback = None  # kept alive: glfw holds only a C pointer to it
@@ -83,7 +85,8 @@ class ViewerApp:
     # ============================================================== public helpers for scripts
     def capture(self, tag: str) -> None:
         """Read the whole window at the end of this frame into ``captures[tag]``: ``{"image": (H, W, 3) uint8 top
-        row first, "viewport": (x, y, w, h) of the 3-D image in that picture, "sides": the split halves}``."""
+        row first, "viewport": (x, y, w, h) of the 3-D image in that picture, "sides": the split halves (GL viewports inside it),
+        "camera": a copy of the camera drawn}``."""
         self._capture_tags.append(tag)
 
     def exit(self) -> None:
@@ -112,7 +115,8 @@ class ViewerApp:
         rp.callbacks.show_status = self._show_status
         rp.callbacks.before_swap = self._before_swap
         rp.callbacks.before_exit = self._before_exit
-        rp.callbacks.setup_imgui_config = self._setup_imgui_config
+        rp.callbacks.setup_imgui_config = self._setup_imgui_config if not self.deterministic \
+            else self._setup_imgui_config_scripted
         rp.docking_params = self._docking()
         return rp
 
@@ -121,6 +125,12 @@ class ViewerApp:
         hello_imgui.imgui_default_settings.setup_default_imgui_config()
         io = imgui.get_io()
         io.config_flags &= ~imgui.ConfigFlags_.nav_enable_keyboard  # the arrow keys pose the rig
+
+    @classmethod
+    def _setup_imgui_config_scripted(cls) -> None:
+        """Scripted runs ignore the mouse: wherever the pointer rests must not change the picture."""
+        cls._setup_imgui_config()
+        imgui.get_io().config_flags |= imgui.ConfigFlags_.no_mouse
 
     def _docking(self) -> hello_imgui.DockingParams:
         d = hello_imgui.DockingParams()
@@ -230,6 +240,10 @@ class ViewerApp:
             return
         scale = imgui.get_io().display_framebuffer_scale
         fw, fh = max(1, int(w * scale.x)), max(1, int(h * scale.y))
+        framing = (state.generation, state.split)
+        if self._framed != framing:  # a new file or a split toggle: fit the mesh to the (half) viewport
+            self._framed = framing
+            state.frame_mesh((fw // 2 if state.split else fw) / fh)
         texture = None
         try:
             texture = self.viewport.render(state, (fw, fh))
@@ -342,7 +356,8 @@ class ViewerApp:
         image = np.ascontiguousarray(np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1])
         sides = dict(self.viewport.side_viewports) if self.viewport is not None else {}
         for tag in self._capture_tags:
-            self.captures[tag] = {"image": image, "viewport": self.viewport_rect, "sides": sides}
+            self.captures[tag] = {"image": image, "viewport": self.viewport_rect, "sides": sides,
+                                  "camera": copy.deepcopy(self.state.camera)}
         self._capture_tags.clear()
         for path in self.state.screenshot_requests:
             try:

@@ -64,7 +64,7 @@ def pose_section(state: ViewerState) -> None:
         imgui.push_id(axis.name)
         unit = "°" if axis.joint is not None else ""
         driven = animated and axis.joint is not None
-        imgui.set_next_item_width(-72)
+        imgui.set_next_item_width(max(60.0, imgui.get_content_region_avail().x - _label_room(state)))
         if driven:
             imgui.begin_disabled()
         fmt = "%.1f" + unit if axis.joint is not None else "%.2f"
@@ -89,6 +89,13 @@ def pose_section(state: ViewerState) -> None:
         pose_pad(state, pad)
 
 
+def _label_room(state: ViewerState) -> float:
+    """Width the slider labels and the reset button need to the right of the pose sliders."""
+    style = imgui.get_style()
+    longest = max(imgui.calc_text_size(a.name).x for a in state.axes)
+    return longest + imgui.calc_text_size("reset").x + 4 * style.item_spacing.x + 2 * style.frame_padding.x
+
+
 def pose_pad(state: ViewerState, pad: tuple[str, str]) -> None:
     """A 2-D pad over two abstract axes: drag the yellow point; examples are labelled blue markers."""
     ax, ay = (state.base_rig.pose_space.axis(n) for n in pad)
@@ -106,8 +113,10 @@ def pose_pad(state: ViewerState, pad: tuple[str, str]) -> None:
             spec = implot.Spec(marker=implot.Marker_.circle, marker_size=5, fill_color=EXAMPLE_COLOR,
                                line_color=EXAMPLE_COLOR)
             implot.plot_scatter("examples", np.asarray(xs, float), np.asarray(ys, float), spec)
-            for n, x, y in zip(names, xs, ys):
-                implot.plot_text(n, x, y, imgui.ImVec2(0, -12))
+            for i, (n, x, y) in enumerate(zip(names, xs, ys)):
+                crowded = any(abs(x - x2) < 0.25 * (ax.max - ax.min) and abs(y - y2) < 0.08 * (ay.max - ay.min)
+                              for x2, y2 in zip(xs[:i], ys[:i]))
+                implot.plot_text(n, x, y, imgui.ImVec2(0, 12 if crowded else -12))
         shown = state.effective_pose()
         changed, x, y, *_ = implot.drag_point(0, float(shown[ax.name]), float(shown[ay.name]), CURRENT_COLOR, 7)
         if changed:
@@ -287,7 +296,7 @@ def diagnostics_section(state: ViewerState) -> None:
     d = state.diagnostics()
     if not d:
         return
-    imgui.text(d["settings"])
+    imgui.text_wrapped(d["settings"])
     if "condition_number" in d:
         color = ERROR_COLOR if d["ill_conditioned"] else imgui.ImVec4(0.6, 0.9, 0.6, 1.0)
         imgui.text_colored(color, f"condition number {d['condition_number']:.3g}")
@@ -321,7 +330,7 @@ def activation_bars(state: ViewerState) -> None:
                          implot.Flags_.no_legend | implot.Flags_.no_menus | implot.Flags_.no_mouse_text):
         implot.setup_axes("", "", 0, implot.AxisFlags_.invert)
         lo = min(-0.1, float(values.min()) - 0.05)
-        hi = max(1.1, float(values.max()) + 0.05)
+        hi = max(1.3, float(values.max()) + 0.3)  # room for the value labels right of the bars
         implot.setup_axis_limits(implot.ImAxis_.x1, lo, hi, imgui.Cond_.always)
         implot.setup_axis_limits(implot.ImAxis_.y1, -0.6, len(names) - 0.4, imgui.Cond_.always)
         implot.setup_axis_ticks(implot.ImAxis_.y1, positions.tolist(), names)
@@ -349,7 +358,8 @@ def sweep_section(state: ViewerState) -> None:
         implot.setup_axis_limits(implot.ImAxis_.x1, axis.min, axis.max, imgui.Cond_.always)
         implot.setup_legend(implot.Location_.north_east)
         implot.setup_axis_limits(implot.ImAxis_.y1, min(-0.2, min(float(c.min()) for c in curves.values())),
-                                 max(1.2, max(float(c.max()) for c in curves.values())), imgui.Cond_.always)
+                                 max(1.2, max(float(c.max()) for c in curves.values())) + 0.12 * len(curves),
+                                 imgui.Cond_.always)  # headroom above the curves for the legend
         for name, ys in curves.items():
             implot.plot_line(name, xs, ys, implot.Spec(line_weight=2.0))
         x = float(state.effective_pose()[axis.name])

@@ -204,6 +204,9 @@ class ViewerState:
     def go_to_example(self, name: str) -> None:
         """Jump to a named example's pose (axes it does not name return to their defaults)."""
         self.pose = dict(self.base_rig.example_pose(name))
+        if "blend" in self.available_modes():  # the keys view shows that example's shape, alone
+            example = next(e for e in self.base_rig.pose_space.examples if e.name == name)
+            self.blend_weights = [1.0 if k == example.target else 0.0 for k in range(len(self.base_rig.geometry.targets))]
         if self.animation is not None:
             self.playing = False
 
@@ -481,13 +484,17 @@ class ViewerState:
             self.overlay = bool(overlay)
 
     def _framing_camera(self, aspect: float = 1.0) -> Camera:
-        """A camera seeing the whole mesh at the shown pose (skinning only: correctives are small)."""
-        try:
-            positions = self.base_rig.deform(self._request_pose() or None, mode="ssd", animation=self.animation,
-                                             time=self.time)
-        except PsdError:
-            positions = self.base_rig.geometry.positions
-        lo, hi = positions.min(axis=0), positions.max(axis=0)
+        """A camera seeing the whole mesh at the shown pose and at every example (skinning only: correctives are
+        small), so posing does not leave the frame."""
+        rig = self.base_rig
+        poses = [self._request_pose() or None] + [rig.example_pose(n) for n in rig.example_names]
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for pose in poses:
+            try:
+                positions = rig.deform(pose, mode="ssd", animation=self.animation, time=self.time)
+            except PsdError:
+                positions = rig.geometry.positions
+            lo, hi = np.minimum(lo, positions.min(axis=0)), np.maximum(hi, positions.max(axis=0))
         return Camera.framing(lo, hi, aspect=aspect)
 
     def frame_mesh(self, aspect: float = 1.0) -> None:
