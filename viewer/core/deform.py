@@ -39,9 +39,8 @@ def pose_space_displacement(coefficients: np.ndarray, activations: np.ndarray) -
     coefficients = np.asarray(coefficients)
     activations = np.asarray(activations, dtype=np.float32)
     if activations.ndim == 1:
-        # (V, K, 3) contracted over K: one GEMV over the vertex-major block, the bandwidth floor.
-        v, k, _ = coefficients.shape
-        return (activations @ coefficients.transpose(1, 0, 2).reshape(k, v * 3)).reshape(v, 3).astype(np.float32)
+        # (K,) @ (V, K, 3) → (V, 3): a batched product straight over the vertex-major block, no copy of it.
+        return np.asarray(activations @ coefficients, dtype=np.float32)
     return np.einsum("vk,vkc->vc", activations, coefficients).astype(np.float32)
 
 
