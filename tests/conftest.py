@@ -8,12 +8,19 @@ and after it runs.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
+from hypothesis import settings as hypothesis_settings
 
 from viewer.core.frame import ACTIVATION_UNIFORM, FrameInputs, StaticInputs
 from viewer.errors import GLBackendError
+
+# CI must not fail at random: property tests run the same examples on every CI run (locally they stay random).
+hypothesis_settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+if os.environ.get("CI"):
+    hypothesis_settings.load_profile("ci")
 
 _CONTEXT: dict = {}
 
