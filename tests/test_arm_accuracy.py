@@ -37,17 +37,21 @@ sculptor = make_arm.sculptor
 
 ARM = bundled_rig("arm")
 
-# PSD must cut the mean held-out vertex error at least this many times vs SSD (measured: ~3.9x PSD, ~4.1x wPSD).
+# PSD must cut the mean held-out vertex error at least this many times vs SSD (measured: 6.5x PSD, 9.1x wPSD).
 MIN_IMPROVEMENT = 3.0
-# PSD must at least halve the mean |volume change| vs SSD (measured: 6.2 % -> 2.1 %; PSD overshoots to a small
-# volume gain between the bend examples, docs/accuracy.md).
-MIN_VOLUME_IMPROVEMENT = 2.0
+# PSD's max vertex error must be below SSD's max times this at every held-out pose (measured ratio <= 0.71;
+# weighted PSD is not held to it: docs/accuracy.md).
+MAX_ERROR_RATIO = 1.0
+# PSD must cut the mean |volume change| vs SSD at least this many times (measured: 11.4 % -> 1.6 %).
+MIN_VOLUME_IMPROVEMENT = 4.0
 # At an example pose PSD reproduces the sculptor up to float32 rounding: positions ~0.6 m carry ~6e-8 m per ulp, and
 # rest + delta, the blended matrix and its product each round; 2 µm is ~30 ulp, far below any modelling error (mm).
 EXAMPLE_TOLERANCE_M = 2e-6
 # Flat-faced 64-gon tube: the continuum sculptor keeps volume exactly, the mesh loses a little where the bend's
-# cross-sections fan out between rings (measured 0.19 % at 150°). SSD loses 3-11 %.
+# cross-sections fan out between rings (measured 0.10 % at 150°). SSD loses 3-20 %.
 SCULPTOR_VOLUME_TOLERANCE_PCT = 0.5
+# The sculpted elbow must keep the inner sides of upper arm and forearm apart (measured 2.7 mm at 150°).
+MIN_INNER_GAP_M = 1e-3
 # Float64 geometry compared with an analytic rigid motion.
 ANALYTIC_TOLERANCE_M = 1e-12
 # docs/accuracy.md prints two decimals.
@@ -77,12 +81,13 @@ def test_sculptor_rest_pose_is_identity(rest):
 @pytest.mark.parametrize("elbow", [30.0, 90.0, 150.0])
 def test_sculptor_forearm_follows_the_elbow_joint(rest, elbow):
     """Beyond the bend zone the forearm is the elbow joint's rotation about (0.3, 0, 0), analytically."""
-    beyond = rest[:, 0] >= sculptor.ELBOW_X + sculptor.BEND_MATERIAL_HALF
+    h = sculptor.bend_half_length(np.radians(elbow))
+    beyond = rest[:, 0] >= sculptor.ELBOW_X + h
     c, s = np.cos(np.radians(elbow)), np.sin(np.radians(elbow))
     d = rest[beyond] - [sculptor.ELBOW_X, 0.0, 0.0]
     expected = np.stack([sculptor.ELBOW_X + c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=1)
     np.testing.assert_allclose(sculptor.sculpt(rest, elbow, 0.0)[beyond], expected, atol=ANALYTIC_TOLERANCE_M)
-    upper = rest[:, 0] <= sculptor.ELBOW_X - sculptor.BEND_MATERIAL_HALF
+    upper = rest[:, 0] <= sculptor.ELBOW_X - h
     np.testing.assert_array_equal(sculptor.sculpt(rest, elbow, 0.0)[upper], rest[upper])
 
 
@@ -106,6 +111,32 @@ def test_sculptor_preserves_volume(rig, rest, elbow, twist):
     assert abs(100.0 * (v0 - v) / v0) < SCULPTOR_VOLUME_TOLERANCE_PCT
 
 
+@pytest.mark.parametrize("elbow", [50.0, 100.0, 150.0])
+def test_sculptor_bend_has_no_pinch_and_no_contact(rig, rest, elbow):
+    """The inner side compresses without folding and the two halves stay apart.
+
+    Every side triangle keeps a positive area ratio (>= 1/3: no collapsed ring, no cone point), and every vertex of
+    the upper arm stays on its side of the plane bisecting the elbow (through the joint, containing z), the
+    forearm's on the other: by the mirror symmetry of the bend the two halves cannot touch.
+    """
+    tris = rig.geometry.indices.astype(np.int64)
+    out = sculptor.sculpt(rest, elbow, 0.0)
+
+    def areas(p):
+        q = p[tris]
+        return np.linalg.norm(np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]), axis=1)
+
+    a0 = areas(rest)
+    side = a0 > 0
+    assert (areas(out)[side] / a0[side]).min() > 1.0 / 3.0
+    b = np.radians(90.0 + elbow / 2.0) + np.pi / 2.0  # normal of the bisector, toward the upper arm
+    d = (out[:, :2] - [sculptor.ELBOW_X, 0.0]) @ [np.cos(b), np.sin(b)]
+    upper, fore = rest[:, 0] < sculptor.ELBOW_X - 0.005, rest[:, 0] > sculptor.ELBOW_X + 0.005
+    assert d[upper].min() > 0.0 and d[fore].max() < 0.0
+    inner = np.abs(rest[:, 0] - sculptor.ELBOW_X) > 0.05  # away from the joint's own section
+    assert np.abs(d[inner]).min() > MIN_INNER_GAP_M / 2.0
+
+
 # ------------------------------------------------------------------------------------------ the file
 def test_arm_file_structure():
     scene = load_scene(ARM)
@@ -124,7 +155,7 @@ def test_arm_file_structure():
     assert not scene.warnings
     assert 2000 <= len(prim.positions) <= 10000
     assert [a["name"] for a in ps["axes"]] == ["elbow", "twist"]
-    assert len(ps["examples"]) == len(prim.targets) == 4
+    assert len(ps["examples"]) == len(prim.targets) == 5
     assert all(t.normal is not None for t in prim.targets)
 
 
@@ -173,14 +204,15 @@ def test_psd_cuts_held_out_error(rows):
           f"weighted PSD {wpsd:.2f} mm ({ssd / wpsd:.1f}x)")
     assert ssd / psd >= MIN_IMPROVEMENT
     assert ssd / wpsd >= MIN_IMPROVEMENT
-    for r in rows:  # and at every single held-out pose, PSD is better than SSD
+    for r in rows:  # and at every single held-out pose, PSD is better than SSD, in the mean and in the max
         assert r["psd_mean"] < r["ssd_mean"] and r["wpsd_mean"] < r["ssd_mean"], r["pose"]
+        assert r["psd_max"] < MAX_ERROR_RATIO * r["ssd_max"], r["pose"]
 
 
 def test_psd_keeps_volume_better_than_ssd(rows):
     ssd = np.mean([abs(r["ssd_volume"]) for r in rows])
     psd = np.mean([abs(r["psd_volume"]) for r in rows])
-    assert ssd > 2.0  # SSD's familiar collapse, in percent
+    assert ssd > 5.0  # SSD's familiar collapse, in percent
     assert psd < ssd / MIN_VOLUME_IMPROVEMENT
 
 

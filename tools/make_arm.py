@@ -6,7 +6,7 @@ Usage (from the repository root)::
     python tools/make_arm.py --report   # also measure SSD / PSD / weighted PSD and write docs/accuracy.md
 
 The arm is a capped tube along +X (shoulder x = 0, elbow x = 0.3, wrist x = 0.6) skinned to a three-joint chain
-with smooth weights. Its correctives are the ideal shapes of ``tools/sculptor.py`` at four example poses, mapped to
+with smooth weights. Its correctives are the ideal shapes of ``tools/sculptor.py`` at five example poses, mapped to
 the rest frame by inverting each vertex's blended skinning matrix exactly, so PSD reproduces the sculptor at every
 example. The skinning here is private on purpose (a few lines of matrix algebra): the test suite then checks the
 runtime's skinning and corrective order against an independent derivation. See docs/bundled-rigs.md.
@@ -42,10 +42,10 @@ CAP_RINGS = 4  # concentric rings on each flat cap (plus its centre vertex)
 # ------------------------------------------------------------------------------------------------ skin weights
 # Shoulder -> elbow blend over [ELBOW_X - SHOULDER_BLEND_HALF, ELBOW_X + SHOULDER_BLEND_HALF] (smoothstep); the
 # forearm then blends elbow -> wrist over [WRIST_BLEND_START, WRIST_X] (smoothstep), which is what makes a wrist
-# twist candy-wrap under SSD. The two zones touch but do not overlap, so every vertex has at most 2 influences, and
-# for weighted PSD the elbow axis acts exactly where the bend corrective lives and the twist axis exactly where the
-# twist corrective lives (docs/bundled-rigs.md).
-SHOULDER_BLEND_HALF = 0.1
+# twist candy-wrap under SSD. The elbow blend covers the sculptor's widest bend zone (ELBOW_X ± 0.226 m at 150°),
+# so every vertex a bend corrective moves has elbow weight, as weighted PSD needs (a vertex with no weight on any
+# axis would get the mean corrective at every pose); it overlaps the wrist blend on [0.4, 0.53] (3 influences).
+SHOULDER_BLEND_HALF = 0.23
 WRIST_BLEND_START = 0.4
 MAX_INFLUENCES = 4
 
@@ -57,7 +57,8 @@ AXES = [
      "label": "wrist twist (deg)"},
 ]
 EXAMPLES = [  # (name, elbow, twist)
-    ("elbow_75", 75.0, 0.0),
+    ("elbow_50", 50.0, 0.0),
+    ("elbow_100", 100.0, 0.0),
     ("elbow_150", 150.0, 0.0),
     ("twist_neg90", 0.0, -90.0),
     ("twist_pos90", 0.0, 90.0),
@@ -69,8 +70,9 @@ VALIDATION_POSES = [(30.0, 0.0), (110.0, 0.0), (0.0, 35.0), (0.0, -65.0), (100.0
 HELD_OUT_POSES = [(45.0, 0.0), (90.0, 0.0), (120.0, 0.0), (135.0, 0.0), (0.0, 45.0), (0.0, -60.0),
                   (90.0, 45.0), (120.0, -60.0), (60.0, 80.0), (135.0, 30.0)]
 SIGMA_GRID = np.round(np.arange(0.15, 1.501, 0.05), 3)
-# The validation error keeps creeping down as the Gaussians flatten (1.16 mm at sigma 1, 1.09 mm at 1.5) while the
-# system's condition number grows ~ sigma^4 (281 at 1, 1520 at 1.5); sigma is capped where it reaches this.
+# The validation error keeps creeping down as the Gaussians flatten (1.20 mm at sigma 0.55, 1.02 mm at 0.65, 0.76 mm
+# at 1) while the 6x6 system's condition number explodes (297 at 0.55, 842 at 0.65, 12600 at 1: three elbow
+# examples on one line); sigma is capped where it reaches this.
 MAX_CONDITION = 300.0
 NODE_SHOULDER, NODE_ELBOW, NODE_WRIST, NODE_MESH = 0, 1, 2, 3
 
@@ -432,15 +434,14 @@ Mean held-out error: SSD {mean['ssd_mean']:.2f} mm, PSD {mean['psd_mean']:.2f} m
 
 Plain PSD interpolates the examples over the whole pose space, so at combined poses (elbow and twist together,
 which no example shows) the Gaussian activations of the single-axis examples are attenuated by the distance along
-the other axis. Weighted PSD lets each vertex measure pose distance only along the axes whose joints move it (the
-bend zone sees the elbow, the forearm sees the twist), so the two correctives add up; with sigma 1 the
-attenuation is small, so the two differ little here.
+the other axis: PSD's error is largest there (120/-60, 60/80). Weighted PSD lets each vertex measure pose distance
+only along the axes whose joints move it, so the two correctives add up and its mean error is lower.
 
-The **max** error is cut much less than the mean, and at 45° PSD's max exceeds SSD's: the rest-space corrective
-grows faster than linearly toward 150° (inverting a nearly collapsed blend of two rotations amplifies it), so
-the interpolated corrective over- or under-shoots on the inner side of the bend between examples, and PSD gains a
-few percent of volume at 90-135° where SSD loses 4-11 %. More elbow examples (e.g. 30°, 110°) would fix both;
-the rig keeps four to stay a small, readable demonstration.
+PSD's **max** error is below SSD's at every held-out pose (the test asserts it). Weighted PSD's is not: on the ring
+at x = 0.09 m the elbow's skin weight is 0.0014, so that vertex sees the three elbow examples almost on top of each
+other and its per-vertex system is nearly singular; the tiny corrective there is amplified to ~8 mm at every pose,
+the rest pose included. That is a limit of weighted PSD with near-zero weights (viewer/core/wpsd.py), not of the
+sculptor.
 """
     write_bytes_atomic(path, text.encode("utf-8"))
     return text

@@ -8,22 +8,25 @@ pose-space correctives; ``tests/test_arm_accuracy.py`` measures SSD and PSD agai
 The rest arm is a tube of radius ``r`` along +X, shoulder at x = 0, elbow at ``ELBOW_X``, wrist at ``WRIST_X``.
 
 Bend (elbow angle θ, about +Z, the forearm swings toward +Y)
-    The material between ``ELBOW_X ± BEND_MATERIAL_HALF`` is the bend zone. Its centreline is mapped, by arc
-    length, onto a path made of the upper arm's axis, a circular fillet of radius ``R = FILLET_HALF / tan(θ/2)``
-    tangent to the upper-arm axis and to the forearm bone's axis at ``FILLET_HALF`` from the elbow, and the
-    forearm bone's axis. The path ends where the skeleton's forearm begins, so beyond the zone the forearm is
-    exactly the elbow joint's rigid rotation about (ELBOW_X, 0, 0): the hand stays on the wrist joint.
-    The fillet is shorter than the material it carries, so the centreline is compressed smoothly
-    (stretch ``λ(t) = 1 − k · 6u(1 − u)``, ``λ = 1`` at both ends of the zone, mean = path length / zone length).
-    Cross-sections stay perpendicular to the path and are scaled radially by ``1/√λ``, so each slab keeps its
-    volume: the inner side compresses, the outer side stretches, the section bulges where the centreline
-    shortens (a muscle bulge). The signed volume of the closed mesh is preserved exactly in the continuum
-    (``∫ λ · λ⁻¹ · (1 − κ y) dA = A`` because the section is centred on the path), up to mesh discretisation.
+    A fixed elbow: each material cross-section x (after the twist) turns rigidly about the elbow joint's axis
+    (through (ELBOW_X, 0, 0), along z) by ``φ(x) = θ · S((x − ELBOW_X + h) / 2h)``, ``S`` the C² smootherstep and
+    ``h = bend_half_length(θ)`` growing with the angle. Before the zone the upper arm is untouched, beyond it the
+    forearm is exactly the joint's rotation (the hand stays on the wrist joint); the joint itself stays inside the
+    arm and the outer side wraps round it as a rounded elbow of the tube's radius. In the bend plane the map's area
+    ratio is ``1 − φ'(x) · y``: the inner side (y > 0) shortens smoothly, the outer side stretches, and the
+    section's volume is kept exactly (the ratio is linear in y and the section is centred on y = 0). ``h`` keeps
+    ``φ' r`` ≤ 0.54, so the inner side never folds (no crease point, no pinch), and keeps the inner sides of
+    upper arm and forearm apart up to 150° (they come within 3 mm: tissue against tissue).
+    Bulge: across the bend plane the section widens where it is compressed and narrows where stretched,
+    ``z' = z · (1 + BULGE · φ' y + BULGE · (φ' r)² / 4)``, a bounded, smooth profile (φ' is C¹ and vanishes at both
+    ends of the zone); its second term cancels the volume the first one loses, so the volume of a disc section is
+    still kept exactly in the continuum. The mesh (flat facets) changes volume by < 0.2 %.
 
 Twist (wrist angle φ, about +X)
     Cross-sections of the forearm rotate rigidly about the forearm axis by ``φ · s(x)``, ``s`` a smoothstep
     from 0 at ``TWIST_START_X`` to 1 at ``WRIST_X``: radii are kept (no candy wrap). The twisted forearm is then
-    carried by the bend (the twist zone lies beyond the bend zone).
+    carried by the bend (the twist acts first, in rest coordinates, so the two compose smoothly where the zones
+    overlap in large bends).
 
 Angles here are **degrees** at the public boundary (like the rig file), radians inside.
 """
@@ -34,10 +37,18 @@ import numpy as np
 
 ELBOW_X = 0.3  # m, elbow joint on the tube axis
 WRIST_X = 0.6  # m, wrist joint (end of the tube)
-BEND_MATERIAL_HALF = 0.1  # m, half length of the material that the bend reshapes
-FILLET_HALF = 0.06  # m, distance from the elbow to the fillet's tangent points
+REST_RADIUS = 0.05  # m, the tube's radius (only the bulge's volume term uses it)
+# Bend zone half length h(θ) = hypot(BEND_HALF_MIN, BEND_HALF_PER_RADIAN · θ): 0.085 m when nearly straight,
+# 0.15 m at 90°, 0.226 m at 150°. At 150° the inner sides of upper arm and forearm would meet unless the zone
+# reaches well past r·tan(75°) = 0.187 m from the joint (with this h they stay 2.7 mm apart); the inner side's
+# in-plane length ratio bottoms out at 1 − 1.875 θ r / (2 h) (0.46 at 150°, 0.51 at 90°: never a fold).
+BEND_HALF_MIN = 0.085  # m
+BEND_HALF_PER_RADIAN = 0.080  # m per radian (1.6 tube radii)
+# Bulge gain: the section's width across the bend plane scales by 1 + BULGE · (in-plane compression) + a
+# second-order term that keeps the volume.
+BULGE = 0.6
 TWIST_START_X = 0.4  # m, where the forearm starts to twist
-# Below this bend angle (radians) the fillet radius exceeds ~1e8 FILLET_HALF: treat the arm as straight.
+# Below this bend angle (radians) the arm is treated as straight (rotations by it are below float64 resolution).
 STRAIGHT_ANGLE = 1e-9
 
 
@@ -78,55 +89,42 @@ def _twist(points: np.ndarray, twist: float) -> np.ndarray:
     return out
 
 
+def bend_half_length(theta: float) -> float:
+    """Half length (m) of the material the bend reshapes at a bend angle ``theta`` (radians).
+
+    ``sqrt(BEND_HALF_MIN² + (BEND_HALF_PER_RADIAN · θ)²)``: about ``BEND_HALF_MIN`` for small bends, growing in
+    proportion to the angle (times the radius, through ``BEND_HALF_PER_RADIAN``) for large ones, so that the inner
+    side's compression stays bounded and the two halves of the arm do not meet.
+    """
+    return float(np.hypot(BEND_HALF_MIN, BEND_HALF_PER_RADIAN * abs(theta)))
+
+
+def _smootherstep(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``S(t) = 6t⁵ − 15t⁴ + 10t³`` on [0, 1] (clamped) and its derivative ``30 t² (1 − t)²``."""
+    t = np.clip(t, 0.0, 1.0)
+    return t ** 3 * (t * (6.0 * t - 15.0) + 10.0), 30.0 * t * t * (1.0 - t) ** 2
+
+
 def _bend(points: np.ndarray, theta: float) -> np.ndarray:
-    x0 = ELBOW_X - BEND_MATERIAL_HALF
-    x1 = ELBOW_X + BEND_MATERIAL_HALF
     out = points.copy()
     if abs(theta) < STRAIGHT_ANGLE:
         return out
-    beyond = points[:, 0] >= x1
-    out[beyond] = _rotate_z(points[beyond], theta, ELBOW_X)
-    zone = (points[:, 0] > x0) & ~beyond
-    if not zone.any():
-        return out
+    h = bend_half_length(theta)
+    x = points[:, 0]
+    zone = x > ELBOW_X - h  # the upper arm before the zone is untouched
     p = points[zone]
-    a, m = FILLET_HALF, BEND_MATERIAL_HALF
-    radius = a / np.tan(0.5 * theta)  # signed: negative for a bend toward −Y
-    fillet_len = abs(radius * theta)
-    straight = m - a  # length of each straight piece of the path inside the zone
-    path_len = 2.0 * straight + fillet_len
-    k = 1.0 - path_len / (2.0 * m)  # mean compression of the centreline
-    t = p[:, 0] - x0  # material arc length from the zone start
-    u = t / (2.0 * m)
-    stretch = 1.0 - k * 6.0 * u * (1.0 - u)  # dσ/dt, integrates to path_len over the zone
-    sigma = t - k * 2.0 * m * (3.0 * u * u - 2.0 * u ** 3)  # deformed arc length
-    scale = 1.0 / np.sqrt(stretch)
-
-    cx = np.empty_like(sigma)
-    cy = np.empty_like(sigma)
-    psi = np.empty_like(sigma)  # tangent angle of the path
-    first = sigma <= straight
-    cx[first] = x0 + sigma[first]
-    cy[first] = 0.0
-    psi[first] = 0.0
-    arc = (~first) & (sigma <= straight + fillet_len)
-    ang = np.sign(theta) * (sigma[arc] - straight) / abs(radius)
-    cx[arc] = x0 + straight + radius * np.sin(ang)
-    cy[arc] = 2.0 * radius * np.sin(0.5 * ang) ** 2
-    psi[arc] = ang
-    last = ~(first | arc)
-    along = sigma[last] - straight - fillet_len  # distance past the fillet's far tangent point
-    ct, st = np.cos(theta), np.sin(theta)
-    cx[last] = ELBOW_X + (a + along) * ct
-    cy[last] = (a + along) * st
-    psi[last] = theta
-
-    y = p[:, 1] * scale
-    z = p[:, 2] * scale
+    s, ds = _smootherstep((p[:, 0] - (ELBOW_X - h)) / (2.0 * h))
+    phi = theta * s  # rotation of the material section about the elbow joint's axis
+    dphi = theta * ds / (2.0 * h)  # dφ/dx; in-plane area ratio is 1 − dφ/dx · y (< 1 on the inner side)
+    c, sn = np.cos(phi), np.sin(phi)
+    dx = p[:, 0] - ELBOW_X
     q = np.empty_like(p)
-    q[:, 0] = cx - np.sin(psi) * y
-    q[:, 1] = cy + np.cos(psi) * y
-    q[:, 2] = z
+    q[:, 0] = ELBOW_X + c * dx - sn * p[:, 1]
+    q[:, 1] = sn * dx + c * p[:, 1]
+    # Bulge: the compressed inner side widens across the bend plane, the stretched outer side narrows; the second
+    # term gives back, to second order, the volume the product of the two loses (mean of y² over a disc = r²/4).
+    g = dphi * p[:, 1]
+    q[:, 2] = p[:, 2] * (1.0 + BULGE * g + 0.25 * BULGE * (dphi * REST_RADIUS) ** 2)
     out[zone] = q
     return out
 
