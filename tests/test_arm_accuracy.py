@@ -37,10 +37,10 @@ sculptor = make_arm.sculptor
 
 ARM = bundled_rig("arm")
 
-# PSD must cut the mean held-out vertex error at least this many times vs SSD (measured: 6.5x PSD, 9.1x wPSD).
+# PSD must cut the mean held-out vertex error at least this many times vs SSD (measured: 6.5x PSD, 9.5x wPSD).
 MIN_IMPROVEMENT = 3.0
-# PSD's max vertex error must be below SSD's max times this at every held-out pose (measured ratio <= 0.71;
-# weighted PSD is not held to it: docs/accuracy.md).
+# PSD's and weighted PSD's max vertex errors must be below SSD's max times this at every held-out pose
+# (measured ratio <= 0.71 for PSD, <= 0.70 for weighted PSD).
 MAX_ERROR_RATIO = 1.0
 # PSD must cut the mean |volume change| vs SSD at least this many times (measured: 11.4 % -> 1.6 %).
 MIN_VOLUME_IMPROVEMENT = 4.0
@@ -207,6 +207,7 @@ def test_psd_cuts_held_out_error(rows):
     for r in rows:  # and at every single held-out pose, PSD is better than SSD, in the mean and in the max
         assert r["psd_mean"] < r["ssd_mean"] and r["wpsd_mean"] < r["ssd_mean"], r["pose"]
         assert r["psd_max"] < MAX_ERROR_RATIO * r["ssd_max"], r["pose"]
+        assert r["wpsd_max"] < MAX_ERROR_RATIO * r["ssd_max"], r["pose"]
 
 
 def test_psd_keeps_volume_better_than_ssd(rows):

@@ -437,11 +437,11 @@ which no example shows) the Gaussian activations of the single-axis examples are
 the other axis: PSD's error is largest there (120/-60, 60/80). Weighted PSD lets each vertex measure pose distance
 only along the axes whose joints move it, so the two correctives add up and its mean error is lower.
 
-PSD's **max** error is below SSD's at every held-out pose (the test asserts it). Weighted PSD's is not: on the ring
-at x = 0.09 m the elbow's skin weight is 0.0014, so that vertex sees the three elbow examples almost on top of each
-other and its per-vertex system is nearly singular; the tiny corrective there is amplified to ~8 mm at every pose,
-the rest pose included. That is a limit of weighted PSD with near-zero weights (viewer/core/wpsd.py), not of the
-sculptor.
+PSD's and weighted PSD's **max** errors are below SSD's at every held-out pose (the test asserts both). On the
+ring at x = 0.09 m the elbow's skin weight is only 0.0014, so for weighted PSD that vertex sees the three elbow
+examples almost on top of each other; its per-vertex system is solved by pseudo-inverse above a condition number of
+1e7 (`PER_VERTEX_CONDITION_LIMIT` in viewer/core/wpsd.py), since float32 evaluation would otherwise amplify its
+rounding into millimetres (7.8 mm at every pose, the rest pose included, before that limit existed).
 """
     write_bytes_atomic(path, text.encode("utf-8"))
     return text

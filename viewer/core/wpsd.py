@@ -21,7 +21,6 @@ import numpy as np
 
 from viewer.core.kernels import DEFINITENESS_SIGN, KERNELS
 from viewer.core.rbf import (
-    CONDITION_WARN,
     MIN_EXAMPLE_DISTANCE,
     float32_gain_warning,
     polynomial_size,
@@ -29,9 +28,12 @@ from viewer.core.rbf import (
 )
 from viewer.errors import PsdError
 
-# Eigenvalues below this fraction of the largest |eigenvalue| of a per-vertex system are dropped (pseudo-inverse):
-# the directions a plain solve would flag with a condition number above CONDITION_WARN.
-PINV_RCOND = 1.0 / CONDITION_WARN
+# Per-vertex systems are evaluated in float32 (the shader, and deform_cpu): a condition number near 1/eps32 (1.7e7)
+# turns rounding into visible error (7.8 mm on the bundled arm at 1e10, where a vertex with elbow weight 0.0014
+# sees the three elbow examples almost on top of each other). Systems above this limit are solved by pseudo-inverse
+# with eigenvalues below 1/limit of the largest dropped: near-coincident examples get their least-squares average.
+PER_VERTEX_CONDITION_LIMIT = 1e7
+PINV_RCOND = 1.0 / PER_VERTEX_CONDITION_LIMIT
 # Distinct weight rows decomposed per batch (memory ~ GROUP_CHUNK · (N+P)² · 8 bytes · a few).
 GROUP_CHUNK = 2048
 # Vertices whose coefficients are formed per batch.
@@ -108,7 +110,7 @@ def _group_inverses(systems: np.ndarray, singular: np.ndarray) -> tuple[np.ndarr
     """Inverses of the per-group systems: LU inverse where regular, the pseudo-inverse where singular.
 
     ``singular`` flags the groups known to be singular (coincident examples, zero polynomial column); any other
-    group whose LU inverse is non-finite or whose 1-norm condition number exceeds :data:`CONDITION_WARN` is
+    group whose LU inverse is non-finite or whose 1-norm condition number exceeds :data:`PER_VERTEX_CONDITION_LIMIT` is
     redone with :func:`_pseudo_inverse` too (eigh costs ~5x an LU inverse, so it is used only where needed).
 
     Returns
@@ -125,7 +127,7 @@ def _group_inverses(systems: np.ndarray, singular: np.ndarray) -> tuple[np.ndarr
                 inv = np.linalg.inv(systems[regular])
                 cond = np.abs(systems[regular]).sum(axis=1).max(axis=1) * np.abs(inv).sum(axis=1).max(axis=1)
             inverses[regular] = inv
-            use_pinv[regular[~(np.isfinite(cond) & (cond <= CONDITION_WARN))]] = True
+            use_pinv[regular[~(np.isfinite(cond) & (cond <= PER_VERTEX_CONDITION_LIMIT))]] = True
         except np.linalg.LinAlgError:  # an exactly singular matrix in the batch: decompose them all
             use_pinv[regular] = True
     rank_deficient = np.zeros(len(systems), dtype=bool)
@@ -212,8 +214,8 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
             out[idx] = coef
     if deficient_vertices:
         warnings.append(f"{deficient_vertices} vertices ({deficient_groups} distinct weightings) have singular "
-                        "per-vertex systems (zero weight on an axis makes examples coincide): solved by least "
-                        "squares, coincident examples get their average")
+                        "or ill-conditioned per-vertex systems (zero or tiny weight on an axis makes examples "
+                        "(nearly) coincide): solved by least squares, coincident examples get their average")
     warn = float32_gain_warning(out, disp)
     if warn:
         warnings.append(warn)
