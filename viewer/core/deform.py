@@ -39,8 +39,11 @@ def pose_space_displacement(coefficients: np.ndarray, activations: np.ndarray) -
     coefficients = np.asarray(coefficients)
     activations = np.asarray(activations, dtype=np.float32)
     if activations.ndim == 1:
-        # (K,) @ (V, K, 3) → (V, 3): a batched product straight over the vertex-major block, no copy of it.
-        return np.asarray(activations @ coefficients, dtype=np.float32)
+        # One GEMM over the vertex-major block without copying it: (V, 3K) @ (3K, 3), where the right factor is
+        # a ⊗ I₃ (row 3k + c has a_k in column c). Runs at the memory-bandwidth floor (benchmarks/bench_deform.py).
+        v, k, _ = coefficients.shape
+        expanded = np.kron(activations[:, None], np.eye(3, dtype=np.float32))
+        return np.asarray(coefficients.reshape(v, 3 * k) @ expanded, dtype=np.float32)
     return np.einsum("vk,vkc->vc", activations, coefficients).astype(np.float32)
 
 
