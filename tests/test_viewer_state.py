@@ -129,3 +129,139 @@ def test_view_without_display_renders_a_sheet(tmp_path, monkeypatch, capsys):
     args.size = "12"
     assert launch.run_view(args, str(path)) == 2
     assert "--size" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------ framing
+FIT_TOLERANCE = 1e-9  # the fit is closed-form in float64; the projection below is the same arithmetic reordered
+CENTRING_TOLERANCE = 0.01  # in NDC: three centring steps leave the projected midpoint this close to the centre
+MIN_FILL = 0.7  # a framed bundled rig reaches at least 70 % of the viewport's half-extent in its binding direction
+
+
+def _ndc(camera, points, aspect):
+    """Project with the camera's own matrices (viewer/core/camera.py), not with fit_camera's arithmetic."""
+    h = np.c_[np.asarray(points, np.float64), np.ones(len(points))] @ camera.view_projection(aspect).T
+    return h[:, :2] / h[:, 3:4]
+
+
+@pytest.mark.parametrize("aspect", [0.45, 1.0, 1.8])
+def test_fit_camera_fills_the_viewport_and_centres_the_points(aspect):
+    from viewer.app.state import FRAMING_FILL, fit_camera
+
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(500, 3)) * [0.6, 0.05, 0.2] + [3.0, -1.0, 0.5]  # long and thin, off the origin
+    cam = fit_camera(points, aspect=aspect)
+    ndc = _ndc(cam, points, aspect)
+    extent = np.abs(ndc).max(axis=0)
+    assert np.all(extent <= FRAMING_FILL + FIT_TOLERANCE)
+    assert extent.max() == pytest.approx(FRAMING_FILL, abs=1e-6)  # the binding direction touches the margin
+    mid = 0.5 * (ndc.max(axis=0) + ndc.min(axis=0))
+    assert np.all(np.abs(mid) < CENTRING_TOLERANCE)
+
+
+@pytest.mark.parametrize("rig_name, aspect", [("arm", 1.3), ("arm", 0.45), ("face", 1.3), ("face", 0.45)])
+def test_default_framing_of_the_bundled_rigs(rig_name, aspect):
+    """Every example pose stays inside the view, and the mesh at the default pose fills a good part of it."""
+    from viewer import paths
+
+    rig = load_rig(paths.bundled_rig(rig_name))
+    s = ViewerState(rig, str(paths.bundled_rig(rig_name)))
+    try:
+        s.frame_mesh(aspect)
+        for name in [None] + rig.example_names:
+            ndc = _ndc(s.camera, rig.deform(None if name is None else rig.example_pose(name), mode="ssd"), aspect)
+            assert np.all(np.abs(ndc) <= 1.0), name
+        rest = np.abs(_ndc(s.camera, rig.deform(None, mode="ssd"), aspect)).max(axis=0)
+        assert rest.max() >= MIN_FILL, f"{rig_name} fills only {100 * rest.max():.0f} % of the half-extent"
+    finally:
+        s.close()
+
+
+# ------------------------------------------------------------------------------------------ panels helpers
+def test_pad_labels_do_not_overlap_each_other_or_markers():
+    from viewer.app.panels import label_offsets
+
+    # The face's crowded corner: fear, anger and disgust a few pixels apart (pixel coordinates, y down).
+    markers = [(116.0, 204.0), (106.0, 231.0), (102.0, 204.0), (257.0, 213.0), (103.0, 299.0), (213.0, 196.0)]
+    sizes = [(40.0, 15.0), (50.0, 15.0), (28.0, 15.0), (24.0, 15.0), (54.0, 15.0), (54.0, 15.0)]
+    bounds = (60.0, 155.0, 280.0, 385.0)
+    offsets = label_offsets(sizes, markers, marker_radius=5, bounds=bounds)
+    rects = [(mx + dx - w / 2, my + dy - h / 2, mx + dx + w / 2, my + dy + h / 2)
+             for (w, h), (mx, my), (dx, dy) in zip(sizes, markers, offsets)]
+
+    def hit(a, b):
+        return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+    for i, a in enumerate(rects):
+        assert bounds[0] <= a[0] and a[2] <= bounds[2] and bounds[1] <= a[1] and a[3] <= bounds[3], i
+        assert not any(hit(a, b) for b in rects[:i]), i
+        assert not any(hit(a, (x - 5, y - 5, x + 5, y + 5)) for x, y in markers), i
+
+
+def test_signed_values_never_print_minus_zero():
+    from viewer.app.panels import _signed
+
+    assert [_signed(v) for v in (-1e-17, -0.004, 0.0, 0.42, -0.17)] == ["+0.00", "+0.00", "+0.00", "+0.42", "-0.17"]
+
+
+# ------------------------------------------------------------------------------------------ worker progress
+def test_solve_progress_is_shown_while_the_worker_runs(state, monkeypatch):
+    """A long solve reports fractions through Rig.solve(progress=...); the window shows them, then the result."""
+    import threading
+
+    from viewer.app.panels import spinner_text
+    from viewer.core.rig import Rig
+
+    release, reported = threading.Event(), threading.Event()
+    original = Rig.solve
+
+    def slow_solve(self, progress=None):
+        if progress is not None:
+            progress(0.25)
+            reported.set()
+            assert release.wait(30)
+        return original(self, progress)
+
+    monkeypatch.setattr(Rig, "solve", slow_solve)
+    before = state.view().key
+    state.set_solver(sigma=0.7)
+    assert reported.wait(30)
+    state.poll()
+    assert state.busy and state.jobs[0].progress == 0.25 and "25%" in spinner_text(state)
+    assert state.view().key == before  # the old solve keeps rendering meanwhile
+    release.set()
+    state.wait_idle()
+    assert not state.busy and state.is_current() and state.diagnostics()["sigma"] == 0.7
+
+
+# ------------------------------------------------------------------------------------------ animation
+def test_psd_follows_an_animated_joint(tmp_path):
+    """With a clip playing, the bend axis is read from the animated joint; activations and the mesh follow."""
+    from scipy.spatial.transform import Rotation
+
+    path = tmp_path / "animated.glb"
+    times = np.array([0.0, 1.0])
+    quats = Rotation.from_euler("z", [[0.0], [60.0]], degrees=True).as_quat()  # node 2 is the bend joint, axis +Z
+    write_chain_rig(path, rotation_animation=(2, times, quats))
+    s = ViewerState(load_rig(path), str(path))
+    try:
+        s.wait_idle()
+        s.set_axis("tension", 0.3)
+        s.set_animation(0)
+        assert s.playing
+        s.set_time(1.0)
+        shown = s.effective_pose()
+        assert shown["bend"] == pytest.approx(60.0, abs=1e-4) and shown["tension"] == 0.3
+        fresh = load_rig(path)
+        assert s.activations() == pytest.approx(fresh.example_activations(shown), abs=1e-9)
+        assert s.activations()["bend_60"] > 0.5
+        _, end = s.frame_inputs()
+        s.set_time(0.0)
+        assert s.effective_pose()["bend"] == pytest.approx(0.0, abs=1e-4)
+        _, start = s.frame_inputs()
+        assert not np.allclose(start.bone_texels, end.bone_texels)
+        s.advance(0.5)
+        assert s.time == pytest.approx(0.5)
+        s.go_to_example("bend_120")  # going to an example pauses the clip
+        assert not s.playing
+    finally:
+        s.close()

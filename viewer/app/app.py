@@ -240,10 +240,11 @@ class ViewerApp:
             return
         scale = imgui.get_io().display_framebuffer_scale
         fw, fh = max(1, int(w * scale.x)), max(1, int(h * scale.y))
+        state.viewport_aspect = (fw // 2 if state.split else fw) / fh
         framing = (state.generation, state.split)
         if self._framed != framing:  # a new file or a split toggle: fit the mesh to the (half) viewport
             self._framed = framing
-            state.frame_mesh((fw // 2 if state.split else fw) / fh)
+            state.frame_mesh()
         texture = None
         try:
             texture = self.viewport.render(state, (fw, fh))

@@ -21,6 +21,7 @@ CURRENT_COLOR = imgui.ImVec4(0.98, 0.85, 0.30, 1.0)
 EXAMPLE_COLOR = imgui.ImVec4(0.45, 0.75, 1.0, 1.0)
 SPINNER = "|/-\\"
 PLOT_HEIGHT = 190
+PAD_MARKER_RADIUS = 5  # pixels
 SMOOTHING_MAX = 1.0
 SIGMA_RANGE = (0.02, 5.0)
 
@@ -110,19 +111,71 @@ def pose_pad(state: ViewerState, pad: tuple[str, str]) -> None:
             xs.append(p[ax.name])
             ys.append(p[ay.name])
         if names:
-            spec = implot.Spec(marker=implot.Marker_.circle, marker_size=5, fill_color=EXAMPLE_COLOR,
+            spec = implot.Spec(marker=implot.Marker_.circle, marker_size=PAD_MARKER_RADIUS, fill_color=EXAMPLE_COLOR,
                                line_color=EXAMPLE_COLOR)
             implot.plot_scatter("examples", np.asarray(xs, float), np.asarray(ys, float), spec)
-            for i, (n, x, y) in enumerate(zip(names, xs, ys)):
-                crowded = any(abs(x - x2) < 0.25 * (ax.max - ax.min) and abs(y - y2) < 0.08 * (ay.max - ay.min)
-                              for x2, y2 in zip(xs[:i], ys[:i]))
-                implot.plot_text(n, x, y, imgui.ImVec2(0, 12 if crowded else -12))
+            markers = [implot.plot_to_pixels(x, y) for x, y in zip(xs, ys)]
+            sizes = [(imgui.calc_text_size(n).x + 2, imgui.calc_text_size(n).y) for n in names]
+            pos, size = implot.get_plot_pos(), implot.get_plot_size()
+            offsets = label_offsets(sizes, [(m.x, m.y) for m in markers],
+                                    bounds=(pos.x, pos.y, pos.x + size.x, pos.y + size.y))
+            for n, x, y, offset in zip(names, xs, ys, offsets):
+                implot.plot_text(n, x, y, imgui.ImVec2(*offset))
         shown = state.effective_pose()
         changed, x, y, *_ = implot.drag_point(0, float(shown[ax.name]), float(shown[ay.name]), CURRENT_COLOR, 7)
         if changed:
             state.set_axis(ax.name, x)
             state.set_axis(ay.name, y)
         implot.end_plot()
+
+
+def label_offsets(sizes: list[tuple[float, float]], markers: list[tuple[float, float]],
+                  marker_radius: float = PAD_MARKER_RADIUS,
+                  bounds: tuple[float, float, float, float] | None = None) -> list[tuple[float, float]]:
+    """Pixel offsets of label centres from their markers so that labels neither overlap each other nor cover a marker.
+
+    Each label tries above, below, right and left of its marker in turn and takes the first free place (the
+    least covered one when none is free).
+
+    Parameters
+    ----------
+    sizes : list of (width, height)
+        Each label's text size in pixels.
+    markers : list of (x, y)
+        Each label's marker in pixels (y down).
+    bounds : (x0, y0, x1, y1), optional
+        The plot area; a place that sticks out of it counts as covered.
+    """
+    placed: list[tuple[float, float, float, float]] = []  # x0, y0, x1, y1 of the labels already placed
+    out = []
+
+    def overlap(a, b):
+        return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+
+    r = marker_radius
+    for (w, h), (mx, my) in zip(sizes, markers):
+        gap = r + 3
+        candidates = [(0.0, -(gap + h / 2)), (0.0, gap + h / 2), (gap + w / 2, 0.0), (-(gap + w / 2), 0.0)]
+        best, best_cost = candidates[0], None
+        for dx, dy in candidates:
+            rect = (mx + dx - w / 2, my + dy - h / 2, mx + dx + w / 2, my + dy + h / 2)
+            cost = sum(overlap(rect, q) for q in placed)
+            cost += sum(overlap(rect, (px - r, py - r, px + r, py + r)) for px, py in markers)
+            if bounds is not None:  # the part of the label that would fall outside the plot
+                cost += (rect[2] - rect[0]) * (rect[3] - rect[1]) - overlap(rect, bounds)
+            if best_cost is None or cost < best_cost:
+                best, best_cost = (dx, dy), cost
+            if cost == 0:
+                break
+        dx, dy = best
+        placed.append((mx + dx - w / 2, my + dy - h / 2, mx + dx + w / 2, my + dy + h / 2))
+        out.append(best)
+    return out
+
+
+def _signed(v: float) -> str:
+    """``+0.42``; values that round to zero print as ``+0.00`` (never ``-0.00``)."""
+    return f"{v if abs(v) >= 0.005 else 0.0:+.2f}"
 
 
 def examples_section(state: ViewerState) -> None:
@@ -133,7 +186,7 @@ def examples_section(state: ViewerState) -> None:
             state.go_to_example(name)
         imgui.same_line()
         a = acts.get(name)
-        imgui.text(label + (f"   ({a:+.2f})" if a is not None else ""))
+        imgui.text(label + (f"   ({_signed(a)})" if a is not None else ""))
     imgui.text_colored(DIM_COLOR, "keys 1-9 go to an example")
 
 
@@ -337,7 +390,7 @@ def activation_bars(state: ViewerState) -> None:
         spec = implot.Spec(flags=implot.BarsFlags_.horizontal, fill_color=EXAMPLE_COLOR, line_color=EXAMPLE_COLOR)
         implot.plot_bars("activation", values, positions, 0.6, spec)  # horizontal: xs are the values
         for y, v in zip(positions, values):
-            implot.plot_text(f"{v:+.2f}", float(max(v, 0.0)), float(y), imgui.ImVec2(22, 0))
+            implot.plot_text(_signed(v), float(max(v, 0.0)), float(y), imgui.ImVec2(22, 0))
         implot.end_plot()
 
 

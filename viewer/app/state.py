@@ -52,6 +52,10 @@ NUDGE_FRACTION = 0.01  # one arrow-key press moves an axis by 1 % of its range (
 SWEEP_SAMPLES = 65  # points along the activation sweep curve
 MAX_MESSAGES = 200  # log lines kept for the in-window log
 PREPARED_CACHE = 6  # solved (mode, settings) pairs kept, so switching modes back and forth does not re-solve
+FRAMING_FILL = 0.86  # the framed mesh reaches 86 % of the viewport's half-extent: fills it, with a margin
+FRAMING_AZIMUTH_DEG = 30.0  # a three-quarter view: the arm's bend and the face's profile both read
+FRAMING_ELEVATION_DEG = 15.0
+FRAMING_CENTRING_STEPS = 3  # target shifts towards the projected centre (converges in 2-3 steps)
 
 
 @dataclasses.dataclass
@@ -70,7 +74,7 @@ class Job:
     """Work running on the worker thread."""
 
     what: str
-    future: concurrent.futures.Future
+    future: concurrent.futures.Future | None  # set by ViewerState._submit right after the job is made
     started: float
     progress: float | None = None  # fraction from Rig.solve(progress=...), None until the first report
     on_done: Callable | None = None
@@ -78,6 +82,52 @@ class Job:
     @property
     def elapsed(self) -> float:
         return time.perf_counter() - self.started
+
+
+def fit_camera(points: np.ndarray, *, aspect: float, azimuth_deg: float = FRAMING_AZIMUTH_DEG,
+               elevation_deg: float = FRAMING_ELEVATION_DEG, fov_deg: float = 35.0,
+               fill: float = FRAMING_FILL) -> Camera:
+    """An orbit camera from a fixed direction whose view is filled by ``points``.
+
+    The target is moved in the view plane until the points' projection is centred, then the distance is the
+    smallest at which every point lies inside ``fill`` of the half-extent of the viewport (both directions), so
+    the mesh spans ``fill`` of the viewport's width or height, whichever binds. (``Camera.framing`` fits the box's
+    bounding sphere instead, which leaves a long thin mesh such as the arm small.)
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        World-space positions to frame (n >= 1).
+    aspect : float
+        Viewport width / height.
+    fill : float
+        Fraction of the viewport's half-width / half-height the farthest point may reach, in (0, 1].
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        pts = np.zeros((1, 3))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    cam = Camera(azimuth_deg, elevation_deg, 1.0, 0.5 * (lo + hi), fov_deg)
+    right, up, back = cam.basis()
+    tan_y = math.tan(math.radians(fov_deg) / 2.0) * fill
+    tan_x = tan_y * max(float(aspect), 1e-3)
+    size = max(float(np.linalg.norm(hi - lo)), 1e-6)
+
+    def distance(target):
+        rel = pts - target
+        x, y, z = rel @ right, rel @ up, rel @ back
+        d = float(max(np.max(z + np.abs(x) / tan_x), np.max(z + np.abs(y) / tan_y)))
+        return max(d, float(np.max(z)) + 1e-3 * size), x, y, z
+
+    target = cam.target
+    for _ in range(FRAMING_CENTRING_STEPS):  # centre the projection: shift by the midpoint of the image extent
+        d, x, y, z = distance(target)
+        u, v = x / (d - z), y / (d - z)
+        target = target + d * (0.5 * (u.max() + u.min()) * right + 0.5 * (v.max() + v.min()) * up)
+    cam.target = target
+    cam.distance = distance(target)[0]
+    return cam
 
 
 class ViewerState:
@@ -109,6 +159,7 @@ class ViewerState:
         self.lighting = LIGHTING_PRESETS[0]
         self.background = (0.16, 0.17, 0.20)
         self.overlay = True  # labels and spinner drawn over the 3-D viewport
+        self.viewport_aspect = 1.0  # width / height of one side of the 3-D view, set by the window each frame
         self.sweep_axis: str | None = None
         self.screenshot_requests: list[str] = []
         self.plotted: dict[str, float] = {}  # what the activation bar plot drew last frame (tests compare it)
@@ -147,9 +198,8 @@ class ViewerState:
         """Load another file on the worker thread; the current rig stays until it has loaded (and on failure)."""
         path = str(path)
 
-        def work():
-            rig = load_rig(path)
-            return rig
+        def work(_job):
+            return load_rig(path)
 
         def done(rig):
             self._install_rig(rig, path)
@@ -294,15 +344,13 @@ class ViewerState:
         vm = VIEW_MODES[mode]
         base = self.base_rig
         self._pending_keys.add(key)
-        job_ref: dict[str, Job] = {}
 
-        def work():
+        def work(job: Job):
             t0 = time.perf_counter()
             rig = base.with_solver(**dataclasses.asdict(key[2])) if vm.rig_mode == "psd" else base
             if vm.rig_mode == "psd":
                 def progress(fraction: float) -> None:
-                    if "job" in job_ref:
-                        job_ref["job"].progress = float(fraction)
+                    job.progress = min(max(float(fraction), 0.0), 1.0)
                 rig.solve(progress=progress)
                 if rig.pose_space.examples:
                     rig.example_activations(rig.pose_space.default_pose())  # builds the cardinal basis here too
@@ -327,7 +375,7 @@ class ViewerState:
             self._pending_keys.discard(key)
 
         label = f"solving {vm.label}" if vm.rig_mode == "psd" else f"preparing {vm.label}"
-        job_ref["job"] = self._submit(label, work, done, failed)
+        self._submit(label, work, done, failed)
 
     def _request_analysis(self) -> None:
         if "psd" in self.available_modes() and VIEW_MODES[self.mode].rig_mode != "psd":
@@ -484,22 +532,21 @@ class ViewerState:
             self.overlay = bool(overlay)
 
     def _framing_camera(self, aspect: float = 1.0) -> Camera:
-        """A camera seeing the whole mesh at the shown pose and at every example (skinning only: correctives are
-        small), so posing does not leave the frame."""
+        """A camera fitted to the mesh at the shown pose and at every example (skinning only: correctives are
+        small), so posing does not leave the frame (:func:`fit_camera`)."""
         rig = self.base_rig
         poses = [self._request_pose() or None] + [rig.example_pose(n) for n in rig.example_names]
-        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        clouds = []
         for pose in poses:
             try:
-                positions = rig.deform(pose, mode="ssd", animation=self.animation, time=self.time)
+                clouds.append(rig.deform(pose, mode="ssd", animation=self.animation, time=self.time))
             except PsdError:
-                positions = rig.geometry.positions
-            lo, hi = np.minimum(lo, positions.min(axis=0)), np.maximum(hi, positions.max(axis=0))
-        return Camera.framing(lo, hi, aspect=aspect)
+                clouds.append(rig.geometry.positions)
+        return fit_camera(np.concatenate(clouds), aspect=aspect)
 
-    def frame_mesh(self, aspect: float = 1.0) -> None:
-        """Point the camera at the mesh's bounds (the F key)."""
-        self.camera = self._framing_camera(aspect)
+    def frame_mesh(self, aspect: float | None = None) -> None:
+        """Fit the camera to the mesh (the F key); ``aspect`` defaults to the last drawn (half) viewport's."""
+        self.camera = self._framing_camera(self.viewport_aspect if aspect is None else aspect)
 
     def orbit(self, d_az: float, d_el: float) -> None:
         self.camera.orbit(d_az, d_el)
@@ -536,9 +583,10 @@ class ViewerState:
     # ============================================================== worker and log
     def _submit(self, what: str, work: Callable, on_done: Callable | None = None,
                 on_fail: Callable | None = None) -> Job:
-        future = self._executor.submit(work)
-        job = Job(what, future, time.perf_counter(), on_done=(on_done, on_fail))
+        """Run ``work(job)`` on the worker; the job exists before the work starts, so no progress report is lost."""
+        job = Job(what, None, time.perf_counter(), on_done=(on_done, on_fail))
         with self._lock:
+            job.future = self._executor.submit(work, job)
             self.jobs.append(job)
         return job
 
@@ -602,4 +650,4 @@ class ViewerState:
         del self.messages[:-MAX_MESSAGES]
 
 
-__all__ = ["KERNEL_NAMES", "LIGHTING_PRESETS", "VIEW_MODES", "Prepared", "ViewMode", "ViewerState"]
+__all__ = ["KERNEL_NAMES", "LIGHTING_PRESETS", "VIEW_MODES", "Prepared", "ViewMode", "ViewerState", "fit_camera"]
