@@ -217,7 +217,13 @@ class Rig:
         pose space.
         """
         if self._solve is None:
-            self._solve = self._compute_solve(progress)
+            try:
+                self._solve = self._compute_solve(progress)
+            except PsdError as e:
+                if e.file is not None:
+                    raise
+                # The math names the examples but not the file: say which file and which field.
+                raise PsdError(e.message, file=self.source, pointer=_solve_error_pointer(e.message)) from None
         if progress is not None:
             progress(1.0)
         return self._solve
@@ -262,7 +268,7 @@ class Rig:
         both = np.concatenate([disp, ndisp], axis=2)  # (N, V, 6): one per-vertex solve for positions and normals
         wc = wpsd.solve_weighted(centers, both, aw, kernel=settings.kernel, sigma=resolved.sigma,
                                  smoothing=settings.smoothing, polynomial=settings.polynomial, names=names,
-                                 report=warnings)
+                                 report=warnings, progress=progress)
         params = WeightedParams(centers.astype(np.float32), aw, settings.kernel, float(resolved.sigma),
                                 settings.polynomial)
         return Solve(np.ascontiguousarray(wc[:, :, :3]), np.ascontiguousarray(wc[:, :, 3:]), names, centers,
@@ -428,6 +434,16 @@ class Rig:
                 return self.pose_space.complete(e.pose)
         raise PsdError(f"unknown example {name!r}; the rig has {', '.join(self.example_names) or 'none'}",
                        file=self.source, pointer="/extras/psd/examples")
+
+
+def _solve_error_pointer(message: str) -> str:
+    """The ``extras.psd`` field a solver error is about: the examples it names, else the setting it names."""
+    if message.startswith("example"):
+        return "/extras/psd/examples"
+    for setting in ("polynomial", "smoothing", "sigma"):
+        if setting in message:
+            return f"/extras/psd/solver/{setting}"
+    return "/extras/psd/examples"
 
 
 def load_rig(path, *, solver: SolverSettings | None = None, limits=None) -> Rig:

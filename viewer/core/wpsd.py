@@ -17,6 +17,8 @@ Vertices with identical weight rows (rigidly bound ones) share one decomposition
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from viewer.core.kernels import DEFINITENESS_SIGN, KERNELS
@@ -137,7 +139,8 @@ def _group_inverses(systems: np.ndarray, singular: np.ndarray) -> tuple[np.ndarr
 
 
 def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gaussian", sigma: float = 1.0,
-                   smoothing: float = 0.0, polynomial: int = -1, names=None, report: list | None = None) -> np.ndarray:
+                   smoothing: float = 0.0, polynomial: int = -1, names=None, report: list | None = None,
+                   progress: Callable[[float], None] | None = None) -> np.ndarray:
     """Solve weighted PSD: one small system per distinct weight row, batched.
 
     Parameters
@@ -150,6 +153,9 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
         with ``solve_rbf(..., sigma="auto")`` on the unweighted problem if wanted)
     names : N example names for messages
     report : list, optional; findings are appended as str (e.g. how many vertices had singular systems)
+    progress : callable, optional
+        Called with the fraction of distinct weight rows (groups) solved so far, a float in [0, 1], after each batch
+        of :data:`GROUP_CHUNK` groups; the last call is 1.0. Called from the solving thread.
 
     Returns
     -------
@@ -212,6 +218,10 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
             if p > 1:
                 coef[:, n + 1:, :] *= np.sqrt(w[idx])[:, :, None]  # fold √W into the linear coefficients
             out[idx] = coef
+        if progress is not None:
+            progress(g1 / len(groups))
+    if progress is not None and not len(groups):
+        progress(1.0)
     if deficient_vertices:
         warnings.append(f"{deficient_vertices} vertices ({deficient_groups} distinct weightings) have singular "
                         "or ill-conditioned per-vertex systems (zero or tiny weight on an axis makes examples "

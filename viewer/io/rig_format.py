@@ -192,6 +192,9 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
                        f"outside the axis range [{ax.min:g}, {ax.max:g}]", "examples", i, "pose", axis_name)
         examples.append(Example(name, target, pose))
 
+    if not examples:
+        r.warn("RIG_NO_EXAMPLES", "the pose space has no examples, so psd mode adds no correctives (it equals ssd)",
+               "examples")
     solver = parse_solver(r, raw.get("solver", {}))
     return PoseSpace(mesh_node, tuple(axes), tuple(examples), solver), r.warnings
 
