@@ -75,6 +75,9 @@ class Limits:
     max_json_bytes : largest JSON document (the .gltf file or the GLB JSON chunk).
     max_json_depth : deepest nesting of JSON arrays/objects.
     max_accessor_elements : total components (count x components) of all decoded accessors together.
+    max_unbacked_elements : total components of accessors without a bufferView (all zeros by the spec, maybe with
+        sparse substitutions). No bytes in the file back them, so this cap (16 Mi components = 64 MiB of float32,
+        5.6 M VEC3 vertices) is what stops a few bytes of JSON from allocating gigabytes.
     max_nodes, max_meshes, max_accessors, max_animations : lengths of the top-level arrays.
     """
 
@@ -83,6 +86,7 @@ class Limits:
     max_json_bytes: int = 256 * 1024**2
     max_json_depth: int = 64
     max_accessor_elements: int = 512 * 1024**2
+    max_unbacked_elements: int = 16 * 1024**2
     max_nodes: int = 1_000_000
     max_meshes: int = 1_000_000
     max_accessors: int = 1_000_000
@@ -146,7 +150,8 @@ class _Loader:
         self._check_root(doc)
         buffers = self._read_buffers(bin_chunk, is_glb=bin_chunk is not None or data[:4] == GLB_MAGIC)
         self.where = "/accessors"
-        self.acc = AccessorReader(self.js, buffers, max_elements=self.limits.max_accessor_elements)
+        self.acc = AccessorReader(self.js, buffers, max_elements=self.limits.max_accessor_elements,
+                                  max_unbacked_elements=self.limits.max_unbacked_elements)
         self.acc.validate_all()
         meshes = self._read_meshes()
         nodes = self._read_nodes(meshes)

@@ -192,12 +192,17 @@ class AccessorReader:
         outside a GLB): reading from it is an error, declaring it is not.
     max_elements : int
         Cap on the total number of components decoded (all accessors together).
+    max_unbacked_elements : int, optional
+        Cap on the total components declared by accessors without a bufferView (zeros that no byte of the file
+        backs); checked when the accessors are validated, before anything is allocated. Default: ``max_elements``.
     """
 
-    def __init__(self, js: Json, buffers: list, *, max_elements: int) -> None:
+    def __init__(self, js: Json, buffers: list, *, max_elements: int, max_unbacked_elements: int | None = None) -> None:
         self.js = js
         self.buffers = buffers
         self.max_elements = max_elements
+        self.max_unbacked_elements = max_elements if max_unbacked_elements is None else max_unbacked_elements
+        self.unbacked_elements = 0
         self.decoded_elements = 0
         self.views: list[_View] = []
         self.accessors: list[_Accessor] = []
@@ -252,6 +257,12 @@ class AccessorReader:
             raise js.error(f"accessor {i} has a byteOffset but no bufferView", *p, "byteOffset")
         if view is not None:
             self._check_range(i, p, view, offset, comp, typ, count)
+        else:
+            self.unbacked_elements += count * ncomp
+            if self.unbacked_elements > self.max_unbacked_elements:
+                raise js.error(f"accessor {i} has no bufferView (all zeros) and declares {count} x {ncomp} "
+                               f"components; accessors without data may declare at most "
+                               f"{self.max_unbacked_elements} components in all", *p, "count")
         sparse = js.obj(acc, "sparse", *p)
         if sparse is not None:
             self._validate_sparse(i, p, sparse, comp, typ, count)
