@@ -45,8 +45,12 @@ def gl():
         pytest.skip(f"no OpenGL context: {reason}")
     import moderngl
 
-    while ctx.error != "GL_NO_ERROR":  # drain what an earlier failure left (sticky, PERFORMANCE.md trap 5)
-        pass
+    from viewer.gpu.context import make_current
+
+    make_current(ctx)  # a test that made and released its own context (psd render) left none current
+    for _ in range(16):  # drain what an earlier failure left (sticky, PERFORMANCE.md trap 5)
+        if ctx.error == "GL_NO_ERROR":
+            break
     ctx.enable_only(moderngl.NOTHING)
     ctx.scissor = None
     assert ctx.error == "GL_NO_ERROR"

@@ -70,6 +70,17 @@ def wrap_current_context() -> moderngl.Context:
     return ctx
 
 
+def make_current(ctx: moderngl.Context) -> moderngl.Context:
+    """Make ``ctx`` the current context of this thread again and return it.
+
+    Creating a second standalone context makes that one current, and releasing it leaves none current: a caller
+    that keeps its own context (the test session, a window that ran a headless ``psd render`` job) calls this
+    before using it again.
+    """
+    ctx.__enter__()
+    return ctx
+
+
 def _check_version(ctx: moderngl.Context, where: str) -> None:
     if ctx.version_code < REQUIRED_VERSION:
         version = ctx.info.get("GL_VERSION", str(ctx.version_code))

@@ -7,6 +7,7 @@ Everything is solved on the CPU first (``Rig``); one headless context is made fo
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Iterator, Mapping
 
 import numpy as np
@@ -21,7 +22,13 @@ from viewer.gpu.renderer import DrawStyle, MeshRenderer
 DEFAULT_AZIMUTH = 20.0  # degrees: a three-quarter view shows depth without hiding the bend plane
 DEFAULT_ELEVATION = 12.0
 SHEET_CELL = (300, 300)  # default panel size of a contact sheet (pixels)
+SHEET_MAX_COLUMNS = 5  # a sheet wraps into bands of at most this many poses (each band: SSD/keys above PSD)
+SHEET_BAND_GAP = 14  # pixels between bands, so a band's two rows read as one pair
+FRAMING_MARGIN = 1.08  # the projected mesh fills the frame up to this margin on its tightest side
+FRAMING_SAMPLE = 20000  # vertices per pose used to choose the framing (a regular subsample)
 MODE_LABELS = {"ssd": "SSD", "psd": "PSD", "blend": "blend"}
+SHEET_BACKGROUND = (24, 25, 28, 255)
+SHEET_BAND_SEPARATOR = (48, 50, 56, 255)
 
 
 def parse_size(text: str, *, option: str = "--size") -> tuple[int, int]:
@@ -46,13 +53,54 @@ def parse_camera(text: str, lo: np.ndarray, hi: np.ndarray) -> Camera:
     return Camera(az, el, dist, (np.asarray(lo) + np.asarray(hi)) / 2)
 
 
-def pose_label(rig, values: Mapping[str, float] | None, mode: str) -> str:
-    """``"PSD  elbow=90 twist=0"``: the mode and the axis values, as a rigger reads them."""
+def pose_label(rig, values: Mapping[str, float] | None, mode: str, *, animation: int | None = None,
+               time: float = 0.0) -> str:
+    """``"PSD  elbow=90 twist=0"``: the mode and the axis values, as a rigger reads them; with an animation its name
+    and time, and the axis values read back from it (``Rig.node_pose``)."""
     text = MODE_LABELS.get(mode, mode)
-    if rig.pose_space is not None and values is not None:
-        full = rig.pose_space.complete(values)
+    if animation is not None:
+        name = rig.scene.animations[animation].name or f"animation {animation}"
+        text += f"  {name} t={time:.3g}s"
+    if rig.pose_space is not None and (values is not None or animation is not None):
+        full = rig.node_pose(values, animation=animation, time=time)[1] if animation is not None else \
+            rig.pose_space.complete(values)
         text += "  " + " ".join(f"{k}={v:.3g}" for k, v in full.items())
     return text
+
+
+def _request_label(rig, request: Mapping) -> str:
+    return pose_label(rig, request.get("pose"), request["mode"], animation=request.get("animation"),
+                      time=request.get("time", 0.0))
+
+
+def frame_points(points: np.ndarray, *, azimuth_deg: float = DEFAULT_AZIMUTH, elevation_deg: float = DEFAULT_ELEVATION,
+                 aspect: float = 1.0, margin: float = FRAMING_MARGIN) -> Camera:
+    """A camera at the given angles that frames ``points`` tightly in a viewport of ``aspect`` (width / height).
+
+    The target is the centre of the points' extent in the view plane (and in depth); the distance is the smallest
+    at which every point projects inside the frame shrunk by ``margin``. Tighter than ``Camera.framing``, which fits
+    the bounding sphere, so a tall head in a square panel fills it.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if not len(points):
+        return Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
+    probe = Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
+    basis = np.stack(probe.basis())  # rows: right, up, back
+    local = points @ basis.T
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    rel = local - centre
+    tan_y = math.tan(math.radians(probe.fov_deg) / 2.0)
+    tan_x = tan_y * max(aspect, 1e-6)
+    extent = float(np.max(hi - lo)) or 1.0
+    distance = float(np.max(np.maximum(margin * np.abs(rel[:, 0]) / tan_x, margin * np.abs(rel[:, 1]) / tan_y)
+                            + rel[:, 2]))
+    distance = max(distance, float(rel[:, 2].max()) + 0.05 * extent, 1e-6)
+    return Camera(azimuth_deg, elevation_deg, distance, centre @ basis, probe.fov_deg)
 
 
 class _Job:
@@ -90,17 +138,20 @@ def _job(rig, style: DrawStyle) -> Iterator[_Job]:
         job.close()
 
 
-def _bounds(rig, requests) -> tuple[np.ndarray, np.ndarray]:
-    """Union of the CPU-deformed bounding boxes (one framing for every panel: panels stay comparable)."""
-    boxes = [bounding_box(rig.deform(r.get("pose"), mode=r["mode"], weights=r.get("weights"),
-                                     animation=r.get("animation"), time=r.get("time", 0.0))) for r in requests]
-    return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+def _deformed_points(rig, requests) -> np.ndarray:
+    """CPU-deformed vertices of every panel (subsampled), for one framing of every panel: panels stay comparable."""
+    step = max(1, rig.vertex_count // FRAMING_SAMPLE)
+    return np.concatenate([rig.deform(r.get("pose"), mode=r["mode"], weights=r.get("weights"),
+                                      animation=r.get("animation"), time=r.get("time", 0.0))[::step]
+                           for r in requests])
 
 
-def _camera(args, lo, hi) -> Camera:
-    if getattr(args, "camera", None):
-        return parse_camera(args.camera, lo, hi)
-    return Camera.framing(lo, hi, azimuth_deg=DEFAULT_AZIMUTH, elevation_deg=DEFAULT_ELEVATION)
+def _camera(camera_arg: str | None, points: np.ndarray, aspect: float) -> Camera:
+    """``--camera`` around the centre of the points' bounding box, else a tight default framing."""
+    if camera_arg:
+        lo, hi = bounding_box(points)
+        return parse_camera(camera_arg, lo, hi)
+    return frame_points(points, aspect=aspect)
 
 
 def _style(args) -> DrawStyle:
@@ -136,15 +187,14 @@ def render_command(rig, args, request: Mapping | None) -> int:
         if args.compare == "blend" and other.get("weights") is None and rig.pose_space is not None:
             other["weights"] = None  # the file's own morph weights: plain shape interpolation as authored
         requests = [other, dict(request)]
-    lo, hi = _bounds(rig, requests)
-    camera = _camera(args, lo, hi)
+    panel_size = size if len(requests) == 1 else (size[0] // 2, size[1])
+    camera = _camera(getattr(args, "camera", None), _deformed_points(rig, requests), panel_size[0] / panel_size[1])
     with _job(rig, style) as job:
-        panel_size = size if len(requests) == 1 else (size[0] // 2, size[1])
         panels = [_with_legend(job.panel(r, camera, panel_size), job, r["mode"]) for r in requests]
     if len(panels) == 1:
-        image = label_image(panels[0], pose_label(rig, request.get("pose"), request["mode"]))
+        image = label_image(panels[0], _request_label(rig, request))
     else:
-        image = side_by_side(panels, [pose_label(rig, r.get("pose"), r["mode"]) for r in requests])
+        image = side_by_side(panels, [_request_label(rig, r) for r in requests])
     save_png(args.out, image)
     print(f"wrote {args.out}: {image.shape[1]}x{image.shape[0]}")
     return 0
@@ -196,18 +246,41 @@ def render_sheet(rig, *, cell: tuple[int, int] = SHEET_CELL, style: DrawStyle | 
                     w[rig.pose_space.examples[idx].target] += 1.0 if k is not None else 0.5
             top.append({"pose": pose, "mode": "blend", "weights": w})
         bottom.append({"pose": pose, "mode": "psd"})
-    lo, hi = _bounds(rig, top + bottom)
-    camera = (parse_camera(camera_arg, lo, hi) if camera_arg
-              else Camera.framing(lo, hi, azimuth_deg=DEFAULT_AZIMUTH, elevation_deg=DEFAULT_ELEVATION))
+    camera = _camera(camera_arg, _deformed_points(rig, top + bottom), cell[0] / cell[1])
     with _job(rig, style) as job:
-        images = [job.panel(r, camera, cell) for r in top + bottom]
-    labels = []
-    for row, requests in (("SSD" if rig.is_skinned else "keys", top), ("PSD", bottom)):
-        for (pose, k, pair), r in zip(columns, requests):
-            name = rig.pose_space.examples[k].name if k is not None else ("between" if pair else "default")
-            values = " ".join(f"{a}={v:.3g}" for a, v in pose.items())
-            labels.append(f"{row} {name}: {values}")
-    return contact_sheet(images, labels, columns=len(columns))
+        top_images = [job.panel(r, camera, cell) for r in top]
+        bottom_images = [job.panel(r, camera, cell) for r in bottom]
+    top_row = "SSD" if rig.is_skinned else "keys"
+    top_labels, bottom_labels = [], []
+    for pose, k, pair in columns:
+        name = rig.pose_space.examples[k].name if k is not None else ("between" if pair else "default")
+        values = " ".join(f"{a}={v:.3g}" for a, v in pose.items())
+        top_labels.append(f"{top_row} {name}: {values}")
+        bottom_labels.append(f"PSD {name}: {values}")
+    return _banded_sheet(top_images, top_labels, bottom_images, bottom_labels)
+
+
+def _banded_sheet(top, top_labels, bottom, bottom_labels, *, max_columns: int = SHEET_MAX_COLUMNS) -> np.ndarray:
+    """Pairs of rows (top above bottom, same pose in a column) wrapped into bands of at most ``max_columns``."""
+    n = len(top)
+    columns = min(max_columns, n)
+    blank = np.zeros_like(top[0])
+    blank[:] = SHEET_BACKGROUND
+    bands = []
+    for first in range(0, n, columns):
+        span = slice(first, first + columns)
+        pad = columns - len(top[span])
+        images = [*top[span], *[blank] * pad, *bottom[span], *[blank] * pad]
+        labels = [*top_labels[span], *[""] * pad, *bottom_labels[span], *[""] * pad]
+        bands.append(contact_sheet(images, labels, columns=columns, background=SHEET_BACKGROUND))
+    height = sum(b.shape[0] for b in bands) + SHEET_BAND_GAP * (len(bands) - 1)
+    sheet = np.empty((height, bands[0].shape[1], 4), np.uint8)
+    sheet[:] = SHEET_BAND_SEPARATOR
+    y = 0
+    for band in bands:
+        sheet[y:y + band.shape[0]] = band
+        y += band.shape[0] + SHEET_BAND_GAP
+    return sheet
 
 
 def render_sheet_file(rig, out_path) -> None:

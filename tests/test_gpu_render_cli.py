@@ -1,0 +1,146 @@
+"""``psd render``: exit codes, PNG sizes, every option (--size, --camera, --compare, --heatmap, --wireframe,
+--sheet, --animation), labels, the default framing; bad --size / --camera / --sheet input is one line and status 2.
+Each command makes (and releases) its own headless context, as a user's run does."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from viewer import paths
+from viewer.cli import main
+from viewer.core.rig import load_rig
+from viewer.gpu import jobs
+from viewer.gpu.images import LABEL_HEIGHT, PANEL_GAP, load_png
+
+pytestmark = pytest.mark.gl
+
+BACKGROUND = np.array([43, 46, 51])  # DrawStyle().background (0.17, 0.18, 0.20) in 8-bit sRGB
+ROBOT = paths.assets_dir() / "samples" / "RobotExpressive" / "RobotExpressive.glb"
+MORPH_ONLY = paths.assets_dir() / "samples" / "SimpleMorph" / "glTF" / "SimpleMorph.gltf"
+
+
+@pytest.fixture(autouse=True)
+def _egl(gl):
+    """Skip without EGL; the ``gl`` fixture also makes the session context current again afterwards."""
+
+
+def render(capsys, tmp_path, *argv, name="out.png"):
+    out = tmp_path / name
+    try:
+        code = main(["render", *[str(a) for a in argv], "--out", str(out)])
+    except SystemExit as error:  # argparse usage errors
+        code = error.code
+    captured = capsys.readouterr()
+    return code, out, captured.out, captured.err
+
+
+def covered(image: np.ndarray) -> np.ndarray:
+    """Pixels that are not the clear colour (the mesh)."""
+    return np.abs(image[..., :3].astype(int) - BACKGROUND).max(axis=2) > 6
+
+
+def test_single_frame_size_label_and_framing(capsys, tmp_path):
+    code, out, stdout, err = render(capsys, tmp_path, "arm", "--pose", "elbow=120", "--size", "240x180")
+    assert code == 0 and err == "" and "240x" in stdout
+    image = load_png(out)
+    assert image.shape == (180 + LABEL_HEIGHT, 240, 4)
+    label, frame = image[:LABEL_HEIGHT], image[LABEL_HEIGHT:]
+    assert (label[..., :3].max(axis=2) > 180).sum() > 50, "the caption has text"
+    mesh = covered(frame)
+    rows, cols = np.nonzero(mesh)
+    # The camera frames the mesh: it fills the frame on its tighter side and is cut nowhere.
+    assert max((rows.max() - rows.min()) / frame.shape[0], (cols.max() - cols.min()) / frame.shape[1]) > 0.8
+    assert not (mesh[0].any() or mesh[-1].any() or mesh[:, 0].any() or mesh[:, -1].any())
+
+
+def test_compare_puts_ssd_and_psd_side_by_side(capsys, tmp_path):
+    code, out, _, _ = render(capsys, tmp_path, "arm", "--pose", "elbow=135", "--compare", "ssd", "--size", "320x160")
+    assert code == 0
+    image = load_png(out)
+    panel_w = 160
+    assert image.shape == (160 + LABEL_HEIGHT + 2 * PANEL_GAP, 2 * panel_w + 3 * PANEL_GAP, 4)
+    top = LABEL_HEIGHT + PANEL_GAP
+    left = image[top:top + 160, PANEL_GAP:PANEL_GAP + panel_w]
+    right = image[top:top + 160, 2 * PANEL_GAP + panel_w:2 * PANEL_GAP + 2 * panel_w]
+    assert covered(left).mean() > 0.05 and covered(right).mean() > 0.05
+    assert (np.abs(left.astype(int) - right.astype(int)).max(axis=2) > 20).mean() > 0.01, "PSD differs from SSD"
+
+
+def test_compare_blend_on_a_face(capsys, tmp_path):
+    code, out, _, _ = render(capsys, tmp_path, "face", "--example", "joy", "--compare", "blend", "--size", "200x120")
+    assert code == 0 and load_png(out).shape[1] == 2 * 100 + 3 * PANEL_GAP
+
+
+def test_heatmap_has_a_legend_and_hot_pixels(capsys, tmp_path):
+    code, out, _, _ = render(capsys, tmp_path, "arm", "--pose", "elbow=135", "--heatmap", "--size", "200x200")
+    assert code == 0
+    image = load_png(out)
+    assert image.shape[0] > 200 + LABEL_HEIGHT, "a colour-scale strip below the frame"
+    frame = image[LABEL_HEIGHT:LABEL_HEIGHT + 200, :, :3].astype(int)
+    assert ((frame[..., 0] > frame[..., 2] + 60) & covered(image[LABEL_HEIGHT:LABEL_HEIGHT + 200])).sum() > 20
+
+
+def test_wireframe_darkens_edges(capsys, tmp_path):
+    _, plain, _, _ = render(capsys, tmp_path, "arm", "--size", "160x160", name="plain.png")
+    code, wire, _, _ = render(capsys, tmp_path, "arm", "--size", "160x160", "--wireframe", name="wire.png")
+    assert code == 0
+    a, b = load_png(plain)[..., :3].astype(int).sum(axis=2), load_png(wire)[..., :3].astype(int).sum(axis=2)
+    assert ((b < a - 40).mean()) > 0.01
+
+
+def test_camera_option_moves_the_view(capsys, tmp_path):
+    _, default, _, _ = render(capsys, tmp_path, "arm", "--size", "120x120", name="a.png")
+    code, far, _, _ = render(capsys, tmp_path, "arm", "--size", "120x120", "--camera", "90,30,6", name="b.png")
+    assert code == 0
+    assert covered(load_png(far)[LABEL_HEIGHT:]).mean() < 0.5 * covered(load_png(default)[LABEL_HEIGHT:]).mean()
+
+
+def test_animation_frame_is_labelled(capsys, tmp_path):
+    code, out, _, _ = render(capsys, tmp_path, ROBOT, "--animation", "0", "--time", "0.5", "--size", "96x96")
+    assert code == 0 and load_png(out).shape == (96 + LABEL_HEIGHT, 96, 4)
+    rig = load_rig(ROBOT)
+    assert jobs.pose_label(rig, None, "blend", animation=0, time=0.5) == f"blend  {rig.scene.animations[0].name} t=0.5s"
+
+
+def test_sheet_wraps_into_bands_of_pose_pairs(capsys, tmp_path):
+    code, out, stdout, _ = render(capsys, tmp_path, "arm", "--sheet", "--size", "64x64")
+    assert code == 0 and "contact sheet" in stdout
+    columns = len(jobs.sheet_poses(load_rig(paths.bundled_rig("arm"))))
+    bands = -(-columns // jobs.SHEET_MAX_COLUMNS)
+    image = load_png(out)
+    cell_h = 64 + LABEL_HEIGHT
+    band_h = 2 * cell_h + 3 * PANEL_GAP
+    assert image.shape[1] == jobs.SHEET_MAX_COLUMNS * (64 + PANEL_GAP) + PANEL_GAP
+    assert image.shape[0] == bands * band_h + (bands - 1) * jobs.SHEET_BAND_GAP
+
+
+def test_frame_points_is_tight_and_contains_every_point():
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(500, 3)) * [0.3, 1.0, 0.2] + [2.0, -1.0, 0.5]
+    for aspect in (0.5, 1.0, 2.0):
+        camera = jobs.frame_points(points, azimuth_deg=30.0, elevation_deg=10.0, aspect=aspect)
+        clip = np.c_[points, np.ones(len(points))] @ camera.view_projection(aspect).T
+        ndc = np.abs(clip[:, :2] / clip[:, 3:])
+        assert ndc.max() <= 1.0 / jobs.FRAMING_MARGIN + 1e-9
+        assert ndc.max() > 0.98 / jobs.FRAMING_MARGIN, "tight on the limiting side"
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["arm", "--size", "12x"], "--size '12x' is not WIDTHxHEIGHT"),
+    (["arm", "--size", "10x10"], "16..8192"),
+    (["arm", "--size", "wide"], "WIDTHxHEIGHT"),
+    (["arm", "--camera", "1,2"], "AZIMUTH,ELEVATION,DISTANCE"),
+    (["arm", "--camera", "0,0,-1"], "distance > 0"),
+    (["arm", "--camera", "0,nan,1"], "finite"),
+    (["arm", "--compare", "psd"], "invalid choice"),
+    (["arm", "--sheet", "--size", "3x3"], "16..8192"),
+    ([str(MORPH_ONLY), "--sheet"], "--sheet needs a rig with examples"),
+    (["arm", "--pose", "knee=3"], "knee"),
+])
+def test_bad_render_input_is_one_line_and_status_2(capsys, tmp_path, argv, needle):
+    code, out, _, err = render(capsys, tmp_path, *argv)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], err
+    assert not out.exists()
