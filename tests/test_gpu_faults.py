@@ -3,6 +3,8 @@ before anything is uploaded, the context error names the backend and the fix."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import random_frame, random_static
@@ -138,3 +140,47 @@ def test_frame_of_the_wrong_size_is_refused(gl):
             renderer.update(frame)
     finally:
         renderer.release()
+
+
+def test_gl_error_after_an_upload_names_what_and_the_fix(gl):
+    """A real GL error: a texture one texel wider than GL_MAX_TEXTURE_SIZE, uploaded past the planner. ctx.error is
+    read (and drained) right after the upload, and the message names the upload, the renderer and the fix."""
+    width = GLLimits.of(gl).max_texture_size + 1
+    with pytest.raises(GLBackendError) as info:
+        textures._upload(gl, np.zeros((1, width, 4), np.float32), "test data")
+    message = str(info.value)
+    assert f"GL_INVALID_VALUE after uploading test data ({width}x1 RGBA32F" in message
+    assert "renderer" in message and "--backend cpu" in message
+    assert gl.error == "GL_NO_ERROR", "the sticky error was drained"
+
+
+def test_no_egl_names_the_backend_and_the_fix(monkeypatch):
+    """What glcontext raises when libEGL is missing, through create_headless_context."""
+    import moderngl
+
+    def missing(*args, **kwargs):
+        raise OSError("libEGL.so.1: cannot open shared object file: No such file or directory")
+
+    monkeypatch.setattr(moderngl, "create_context", missing)
+    with pytest.raises(GLBackendError) as info:
+        create_headless_context()
+    message = str(info.value)
+    assert "through EGL (tried backend egl): libEGL.so.1: cannot open shared object file" in message
+    assert "apt-get install libegl1" in message and "--backend cpu" in message
+
+
+def test_no_display_for_the_window_context_names_the_fix():
+    """A fresh process with no display and no current context: the window path explains itself in one error."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from viewer.gpu.context import wrap_current_context\n"
+            "from viewer.errors import GLBackendError\n"
+            "try:\n    wrap_current_context()\nexcept GLBackendError as e:\n    print(e)\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env,
+                            cwd=str(Path(__file__).resolve().parent.parent))
+    line = result.stdout.strip()
+    assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr
+    assert "backend: glfw window" in line and "no display is set" in line and "--backend cpu" in line, line

@@ -13,6 +13,7 @@ sticky (PERFORMANCE.md trap 5): :func:`clear_errors` drains it before the call o
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import moderngl
 
@@ -62,9 +63,12 @@ def wrap_current_context() -> moderngl.Context:
     try:
         ctx = moderngl.create_context(require=REQUIRED_VERSION)
     except Exception as error:
+        display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        hint = ("update the graphics driver" if display else
+                "no display is set (DISPLAY / WAYLAND_DISPLAY): run under a desktop or xvfb-run, or use psd render")
         raise GLBackendError(
-            f"could not use the window's OpenGL context (needs OpenGL 3.3 core): {error}; "
-            "update the graphics driver or run with --backend cpu"
+            f"could not use the window's OpenGL context (backend: glfw window, needs OpenGL 3.3 core): "
+            f"{str(error).strip() or type(error).__name__}; {hint}, or run with --backend cpu"
         ) from error
     _check_version(ctx, "the window's context")
     return ctx
@@ -123,7 +127,10 @@ def check_errors(ctx: moderngl.Context, what: str) -> None:
     error = ctx.error
     if error != "GL_NO_ERROR":
         clear_errors(ctx)
-        raise GLBackendError(f"OpenGL reported {error} after {what} (renderer {ctx.info.get('GL_RENDERER', '?')})")
+        raise GLBackendError(
+            f"OpenGL reported {error} after {what} (renderer {ctx.info.get('GL_RENDERER', '?')}); the sizes were "
+            f"checked against this context's limits first, so the driver refused it: update the driver or run "
+            f"with --backend cpu (the loaded rig and its solve do not depend on GL)")
 
 
 def parking_framebuffer(ctx: moderngl.Context) -> moderngl.Framebuffer:
