@@ -201,6 +201,7 @@ def test_psd_view_screenshot_and_settings(tmp_path, monkeypatch):
     assert len(np.unique(image.reshape(-1, 4)[::97], axis=0)) > 20  # not a blank frame
     assert not (tmp_path / "config" / "psd-viewer" / "settings.json").exists()  # scripted runs remember nothing
 
+    # Start on the arm, drop the face on the window (the GLFW drop callback), quit: the face is remembered.
     done = subprocess.run([sys.executable, __file__, "--remember", str(ROOT / "assets" / "rigs" / "face.glb")],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT)
     assert done.returncode == 0, done.stderr
@@ -210,17 +211,24 @@ def test_psd_view_screenshot_and_settings(tmp_path, monkeypatch):
 
 
 def _remember(path: str) -> int:
-    """Driver: an interactive-style session (settings on) that quits by itself after a few frames."""
+    """Driver: an interactive-style session (settings on) on the arm; ``path`` is dropped on the window at frame 1
+    (through the callback GLFW calls), and the session quits by itself once it has loaded."""
+    from viewer import paths
     from viewer.app.app import ViewerApp
     from viewer.app.settings import load_settings
     from viewer.app.state import ViewerState
     from viewer.core.rig import load_rig
 
     def script(app, frame):
-        if frame == 3:
+        if frame == 1:
+            assert app._drop_callback is not None, "no drop callback was installed"
+            app._drop_callback(None, [path])
+        elif frame == 3:
+            assert app.state.path == path and app.state.generation == 2, (app.state.path, app.state.messages)
             app.exit()
 
-    app = ViewerApp(ViewerState(load_rig(path), path), size=(960, 660), script=script, settings=load_settings())
+    arm = str(paths.bundled_rig("arm"))
+    app = ViewerApp(ViewerState(load_rig(arm), arm), size=(960, 660), script=script, settings=load_settings())
     return app.run()
 
 

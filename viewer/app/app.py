@@ -77,7 +77,8 @@ class ViewerApp:
         self._show_open = False
         self._dialog = None
         self._exit = False
-        self._framed: tuple | None = None  # (generation, split, size) the camera was last framed for
+        self._framed: tuple | None = None  # (generation, split) the camera was last framed for
+        self._titled = None  # the generation the window title names
         self.exit_code = 0
         self.gl_error: str | None = None
         self._drop_callback = None  # kept alive: glfw holds only a C pointer to it
@@ -196,6 +197,16 @@ class ViewerApp:
         except Exception as e:  # noqa: BLE001 — drag and drop is a convenience; the Open box still works
             self.state.warn(f"drag and drop is unavailable: {e}")
 
+    def _set_title(self) -> None:
+        """Name the open file in the title bar (after File > Open or a drop, too)."""
+        try:
+            import glfw
+            from imgui_bundle import glfw_utils
+
+            glfw.set_window_title(glfw_utils.glfw_window_hello_imgui(), f"PSD viewer - {self.state.rig_name}")
+        except Exception as e:  # noqa: BLE001 — a title is cosmetic
+            log.debug("could not set the window title: %s", e)
+
     def _show_gui(self) -> None:
         now = time.perf_counter()
         if self._last_frame is not None:
@@ -217,6 +228,9 @@ class ViewerApp:
                 self._exit = True
             if self.deterministic:
                 self.state.wait_idle()
+        if self._titled != self.state.generation:
+            self._titled = self.state.generation
+            self._set_title()
         self.state.advance(imgui.get_io().delta_time if not self.deterministic else 1.0 / 60.0)
         self._keyboard()
         self._open_dialog()
