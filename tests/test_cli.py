@@ -101,3 +101,26 @@ def test_module_entry_point_runs(rig_path):
                          timeout=120)
     assert res.returncode == 0, res.stderr
     assert "pose space" in res.stdout
+
+
+def test_info_describes_a_valid_file_without_a_mesh(tmp_path, capsys):
+    """glTF-Validator's valid skin twin has a skin but no mesh: info describes it; pose has nothing to write."""
+    from pathlib import Path
+
+    path = Path(__file__).parent / "data" / "invalid" / "skin" / "valid.gltf"
+    code, out, _ = run(capsys, "info", path)
+    assert code == 0
+    for needle in ("meshes: 0", "skin 0:", "3 joints", "deformed node: none", "IBM_NO_DATA"):
+        assert needle in out, needle
+    code, _, err = run(capsys, "pose", path, "--vertices", tmp_path / "v.npy")
+    assert code == 2 and "no mesh to deform" in err and str(path) in err
+
+
+def test_info_into_a_closed_pipe_is_quiet(rig_path):
+    """`psd info RIG | head -1`: no BrokenPipeError traceback when the reader leaves early."""
+    proc = subprocess.Popen([sys.executable, "-m", "viewer", "info", str(rig_path)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before the first line is written
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=120)
+    assert "Traceback" not in err, err

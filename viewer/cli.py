@@ -107,9 +107,13 @@ def _solver_overrides(args) -> dict:
 def load_rig_from_args(args):
     """Load the rig named by ``args.rig`` with the command line's solver overrides applied."""
     from viewer.core.rig import load_rig
+
+    return _with_overrides(load_rig(_resolve_rig_path(args.rig)), args)
+
+
+def _with_overrides(rig, args):
     from viewer.io.rig_format import validate_solver_settings
 
-    rig = load_rig(_resolve_rig_path(args.rig))
     overrides = _solver_overrides(args)
     if any(v is not None for v in overrides.values()):
         rig = rig.with_solver(**overrides)
@@ -176,10 +180,16 @@ def _save_npy_atomic(path: str, array: np.ndarray) -> None:
 
 # ------------------------------------------------------------------------------------------ commands
 def cmd_info(args) -> int:
-    from viewer.info import describe
+    from viewer.core.rig import rig_from_scene
+    from viewer.info import describe, describe_scene
+    from viewer.io.gltf import load_scene
+    from viewer.io.rig_format import default_mesh_node
 
-    rig = load_rig_from_args(args)
-    print(describe(rig))
+    scene = load_scene(_resolve_rig_path(args.rig))
+    if "psd" not in scene.extras and default_mesh_node(scene) is None:
+        print(describe_scene(scene))  # a valid file with nothing to deform is still described
+        return EXIT_OK
+    print(describe(_with_overrides(rig_from_scene(scene), args)))
     return EXIT_OK
 
 
@@ -227,6 +237,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("psd: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `psd info RIG | head`: the reader left; not an error of ours, and no traceback
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+        return EXIT_OK
     except MemoryError:
         print("psd: error: out of memory (the file declares more data than fits)", file=sys.stderr)
         return EXIT_BAD_INPUT

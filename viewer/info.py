@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from viewer.core.model import Scene
 from viewer.core.rig import IMPLICIT_DEFAULT_NAME, Rig
 
 
@@ -9,10 +10,22 @@ def _mib(n_bytes: int) -> str:
     return f"{n_bytes / 2**20:.2f} MiB"
 
 
-def describe(rig: Rig) -> str:
-    """Meshes, skins, morph targets, animations, pose space, solver diagnostics, corrective memory, warnings."""
-    s = rig.scene
-    out: list[str] = [f"file: {rig.source}"]
+def describe_scene(scene: Scene) -> str:
+    """A file with nothing to deform (no mesh node): its nodes, meshes, skins, animations and warnings."""
+    out = _scene_lines(scene)
+    out.append("deformed node: none (the file has no mesh node; psd pose needs one)")
+    out.extend(_warning_lines(scene.warnings))
+    return "\n".join(out)
+
+
+def _warning_lines(warnings) -> list[str]:
+    if not warnings:
+        return ["warnings: none"]
+    return [f"warnings ({len(warnings)}):"] + [f"  {w}" for w in warnings]
+
+
+def _scene_lines(s: Scene) -> list[str]:
+    out: list[str] = [f"file: {s.source}"]
     out.append(f"nodes: {len(s.nodes)}   meshes: {len(s.meshes)}   skins: {len(s.skins)}   "
                f"animations: {len(s.animations)}")
     out.append("meshes:")
@@ -31,6 +44,13 @@ def describe(rig: Rig) -> str:
         out.append(f"skin {i}: {sk.name or '(unnamed)'}: {len(sk.joints)} joints: {shown}")
     for i, a in enumerate(s.animations):
         out.append(f"animation {i}: {a.name or '(unnamed)'}: {len(a.channels)} channels, {a.duration:.3f} s")
+    return out
+
+
+def describe(rig: Rig) -> str:
+    """Meshes, skins, morph targets, animations, pose space, solver diagnostics, corrective memory, warnings."""
+    s = rig.scene
+    out = _scene_lines(s)
     node = s.nodes[rig.mesh_node]
     out.append(f"deformed node: {rig.mesh_node} ({node.name or 'unnamed'}), mesh {node.mesh}, "
                f"{rig.vertex_count} vertices, {'skinned (skin %d)' % rig.skin_index if rig.is_skinned else 'unskinned'}")
@@ -67,9 +87,5 @@ def describe(rig: Rig) -> str:
                    f"{_mib(n_bytes)} with normals")
         for w in solve.warnings:
             out.append(f"  warning: {w}")
-    if rig.warnings:
-        out.append(f"warnings ({len(rig.warnings)}):")
-        out.extend(f"  {w}" for w in rig.warnings)
-    else:
-        out.append("warnings: none")
+    out.extend(_warning_lines(rig.warnings))
     return "\n".join(out)

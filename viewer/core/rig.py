@@ -449,9 +449,16 @@ def _solve_error_pointer(message: str) -> str:
 def load_rig(path, *, solver: SolverSettings | None = None, limits=None) -> Rig:
     """Load a rig (or a plain glTF) from ``path``."""
     from viewer.io.gltf import load_scene
-    from viewer.io.rig_format import default_mesh_node, parse_pose_space
 
     scene = load_scene(path, limits=limits) if limits is not None else load_scene(path)
+    return rig_from_scene(scene, solver=solver)
+
+
+def rig_from_scene(scene: Scene, *, solver: SolverSettings | None = None) -> Rig:
+    """The rig of an already loaded scene: its ``extras.psd`` pose space, or (a plain glTF) its first skinned or
+    morphed mesh node. Raises PsdError when there is no mesh to deform."""
+    from viewer.io.rig_format import default_mesh_node, parse_pose_space
+
     pose_space, warnings = parse_pose_space(scene)
     if pose_space is not None:
         mesh_node = pose_space.mesh_node
