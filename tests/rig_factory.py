@@ -43,13 +43,14 @@ def chain_mesh(n_along: int = 12, n_around: int = 6, length: float = 2.0, radius
 
 
 def write_chain_rig(path, *, examples=None, solver=None, targets=None, seed: int = 0, n_along: int = 12,
-                    n_around: int = 6, axes=None, extra_psd: dict | None = None,
+                    n_around: int = 6, axes=None, extra_psd: dict | None = None, replace_psd: dict | None = None,
                     rotation_animation: tuple[int, np.ndarray, np.ndarray] | None = None) -> dict:
     """Write the chain rig to ``path``; returns the ``extras.psd`` dict written.
 
     ``examples`` is a list of ``(name, pose dict)``; ``targets`` an optional ``(n_examples, V, 3)`` array of deltas
     (default: smooth random deltas from ``seed``). ``rotation_animation`` is ``(node, times (K,), quats (K, 4))``:
-    one LINEAR rotation channel, written as animation 0.
+    one LINEAR rotation channel, written as animation 0. ``replace_psd`` is written as ``extras.psd`` verbatim
+    instead of the generated one (to test files that omit fields).
     """
     rng = np.random.default_rng(seed)
     positions, indices, joints, weights = chain_mesh(n_along, n_around)
@@ -104,6 +105,8 @@ def write_chain_rig(path, *, examples=None, solver=None, targets=None, seed: int
     }
     if extra_psd:
         psd.update(extra_psd)
+    if replace_psd is not None:
+        psd = replace_psd
     b.json["extras"] = {"psd": psd}
     b.write(path)
     return psd

@@ -149,3 +149,22 @@ def test_cli_on_the_corpus_is_clean(path, tmp_path, capsys):
             assert captured.err.count("\n") == 1 and str(path) in captured.err, captured.err
         else:
             assert captured.err == ""
+
+
+def test_skin_joints_without_a_common_root_load_with_a_named_warning(tmp_path):
+    b = GltfBuilder()
+    pos = b.add_accessor(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32))
+    jnt = b.add_accessor(np.array([[0, 1, 0, 0]] * 3, np.uint8))
+    wgt = b.add_accessor(np.array([[0.5, 0.5, 0, 0]] * 3, np.float32))
+    b.json["meshes"] = [{"primitives": [{"attributes": {"POSITION": pos, "JOINTS_0": jnt, "WEIGHTS_0": wgt}}]}]
+    b.json["nodes"] = [{"mesh": 0, "skin": 0}, {"name": "a", "translation": [0, 2, 0]}, {"name": "b"}]
+    b.json["skins"] = [{"joints": [1, 2]}]
+    b.write(tmp_path / "roots.glb")
+    scene = load_scene(tmp_path / "roots.glb")
+    found = [w for w in scene.warnings if w.code == "SKIN_NO_COMMON_ROOT"]
+    assert len(found) == 1 and found[0].pointer == "/skins/0/joints" and "2 separate hierarchies" in found[0].message
+    from viewer.core.rig import load_rig
+
+    # Identity IBMs: each vertex moves by half of joint a's translation.
+    np.testing.assert_allclose(load_rig(tmp_path / "roots.glb").deform(mode="ssd"),
+                               [[0, 1, 0], [1, 1, 0], [0, 2, 0]], atol=1e-6)

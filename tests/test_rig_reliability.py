@@ -168,3 +168,21 @@ def test_solve_weighted_progress_directly():
     seen: list[float] = []
     wpsd.solve_weighted(centers, disp, weights, sigma=0.7, progress=seen.append)
     assert seen and seen[-1] == 1.0 and seen == sorted(seen)
+
+
+def test_minimal_version_1_pose_space_loads_with_defaults_and_newer_versions_warn(tmp_path):
+    path = tmp_path / "min.glb"
+    # The smallest useful extras.psd: no version, mesh_node, default, rotation_axis or solver (all defaulted).
+    minimal = {"axes": [{"name": "bend", "min": 0, "max": 120, "joint": 2}],
+               "examples": [{"name": "bend_60", "target": 0, "pose": {"bend": 60}}]}
+    write_chain_rig(path, examples=[("bend_60", {"bend": 60.0})], replace_psd=minimal)
+    rig = load_rig(path)
+    assert rig.mesh_node == 0 and rig.solver.kernel == "gaussian" and rig.solver.sigma == 0.35
+    assert rig.pose_space.axes[0].rotation_axis == (0.0, 0.0, 1.0) and rig.pose_space.axes[0].default == 0.0
+    assert not [w for w in rig.warnings if w.code.startswith("RIG_")]
+    np.testing.assert_allclose(rig.deform({"bend": 60.0}), rig.deform({"bend": 60.0}, mode="blend", weights=[1.0]),
+                               atol=POSITION_ATOL)
+    write_chain_rig(path, examples=[("bend_60", {"bend": 60.0})],
+                    replace_psd={**minimal, "version": 2, "future_block": {}})
+    codes = {w.code for w in load_rig(path).warnings}
+    assert {"RIG_NEWER_VERSION", "RIG_UNKNOWN_FIELD"} <= codes
