@@ -104,11 +104,12 @@ def _solver_overrides(args) -> dict:
             "polynomial": args.polynomial, "weighted": args.weighted, "power": args.power}
 
 
-def load_rig_from_args(args):
-    """Load the rig named by ``args.rig`` with the command line's solver overrides applied."""
+def load_rig_from_args(args, *, whole_scene: bool = False):
+    """Load the rig named by ``args.rig`` with the command line's solver overrides applied (``whole_scene``: a plain
+    glTF shows every mesh node, for pictures; ``psd pose`` keeps the single-node contract)."""
     from viewer.core.rig import load_rig
 
-    return _with_overrides(load_rig(_resolve_rig_path(args.rig)), args)
+    return _with_overrides(load_rig(_resolve_rig_path(args.rig), whole_scene=whole_scene), args)
 
 
 def _with_overrides(rig, args):
@@ -210,7 +211,7 @@ def cmd_pose(args) -> int:
 def cmd_render(args) -> int:
     from viewer.gpu import jobs
 
-    rig = load_rig_from_args(args)
+    rig = load_rig_from_args(args, whole_scene=True)
     return jobs.render_command(rig, args, pose_request(rig, args) if not args.sheet else None)
 
 

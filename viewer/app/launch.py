@@ -93,7 +93,7 @@ def run_view(args, rig_path: str) -> int:
             size = settings.window_size
         if args.frames is not None and args.frames < 1:
             raise PsdError(f"--frames {args.frames}: expected a positive number of frames")
-        rig = load_rig(rig_path)
+        rig = load_rig(rig_path, whole_scene=True)
         problem = display_problem()
         if problem is not None:
             print(f"psd view: {problem}; cannot open a window", flush=True)

@@ -199,7 +199,7 @@ class ViewerState:
         path = str(path)
 
         def work(_job):
-            return load_rig(path)
+            return load_rig(path, whole_scene=True)
 
         def done(rig):
             self._install_rig(rig, path)

@@ -22,7 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from viewer.core import animation as animation_sampling
-from viewer.core import deform, geometry, rbf, shepard, skeleton, transforms, wpsd
+from viewer.core import deform, geometry, rbf, scene_mesh, shepard, skeleton, transforms, wpsd
 from viewer.core.frame import ACTIVATION_UNIFORM, ACTIVATION_WEIGHTED, FrameInputs, StaticInputs, WeightedParams
 from viewer.core.model import Scene
 from viewer.core.posespace import PoseSpace, SolverSettings
@@ -147,17 +147,31 @@ class Rig:
         Overrides ``pose_space.solver``.
     warnings : list of PsdWarning
         Loader and rig-format warnings, kept for ``psd info``.
+    whole_scene : bool
+        For a plain glTF (no pose space): deform every mesh node of the scene as one mesh driven by a bone palette
+        (``viewer.core.scene_mesh``), to preview the whole file. ``mesh_node`` stays the file's first deformable node.
     """
 
     def __init__(self, scene: Scene, pose_space: PoseSpace | None, mesh_node: int, *,
                  solver: SolverSettings | None = None, warnings: Sequence[PsdWarning] = (),
-                 geometry_cache: tuple[MeshGeometry, list[PsdWarning]] | None = None):
+                 geometry_cache: tuple | None = None, whole_scene: bool = False):
         self.scene = scene
         self.pose_space = pose_space
         self.mesh_node = mesh_node
         self.solver = solver or (pose_space.solver if pose_space else SolverSettings())
-        self.geometry, geom_warnings = geometry_cache or collect_geometry(scene, mesh_node)
-        self._geometry_cache = (self.geometry, geom_warnings)
+        self.whole_scene = bool(whole_scene and pose_space is None)
+        self.palette: scene_mesh.BonePalette | None = None
+        self.parts: scene_mesh.SceneParts | None = None
+        if geometry_cache is None:
+            if self.whole_scene:
+                geometry, self.palette, self.parts, geom_warnings = scene_mesh.collect_scene_geometry(scene)
+            else:
+                geometry, geom_warnings = collect_geometry(scene, mesh_node)
+            geometry_cache = (geometry, geom_warnings, self.palette, self.parts)
+        # (geometry, warnings[, palette, parts]): a caller may hand in its own geometry (tests, tools).
+        self.geometry, geom_warnings, *palette_parts = geometry_cache
+        self.palette, self.parts = (list(palette_parts) + [None, None])[:2]
+        self._geometry_cache = (self.geometry, geom_warnings, self.palette, self.parts)
         self.warnings: list[PsdWarning] = list(warnings) + list(geom_warnings)
         node = scene.nodes[mesh_node]
         self.skin_index = node.skin
@@ -171,7 +185,7 @@ class Rig:
 
     @property
     def is_skinned(self) -> bool:
-        return self.skin_index is not None
+        return self.skin_index is not None or self.palette is not None
 
     @property
     def default_mode(self) -> str:
@@ -189,7 +203,7 @@ class Rig:
         """The same rig with some solver settings replaced (``None`` leaves a setting as it is)."""
         settings = self.solver.replace(**overrides)
         return Rig(self.scene, self.pose_space, self.mesh_node, solver=settings, warnings=self.warnings,
-                   geometry_cache=self._geometry_cache)
+                   geometry_cache=self._geometry_cache, whole_scene=self.whole_scene)
 
     def check_mode(self, mode: str | None) -> str:
         mode = mode or self.default_mode
@@ -342,10 +356,15 @@ class Rig:
         return node_pose, values
 
     def morph_weights(self, node_pose: skeleton.NodePose | None = None) -> np.ndarray:
-        """The file's morph weights for the mesh node: animated, else node weights, else mesh weights."""
-        node = self.scene.nodes[self.mesh_node]
-        if node_pose is not None and node_pose.weights and self.mesh_node in node_pose.weights:
-            return np.asarray(node_pose.weights[self.mesh_node], np.float64)
+        """The file's morph weights for the mesh node (every mesh node, concatenated, for a whole scene): animated,
+        else node weights, else mesh weights."""
+        nodes = self.parts.nodes if self.parts is not None else [self.mesh_node]
+        return np.concatenate([self._node_morph_weights(n, node_pose) for n in nodes] or [np.zeros(0)])
+
+    def _node_morph_weights(self, index: int, node_pose: skeleton.NodePose | None) -> np.ndarray:
+        node = self.scene.nodes[index]
+        if node_pose is not None and node_pose.weights and index in node_pose.weights:
+            return np.asarray(node_pose.weights[index], np.float64)
         if node.weights is not None:
             return np.asarray(node.weights, np.float64)
         return np.asarray(self.scene.meshes[node.mesh].weights, np.float64)
@@ -357,7 +376,10 @@ class Rig:
         mode = self.check_mode(mode)
         node_pose, values = self.node_pose(pose, animation=animation, time=time)
         world = skeleton.world_matrices(self.scene, skeleton.local_matrices(self.scene, node_pose))
-        if self.is_skinned:
+        if self.palette is not None:
+            texels = deform.bone_texture_data(self.palette.matrices(world))
+            model = np.eye(4, dtype=np.float32)
+        elif self.is_skinned:
             bones = skeleton.skin_joint_matrices(self.scene, self.skin_index, world)
             texels = deform.bone_texture_data(bones)
             model = np.eye(4, dtype=np.float32)
@@ -446,17 +468,17 @@ def _solve_error_pointer(message: str) -> str:
     return "/extras/psd/examples"
 
 
-def load_rig(path, *, solver: SolverSettings | None = None, limits=None) -> Rig:
-    """Load a rig (or a plain glTF) from ``path``."""
+def load_rig(path, *, solver: SolverSettings | None = None, limits=None, whole_scene: bool = False) -> Rig:
+    """Load a rig (or a plain glTF) from ``path``; ``whole_scene`` previews every mesh of a plain glTF."""
     from viewer.io.gltf import load_scene
 
     scene = load_scene(path, limits=limits) if limits is not None else load_scene(path)
-    return rig_from_scene(scene, solver=solver)
+    return rig_from_scene(scene, solver=solver, whole_scene=whole_scene)
 
 
-def rig_from_scene(scene: Scene, *, solver: SolverSettings | None = None) -> Rig:
+def rig_from_scene(scene: Scene, *, solver: SolverSettings | None = None, whole_scene: bool = False) -> Rig:
     """The rig of an already loaded scene: its ``extras.psd`` pose space, or (a plain glTF) its first skinned or
-    morphed mesh node. Raises PsdError when there is no mesh to deform."""
+    morphed mesh node — or, with ``whole_scene``, all its mesh nodes. Raises PsdError when there is no mesh."""
     from viewer.io.rig_format import default_mesh_node, parse_pose_space
 
     pose_space, warnings = parse_pose_space(scene)
@@ -466,4 +488,5 @@ def rig_from_scene(scene: Scene, *, solver: SolverSettings | None = None) -> Rig
         mesh_node = default_mesh_node(scene)
         if mesh_node is None:
             raise PsdError("the file has no mesh to deform", file=scene.source, pointer="/nodes")
-    return Rig(scene, pose_space, mesh_node, solver=solver, warnings=list(scene.warnings) + warnings)
+    return Rig(scene, pose_space, mesh_node, solver=solver, warnings=list(scene.warnings) + warnings,
+               whole_scene=whole_scene)
