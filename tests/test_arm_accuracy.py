@@ -9,14 +9,13 @@ writes the same table to docs/accuracy.md, which is checked against a fresh meas
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tool_modules import load_tool
 from viewer.core.rig import load_rig
 from viewer.io.gltf import load_scene
 from viewer.paths import bundled_rig
@@ -24,15 +23,7 @@ from viewer.paths import bundled_rig
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _load_tool(name: str):
-    spec = importlib.util.spec_from_file_location(f"_tool_{name}", ROOT / "tools" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-make_arm = _load_tool("make_arm")
+make_arm = load_tool("make_arm")
 sculptor = make_arm.sculptor
 
 ARM = bundled_rig("arm")

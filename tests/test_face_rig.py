@@ -6,15 +6,14 @@ scale of the source file, and plain shape interpolation (``mode="blend"``) of th
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import struct
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tool_modules import load_tool
 from viewer.core.rig import load_rig
 from viewer.io.gltf import load_scene
 from viewer.paths import bundled_rig
@@ -24,15 +23,7 @@ FACE = bundled_rig("face")
 ICT = ROOT / "assets" / "samples" / "ICTFaceKit" / "ICTFaceModel_ARKit53.glb"
 
 
-def _load_tool(name: str):
-    spec = importlib.util.spec_from_file_location(f"_tool_{name}", ROOT / "tools" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-make_face = _load_tool("make_face")
+make_face = load_tool("make_face")
 
 # World positions are ~0.2 m (cm data x node scale 0.01); float32 rounding of rest + RBF-blended deltas and of the
 # scale is ~1e-8 m; 1e-6 m (1 µm) leaves room for the solve's float32 coefficients and is far below a visible change.
