@@ -30,8 +30,8 @@ make_face = load_tool("make_face")
 KEY_TOLERANCE_M = 1e-6
 # Float32 sums of ARKit shapes (cm) recomputed in float64.
 RECIPE_TOLERANCE_CM = 1e-5
-# The solver is chosen to stay well-conditioned (measured 11.2 at sigma 0.1).
-MAX_CONDITION = 20.0
+# The solver is chosen to stay well-conditioned (measured 69.7 for the linear kernel with a constant tail).
+MAX_CONDITION = 100.0
 # Keys differ from each other by millimetres (RMS over all vertices, mostly static skull included: measured
 # 2.1 mm for the closest pair); 1 mm catches two recipes collapsing into the same shape.
 MIN_KEY_SEPARATION_M = 1e-3
@@ -62,7 +62,7 @@ def test_face_file_is_self_contained_and_well_formed(rig):
     ps = rig.pose_space
     assert [(a.name, a.min, a.max, a.default, a.joint) for a in ps.axes] == [
         ("valence", -1.0, 1.0, 0.0, None), ("arousal", -1.0, 1.0, 0.0, None)]
-    assert rig.solver.kernel == "gaussian" and rig.solver.sigma == make_face.SIGMA
+    assert (rig.solver.kernel, rig.solver.polynomial) == (make_face.KERNEL, make_face.POLYNOMIAL) == ("linear", 0)
 
 
 def test_neutral_at_origin(rig):
@@ -127,3 +127,28 @@ def test_keys_follow_the_facs_recipes():
         np.testing.assert_allclose(face.targets[k].position, expected, atol=RECIPE_TOLERANCE_CM)
     joy = make_face.arkit_weights("joy")
     assert {"cheekSquint_L", "cheekSquint_R", "mouthSmile_L", "mouthSmile_R"} <= set(joy)  # AU6 + AU12
+
+
+# Halfway from the neutral to a key its cardinal weight must be at least this (a key that "snaps back to rest" between
+# examples, the complaint riggers make of other tools, measured 0.05 for joy with a Gaussian of sigma 0.1; the linear kernel gives 0.30).
+MIN_RAMP = 0.25
+# The close anger/fear pair ramps together: halfway to anger their weights sum to at least this (measured 0.20;
+# disgust and sadness nearby take the rest).
+PAIR_MIN_RAMP = 0.15
+# Cardinal weights anywhere on the pad stay in this range (no wild overshoot of the close anger/fear pair; measured
+# [-0.15, 1.00]; a Gaussian of sigma 0.2 reaches -1.7).
+WEIGHT_RANGE = (-0.5, 1.05)
+
+
+def test_keys_ramp_from_the_neutral_and_do_not_overshoot(rig):
+    for e in rig.pose_space.examples:
+        if e.name in ("anger", "fear"):  # the close pair share the ramp: their sum is what ramps
+            continue
+        half = {k: v / 2 for k, v in e.pose.items()}
+        assert rig.example_activations(half)[e.name] >= MIN_RAMP, e.name
+    half = {k: v / 2 for k, v in rig.pose_space.examples[0].pose.items()}
+    act = rig.example_activations(half)
+    assert act["anger"] + act["fear"] >= PAIR_MIN_RAMP
+    grid = np.linspace(-1, 1, 21)
+    values = [v for a in grid for b in grid for v in rig.example_activations({"valence": a, "arousal": b}).values()]
+    assert WEIGHT_RANGE[0] <= min(values) and max(values) <= WEIGHT_RANGE[1]

@@ -85,11 +85,15 @@ AXES = [
     {"name": "valence", "min": -1.0, "max": 1.0, "default": 0.0, "label": "valence (sad - happy)"},
     {"name": "arousal", "min": -1.0, "max": 1.0, "default": 0.0, "label": "arousal (relaxed - excited)"},
 ]
-# Gaussian sigma in normalised units (u = value / 2). The closest keys, anger and fear, are 0.065 apart in u, and
-# they lie at about the same distance from the neutral, so a wide kernel makes their cardinal functions steep and
-# signed (halfway from neutral to fear, fear's activation goes negative: -0.36 at sigma 0.1, -0.95 at 0.15).
-# sigma = 0.1 keeps the 7x7 system's condition number at 11 and every cardinal activation on [-1, 1]^2 within
-# [-0.7, 1.4], at the price of keys that fade to neutral between them (docs/bundled-rigs.md has the trade-off).
+# The solver. The closest keys, anger and fear, are 0.065 apart in u (u = value / 2) while the others are 0.3-0.7
+# apart, so no single Gaussian width suits them: at sigma 0.1 (condition 11) keys far from the neutral fade back to
+# neutral between them (halfway from neutral to joy, joy's weight is 0.05: the "weights snap back to rest"
+# complaint riggers make of other tools), and at sigma >= 0.2 the anger/fear pair overshoots (+1.2 / -1.2 halfway to anger). A linear kernel
+# with a constant tail (polynomial 0) is exact at the keys, ramps from the neutral (joy 0.30 halfway), keeps every
+# cardinal weight on [-1, 1]^2 within [-0.15, 1.0] and the augmented 8x8 system's condition number at 70
+# (docs/bundled-rigs.md has the comparison). SIGMA is what the viewer starts from when a user picks the Gaussian.
+KERNEL = "linear"
+POLYNOMIAL = 0
 SIGMA = 0.1
 
 
@@ -136,11 +140,12 @@ def load_source(path: Path):
     return p.positions, p.normals, p.indices, targets, list(mesh.target_names), node.scale, p.base_color
 
 
-def condition_number(sigma: float = SIGMA) -> float:
-    """Condition number of the Gaussian system of the six keys plus the neutral (the implicit default)."""
+def condition_number(kernel: str = KERNEL, sigma: float = SIGMA, polynomial: int = POLYNOMIAL) -> float:
+    """2-norm condition number of the (augmented) system of the six keys plus the neutral (the implicit default)."""
+    from viewer.core.rbf import system_matrix
+
     u = np.array([(0.0, 0.0)] + [CIRCUMPLEX[e] for e in EMOTIONS]) / 2.0
-    r = np.linalg.norm(u[:, None] - u[None], axis=-1)
-    return float(np.linalg.cond(np.exp(-(r * r) / (2.0 * sigma * sigma))))
+    return float(np.linalg.cond(system_matrix(u, kernel=kernel, sigma=sigma, smoothing=0.0, polynomial=polynomial)))
 
 
 def build(source: Path | None = None, path: Path = OUTPUT, *, verbose: bool = True) -> None:
@@ -174,14 +179,14 @@ def build(source: Path | None = None, path: Path = OUTPUT, *, verbose: bool = Tr
             "axes": AXES,
             "examples": [{"name": e, "target": k, "pose": {"valence": CIRCUMPLEX[e][0], "arousal": CIRCUMPLEX[e][1]}}
                          for k, e in enumerate(EMOTIONS)],
-            "solver": {"method": "rbf", "kernel": "gaussian", "sigma": SIGMA, "smoothing": 0.0, "polynomial": -1,
+            "solver": {"method": "rbf", "kernel": KERNEL, "sigma": SIGMA, "smoothing": 0.0, "polynomial": POLYNOMIAL,
                        "weighted": False},
         }},
     })
     b.write(path)
     if verbose:
         print(f"wrote {path}: {len(positions)} vertices, {len(tris)} triangles, keys {', '.join(EMOTIONS)}; "
-              f"gaussian sigma {SIGMA:g}, condition number {condition_number():.3g}")
+              f"{KERNEL} kernel, polynomial {POLYNOMIAL}, condition number {condition_number():.3g}")
 
 
 def main(argv=None) -> int:
