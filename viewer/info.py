@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from viewer.core.kernels import SHAPE_KERNELS
 from viewer.core.model import Scene
 from viewer.core.rig import IMPLICIT_DEFAULT_NAME, Rig
 
@@ -73,9 +74,12 @@ def describe(rig: Rig) -> str:
             out.append("  the default pose is an implicit example with zero displacement")
         d = solve.diagnostics
         if d is not None:
-            sigma = f"{solve.settings.sigma:g}"
-            if d.sigma_chosen_by_loo:
-                sigma += f" (chosen by leave-one-out, LOO RMS error {d.loo_error:.3g})"
+            if solve.settings.kernel in SHAPE_KERNELS:
+                sigma = f"{solve.settings.sigma:g}"
+                if d.sigma_chosen_by_loo:
+                    sigma += f" (chosen by leave-one-out, LOO RMS error {d.loo_error:.3g})"
+            else:
+                sigma = f"none (the {solve.settings.kernel} kernel has no width)"
             out.append(f"  sigma: {sigma}")
             out.append(f"  condition number: {d.condition_number:.3g}   relative residual: {d.relative_residual:.3g}")
             if d.nearest_pair is not None:

@@ -66,8 +66,11 @@ class SolverSettings:
     def describe(self) -> str:
         if self.method == "shepard":
             return f"shepard (power {self.power:g})"
+        from viewer.core.kernels import SHAPE_KERNELS
+
         sigma = self.sigma if isinstance(self.sigma, str) else f"{self.sigma:g}"
-        text = f"rbf {self.kernel}, sigma {sigma}, smoothing {self.smoothing:g}, polynomial {self.polynomial}"
+        width = f", sigma {sigma}" if self.kernel in SHAPE_KERNELS else ""  # linear, cubic, thin plate have none
+        text = f"rbf {self.kernel}{width}, smoothing {self.smoothing:g}, polynomial {self.polynomial}"
         return text + (", weighted" if self.weighted else "")
 
 
