@@ -13,44 +13,19 @@ import logging
 import moderngl
 
 from viewer.errors import PsdError
-from viewer.gpu.context import check_errors, clear_errors
-from viewer.gpu.images import MSAA_SAMPLES
+from viewer.gpu.images import Offscreen
 from viewer.gpu.renderer import DrawStyle, MeshRenderer
 
 log = logging.getLogger("psd.viewer")
 
 
-class ViewportTarget:
-    """Multisampled colour + depth framebuffer and the single-sample texture it resolves into."""
-
-    def __init__(self, ctx: moderngl.Context, size: tuple[int, int]):
-        self.ctx = ctx
-        self.size = (max(1, int(size[0])), max(1, int(size[1])))
-        max_samples = int(ctx.info.get("GL_MAX_SAMPLES", 0))
-        self.samples = MSAA_SAMPLES if MSAA_SAMPLES <= max_samples else 0
-        clear_errors(ctx)
-        self._color = ctx.renderbuffer(self.size, 4, samples=self.samples)
-        self._depth = ctx.depth_renderbuffer(self.size, samples=self.samples)
-        self.fbo = ctx.framebuffer([self._color], self._depth)
-        self.texture = ctx.texture(self.size, 4)
-        self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)  # shown 1:1; nearest keeps it exact
-        self.resolved = ctx.framebuffer([self.texture])
-        check_errors(ctx, f"creating the {self.size[0]}x{self.size[1]} viewport framebuffer")
-
-    def resolve(self) -> None:
-        self.ctx.copy_framebuffer(self.resolved, self.fbo)
-
-    def release(self) -> None:
-        for obj in (self.fbo, self._color, self._depth, self.resolved, self.texture):
-            obj.release()
-
-
 class Viewport:
-    """Renderers for the state's views, drawn into a :class:`ViewportTarget`."""
+    """Renderers for the state's views, drawn into an :class:`~viewer.gpu.images.Offscreen` that resolves into a
+    texture."""
 
     def __init__(self, ctx: moderngl.Context):
         self.ctx = ctx
-        self.target: ViewportTarget | None = None
+        self.target: Offscreen | None = None
         self.renderers: dict[tuple, MeshRenderer] = {}
         self._frames: dict[tuple, object] = {}  # the FrameInputs each renderer last received
         self.side_viewports: dict[str, tuple[int, int, int, int]] = {}  # GL pixels, origin bottom-left
@@ -85,18 +60,17 @@ class Viewport:
     def render(self, state, size: tuple[int, int]) -> moderngl.Texture | None:
         """Draw the state's view(s) at ``size`` pixels; returns the texture to show (None before the first solve)."""
         size = (max(1, int(size[0])), max(1, int(size[1])))
+        previous = self.ctx.fbo
         if self.target is None or self.target.size != size:
             if self.target is not None:
-                self.target.release()
-            self.target = ViewportTarget(self.ctx, size)
+                self.target.release(previous)
+            self.target = Offscreen(self.ctx, size, texture=True)
         self._prune(state)
         w, h = size
         sides = [("compare", (0, 0, w // 2, h)), ("main", (w // 2, 0, w - w // 2, h))] if state.split \
             else [("main", (0, 0, w, h))]
         self.side_viewports = dict(sides)
-        previous = self.ctx.fbo
-        self.target.fbo.use()
-        self.ctx.viewport = (0, 0, w, h)
+        self.target.use()
         r, g, b = state.background
         self.ctx.clear(r, g, b, 1.0, depth=1.0)
         drawn = []
@@ -130,5 +104,5 @@ class Viewport:
             r.release()
         self.renderers.clear()
         if self.target is not None:
-            self.target.release()
+            self.target.release(self.ctx.fbo)
             self.target = None

@@ -15,7 +15,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from viewer.core.camera import Camera
 from viewer.core.frame import FrameInputs, StaticInputs
-from viewer.gpu.context import check_errors, clear_errors, release_framebuffer
+from viewer.gpu.context import GLLimits, check_errors, clear_errors, release_framebuffer
 from viewer.gpu.renderer import DrawStyle, MeshRenderer, PassthroughRenderer
 from viewer.io.atomic import write_bytes_atomic
 
@@ -61,22 +61,33 @@ class Offscreen:
     """A colour + depth framebuffer of ``size = (width, height)``, multisampled when the context allows.
 
     ``use()`` binds it (the viewport covers it); ``read()`` resolves and returns the top-down RGBA image.
+    With ``texture=True`` it always resolves into :attr:`texture`, a single-sample RGBA8 texture (nearest
+    filtering: shown 1:1) that a UI can draw, e.g. the viewer's 3-D viewport.
     """
 
-    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], *, samples: int = MSAA_SAMPLES):
+    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], *, samples: int = MSAA_SAMPLES,
+                 texture: bool = False):
         self.ctx = ctx
         self.size = (int(size[0]), int(size[1]))
-        max_samples = int(ctx.info.get("GL_MAX_SAMPLES", 0))
-        self.samples = samples if samples <= max_samples else 0
+        self.samples = samples if samples <= GLLimits.of(ctx).max_samples else 0
+        self.texture: moderngl.Texture | None = None
+        self._color = self._depth = self.fbo = self._resolve_color = self._resolve = None
         clear_errors(ctx)
-        self._color = ctx.renderbuffer(self.size, 4, samples=self.samples)
-        self._depth = ctx.depth_renderbuffer(self.size, samples=self.samples)
-        self.fbo = ctx.framebuffer([self._color], self._depth)
-        self._resolve_color = self._resolve = None
-        if self.samples:
-            self._resolve_color = ctx.renderbuffer(self.size, 4)
-            self._resolve = ctx.framebuffer([self._resolve_color])
-        check_errors(ctx, f"creating a {self.size[0]}x{self.size[1]} offscreen framebuffer")
+        try:
+            self._color = ctx.renderbuffer(self.size, 4, samples=self.samples)
+            self._depth = ctx.depth_renderbuffer(self.size, samples=self.samples)
+            self.fbo = ctx.framebuffer([self._color], self._depth)
+            if texture:
+                self.texture = self._resolve_color = ctx.texture(self.size, 4)
+                self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            elif self.samples:
+                self._resolve_color = ctx.renderbuffer(self.size, 4)
+            if self._resolve_color is not None:
+                self._resolve = ctx.framebuffer([self._resolve_color])
+            check_errors(ctx, f"creating a {self.size[0]}x{self.size[1]} offscreen framebuffer")
+        except BaseException:
+            self.release()
+            raise
 
     @property
     def viewport(self) -> tuple[int, int, int, int]:
@@ -86,13 +97,16 @@ class Offscreen:
         self.fbo.use()
         self.ctx.viewport = self.viewport
 
+    def resolve(self) -> moderngl.Framebuffer:
+        """Copy the multisampled image into the single-sample target (if any) and return the framebuffer to read."""
+        if self._resolve is None:
+            return self.fbo
+        self.ctx.copy_framebuffer(self._resolve, self.fbo)
+        return self._resolve
+
     def read(self) -> np.ndarray:
-        source = self.fbo
-        if self._resolve is not None:
-            self.ctx.copy_framebuffer(self._resolve, self.fbo)
-            source = self._resolve
         w, h = self.size
-        pixels = np.frombuffer(source.read(components=4, alignment=1), dtype=np.uint8).reshape(h, w, 4)
+        pixels = np.frombuffer(self.resolve().read(components=4, alignment=1), dtype=np.uint8).reshape(h, w, 4)
         return np.ascontiguousarray(pixels[::-1])
 
     def release(self, restore: moderngl.Framebuffer | None = None) -> None:
@@ -103,6 +117,7 @@ class Offscreen:
         for obj in (self._color, self._depth, self._resolve_color):
             if obj is not None:
                 obj.release()
+        self._color = self._depth = self.fbo = self._resolve_color = self._resolve = self.texture = None
 
 
 def render_with(ctx: moderngl.Context, draw: Callable[[tuple[int, int, int, int]], None], size: tuple[int, int], *,
