@@ -172,3 +172,23 @@ def test_animation_drives_joint_axis_by_twist_readback(tmp_path):
     for mode in ("ssd", "psd"):
         np.testing.assert_allclose(rig.deform(animation=0, time=1.0, mode=mode),
                                    rig.deform({"twist": 60.0}, mode=mode), atol=POSITION_ATOL)
+
+
+def test_with_solver_keeps_each_geometry_warning_once(tmp_path):
+    from viewer.core.model import MorphTarget, Primitive
+    from viewer.core.rig import rig_from_scene
+    from viewer.io.gltf import load_scene
+
+    path = tmp_path / "chain.glb"
+    write_chain_rig(path)
+    scene = load_scene(path)
+    mesh = scene.meshes[scene.nodes[load_rig(path).mesh_node].mesh]
+    first = mesh.primitives[0]
+    # A second primitive without JOINTS_0/WEIGHTS_0 on the skinned node: the geometry warns PRIMITIVE_NOT_SKINNED.
+    mesh.primitives.append(Primitive(positions=first.positions.copy(), normals=None, indices=first.indices.copy(),
+                                     targets=[MorphTarget(np.zeros_like(t.position)) for t in first.targets]))
+    rig = rig_from_scene(scene)
+    count = [w.code for w in rig.warnings].count("PRIMITIVE_NOT_SKINNED")
+    assert count == 1
+    again = rig.with_solver(sigma=0.5).with_solver(kernel="linear", polynomial=1)
+    assert [w.code for w in again.warnings] == [w.code for w in rig.warnings]

@@ -160,19 +160,19 @@ class Rig:
         self.mesh_node = mesh_node
         self.solver = solver or (pose_space.solver if pose_space else SolverSettings())
         self.whole_scene = bool(whole_scene and pose_space is None)
-        self.palette: scene_mesh.BonePalette | None = None
-        self.parts: scene_mesh.SceneParts | None = None
         if geometry_cache is None:
             if self.whole_scene:
-                geometry, self.palette, self.parts, geom_warnings = scene_mesh.collect_scene_geometry(scene)
+                geometry, palette, parts, geom_warnings = scene_mesh.collect_scene_geometry(scene)
+                geometry_cache = (geometry, geom_warnings, palette, parts)
             else:
-                geometry, geom_warnings = collect_geometry(scene, mesh_node)
-            geometry_cache = (geometry, geom_warnings, self.palette, self.parts)
+                geometry_cache = collect_geometry(scene, mesh_node)
         # (geometry, warnings[, palette, parts]): a caller may hand in its own geometry (tests, tools).
-        self.geometry, geom_warnings, *palette_parts = geometry_cache
-        self.palette, self.parts = (list(palette_parts) + [None, None])[:2]
+        self.geometry, geom_warnings, self.palette, self.parts = (tuple(geometry_cache) + (None, None))[:4]
         self._geometry_cache = (self.geometry, geom_warnings, self.palette, self.parts)
-        self.warnings: list[PsdWarning] = list(warnings) + list(geom_warnings)
+        # The file's warnings (loader, rig format) apart from the geometry's, so with_solver does not add the
+        # geometry's warnings a second time.
+        self._file_warnings = list(warnings)
+        self.warnings: list[PsdWarning] = self._file_warnings + list(geom_warnings)
         node = scene.nodes[mesh_node]
         self.skin_index = node.skin
         self._rest_pose = skeleton.NodePose.rest(scene)
@@ -202,7 +202,7 @@ class Rig:
     def with_solver(self, **overrides) -> "Rig":
         """The same rig with some solver settings replaced (``None`` leaves a setting as it is)."""
         settings = self.solver.replace(**overrides)
-        return Rig(self.scene, self.pose_space, self.mesh_node, solver=settings, warnings=self.warnings,
+        return Rig(self.scene, self.pose_space, self.mesh_node, solver=settings, warnings=self._file_warnings,
                    geometry_cache=self._geometry_cache, whole_scene=self.whole_scene)
 
     def check_mode(self, mode: str | None) -> str:
