@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pyrr
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from viewer.core.camera import ELEVATION_LIMIT_DEG, Camera
+from viewer.core.camera import ELEVATION_LIMIT_DEG, Camera, fit_distance
 
 EXACT = 1e-9  # float64 arithmetic on values of order 1
 
@@ -38,6 +39,21 @@ def test_framing_sees_the_whole_box():
     clip = corners @ camera.view_projection(1.0).T
     ndc = clip[:, :3] / clip[:, 3:]
     assert np.all(np.abs(ndc) < 1.0)
+
+
+@given(st.floats(-180, 180), st.floats(-80, 80), st.floats(0.3, 3.0))
+def test_fit_distance_puts_the_binding_point_on_the_frame_edge(azimuth, elevation, aspect):
+    """Checked with the camera's own projection: the binding point lands on the NDC border, the rest inside."""
+    rng = np.random.default_rng(7)
+    points = rng.normal(size=(40, 3))
+    camera = Camera(azimuth, elevation, 1.0, np.zeros(3))
+    rel = points @ np.stack(camera.basis()).T
+    tan_y = np.tan(np.radians(camera.fov_deg) / 2.0)
+    camera.distance = fit_distance(rel[:, 0], rel[:, 1], rel[:, 2], tan_y * aspect, tan_y)
+    assert camera.distance > rel[:, 2].max()  # these points are spread wide enough that the eye stays in front
+    clip = np.c_[points, np.ones(len(points))] @ camera.view_projection(aspect).T
+    ndc = np.abs(clip[:, :2] / clip[:, 3:])
+    assert ndc.max() == pytest.approx(1.0, abs=EXACT)
 
 
 def test_orbit_pan_zoom():

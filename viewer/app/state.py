@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from viewer.core.camera import Camera
+from viewer.core.camera import Camera, fit_distance
 from viewer.core.frame import FrameInputs, StaticInputs
 from viewer.core.posespace import KERNEL_NAMES
 from viewer.core.rig import Rig, load_rig
@@ -117,8 +117,7 @@ def fit_camera(points: np.ndarray, *, aspect: float, azimuth_deg: float = FRAMIN
     def distance(target):
         rel = pts - target
         x, y, z = rel @ right, rel @ up, rel @ back
-        d = float(max(np.max(z + np.abs(x) / tan_x), np.max(z + np.abs(y) / tan_y)))
-        return max(d, float(np.max(z)) + 1e-3 * size), x, y, z
+        return max(fit_distance(x, y, z, tan_x, tan_y), float(np.max(z)) + 1e-3 * size), x, y, z
 
     target = cam.target
     for _ in range(FRAMING_CENTRING_STEPS):  # centre the projection: shift by the midpoint of the image extent

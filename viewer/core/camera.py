@@ -22,6 +22,29 @@ FAR_FACTOR = 100.0  # far plane = distance * FAR_FACTOR (depth ratio 1e4: ample 
 FRAMING_MARGIN = 1.15  # framing leaves this much room around the bounding sphere
 
 
+def fit_distance(x: np.ndarray, y: np.ndarray, z: np.ndarray, tan_x: float, tan_y: float) -> float:
+    """Smallest eye-to-target distance at which every point lies inside the view cone (the framing core).
+
+    The camera looks along −back from ``target + distance * back``; a point at camera-frame offsets ``(x, y, z)``
+    from the target (along right, up, back) is inside the frame when ``|x| <= tan_x * (distance − z)`` and
+    ``|y| <= tan_y * (distance − z)``. Used by ``viewer.app.state.fit_camera`` and
+    ``viewer.gpu.jobs.frame_points``.
+
+    Parameters
+    ----------
+    x, y, z : (n,) float64
+        Offsets from the target along the camera's right, up and back axes (n >= 1).
+    tan_x, tan_y : float
+        Tangents of the horizontal and vertical half-angles the points may reach (> 0).
+
+    Returns
+    -------
+    float
+        May be at most ``max(z)``; callers keep the eye in front of the points themselves.
+    """
+    return float(max(np.max(z + np.abs(x) / tan_x), np.max(z + np.abs(y) / tan_y)))
+
+
 @dataclasses.dataclass
 class Camera:
     """Orbit camera around ``target``.

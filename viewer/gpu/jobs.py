@@ -12,7 +12,7 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
-from viewer.core.camera import Camera
+from viewer.core.camera import Camera, fit_distance
 from viewer.core.geometry import bounding_box
 from viewer.errors import PsdError
 from viewer.gpu.context import create_headless_context
@@ -97,8 +97,7 @@ def frame_points(points: np.ndarray, *, azimuth_deg: float = DEFAULT_AZIMUTH, el
     tan_y = math.tan(math.radians(probe.fov_deg) / 2.0)
     tan_x = tan_y * max(aspect, 1e-6)
     extent = float(np.max(hi - lo)) or 1.0
-    distance = float(np.max(np.maximum(margin * np.abs(rel[:, 0]) / tan_x, margin * np.abs(rel[:, 1]) / tan_y)
-                            + rel[:, 2]))
+    distance = fit_distance(margin * rel[:, 0], margin * rel[:, 1], rel[:, 2], tan_x, tan_y)
     distance = max(distance, float(rel[:, 2].max()) + 0.05 * extent, 1e-6)
     return Camera(azimuth_deg, elevation_deg, distance, centre @ basis, probe.fov_deg)
 
