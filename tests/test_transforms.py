@@ -114,6 +114,16 @@ def test_decompose_round_trip(t, q, s):
     assert same_rotation(q2, q, DECOMPOSE_TOL / SCALE_MIN)
 
 
+def test_decompose_zero_scale_gives_identity_rotation():
+    # A collapsed axis leaves no direction to read a rotation from; the glTF loader relies on the identity here.
+    m = tf.trs_matrix([1.0, 2.0, 3.0], tf.quat_from_axis_angle([0.0, 0.0, 1.0], 0.7), [0.0, 2.0, 1.0])
+    t, q, s = tf.decompose_matrix(np.stack([m, tf.trs_matrix(np.zeros(3), tf.IDENTITY_QUAT, np.ones(3))]))
+    np.testing.assert_array_equal(q[0], [0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(s[0], [0.0, 2.0, 1.0], atol=ROT_TOL)
+    np.testing.assert_allclose(t[0], [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(q[1], [0.0, 0.0, 0.0, 1.0], atol=ROT_TOL)
+
+
 @given(vec3, quats, scale3, st.sampled_from([(-1, 1, 1), (1, -1, 1), (1, 1, -1), (-1, -1, -1)]))
 def test_decompose_mirrored_matrix_rebuilds_it(t, q, s, signs):
     m = tf.trs_matrix(t, q, s * np.asarray(signs))

@@ -221,7 +221,8 @@ def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
     Scale is the length of each column of the upper 3×3; a negative determinant (mirroring) is given to the
     x scale. The matrix is assumed to be TRS: shear, if present, is not separated out (the rotation is then
-    the normalised columns, re-orthogonalised only through the quaternion).
+    the normalised columns, re-orthogonalised only through the quaternion). A zero scale leaves no direction to
+    recover a rotation from: the rotation is then the identity.
 
     Parameters
     ----------
@@ -241,7 +242,8 @@ def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     s[..., 0] = np.where(mirror, -s[..., 0], s[..., 0])
     safe = np.where(np.abs(s) > 0, s, 1.0)
     r = a / safe[..., None, :]
-    return t, matrix_to_quat(r), s
+    degenerate = np.any(s == 0, axis=-1, keepdims=True)
+    return t, np.where(degenerate, IDENTITY_QUAT, matrix_to_quat(r)), s
 
 
 def swing_twist(q: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

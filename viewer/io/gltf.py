@@ -39,6 +39,7 @@ import urllib.parse
 import numpy as np
 
 from viewer.core.model import Animation, Channel, Mesh, MorphTarget, Node, Primitive, Scene, Skin
+from viewer.core.transforms import decompose_matrix
 from viewer.errors import PsdError, PsdWarning, json_pointer
 from viewer.io.gltf_accessors import FLOAT, INDEX_COMPONENTS, AccessorReader, Json
 
@@ -899,45 +900,6 @@ def resolve_uri(uri: str, base_dir: str, *, file: str, pointer: str) -> str:
     if not os.path.isfile(target):
         raise refuse("not a regular file")
     return target
-
-
-def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split an affine ``(4, 4)`` matrix into translation ``(3,)``, unit quaternion ``(4,)`` xyzw and scale ``(3,)``.
-
-    Exact for ``T @ R @ S`` with positive or one negative scale (the sign goes to x); shear is not representable
-    (the matrix itself stays authoritative in :class:`Node`).
-    """
-    t = m[:3, 3].copy()
-    basis = m[:3, :3]
-    s = np.linalg.norm(basis, axis=0)
-    if np.linalg.det(basis) < 0:
-        s[0] = -s[0]
-    safe = np.where(s == 0, 1.0, s)
-    r = basis / safe
-    if np.any(s == 0):
-        return t, np.array([0.0, 0.0, 0.0, 1.0]), s
-    return t, quat_from_rotation_matrix(r), s
-
-
-def quat_from_rotation_matrix(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``[x, y, z, w]`` of a ``(3, 3)`` rotation matrix (Shepperd's method, largest pivot)."""
-    tr = r[0, 0] + r[1, 1] + r[2, 2]
-    cands = [tr, r[0, 0], r[1, 1], r[2, 2]]
-    k = int(np.argmax(cands))
-    if k == 0:
-        w = np.sqrt(max(1.0 + tr, 0.0)) / 2
-        q = [(r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w), (r[1, 0] - r[0, 1]) / (4 * w), w]
-    elif k == 1:
-        x = np.sqrt(max(1.0 + r[0, 0] - r[1, 1] - r[2, 2], 0.0)) / 2
-        q = [x, (r[0, 1] + r[1, 0]) / (4 * x), (r[0, 2] + r[2, 0]) / (4 * x), (r[2, 1] - r[1, 2]) / (4 * x)]
-    elif k == 2:
-        y = np.sqrt(max(1.0 - r[0, 0] + r[1, 1] - r[2, 2], 0.0)) / 2
-        q = [(r[0, 1] + r[1, 0]) / (4 * y), y, (r[1, 2] + r[2, 1]) / (4 * y), (r[0, 2] - r[2, 0]) / (4 * y)]
-    else:
-        z = np.sqrt(max(1.0 - r[0, 0] - r[1, 1] + r[2, 2], 0.0)) / 2
-        q = [(r[0, 2] + r[2, 0]) / (4 * z), (r[1, 2] + r[2, 1]) / (4 * z), z, (r[1, 0] - r[0, 1]) / (4 * z)]
-    q = np.asarray(q, dtype=np.float64)
-    return q / np.linalg.norm(q)
 
 
 def _name(obj: dict, default: str) -> str:
