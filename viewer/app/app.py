@@ -344,7 +344,7 @@ class ViewerApp:
                 if imgui.menu_item(text, key, value)[0]:
                     apply(not value)
             if imgui.menu_item("Frame mesh", "F", False)[0]:
-                state.frame_mesh(self._aspect())
+                state.frame_mesh()
             imgui.end_menu()
 
     def _show_status(self) -> None:
@@ -396,14 +396,6 @@ class ViewerApp:
             save_settings(self.settings)
 
     # ============================================================== input helpers
-    def _aspect(self) -> float:
-        if self.viewport_rect is None:
-            return 1.0
-        w, h = self.viewport_rect[2], self.viewport_rect[3]
-        if self.state.split:
-            w //= 2
-        return w / max(h, 1)
-
     def _screenshot_name(self) -> str:
         return os.path.join(SCREENSHOT_DIR, f"{self.state.rig_name}_{time.strftime('%Y%m%d_%H%M%S')}.png")
 
@@ -437,7 +429,7 @@ class ViewerApp:
         if once(key.r):
             state.reset_pose()
         if once(key.f):
-            state.frame_mesh(self._aspect())
+            state.frame_mesh()
         if once(key.w):
             state.set_display(wireframe=not state.wireframe)
         if once(key.h):
