@@ -399,8 +399,11 @@ class MeshRenderer:
             if self._bones is None or self._bones.texel_count != len(texels):
                 if self._bones is not None:
                     self._bones.release()
+                    self._bones = None
                 self._bones = BoneTexture(self.ctx, len(texels), limits=self.limits)
+            clear_errors(self.ctx)
             self._bones.write(texels)
+            check_errors(self.ctx, f"uploading {len(texels) // 4} bone matrices")
         self._frame = frame
         self._version += 1
 
@@ -462,12 +465,11 @@ class MeshRenderer:
         ctx = self.ctx
         program, vao = self._program("feedback")
         self._bind(program)
+        clear_errors(ctx)  # before the buffer is made, so a refused allocation is reported below
         if self._feedback_buffer is None:
             self._feedback_buffer = ctx.buffer(reserve=v * 24)
-        previous = ctx.fbo
-        if previous is None:
+        if ctx.fbo is None:
             parking_framebuffer(ctx).use()  # PERFORMANCE.md trap 1: no framebuffer bound, no feedback written
-        clear_errors(ctx)
         vao.transform(self._feedback_buffer, mode=moderngl.POINTS, vertices=v)
         data = np.frombuffer(self._feedback_buffer.read(), dtype=np.float32).reshape(v, 6)
         check_errors(ctx, "transform feedback readback")
@@ -516,7 +518,9 @@ class PassthroughRenderer:
         self._programs: dict[bool, moderngl.Program] = {}
         self._vaos: dict[bool, moderngl.VertexArray] = {}
         self._buffers: list[moderngl.Buffer] = []
+        clear_errors(ctx)
         self._index_buffer = ctx.buffer(self._indices.tobytes() or b"\0" * 4)
+        check_errors(ctx, "uploading the index buffer")
         self._displacement_max = 0.0
         self._diagonal = 1.0
 
@@ -530,10 +534,12 @@ class PassthroughRenderer:
         for buffer in self._buffers:
             buffer.release()
         self._vaos = {}
+        clear_errors(self.ctx)
         self._buffers = [self.ctx.buffer(a.tobytes()) for a in
                          (positions, np.asarray(normals, dtype=np.float32), displacement)]
         if self._base_color is not None:
             self._buffers.append(self.ctx.buffer(self._base_color.tobytes()))
+        check_errors(self.ctx, "uploading the deformed vertex buffers")
         self._displacement_max = float(displacement.max()) if len(displacement) else 0.0
         self._diagonal = _rest_diagonal(positions)
 
