@@ -14,7 +14,6 @@ Modes
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import functools
 from collections.abc import Callable, Mapping, Sequence
@@ -334,7 +333,7 @@ class Rig:
         """
         pose = dict(pose or {})
         node_pose = (animation_sampling.sample_animation(self.scene, animation, time, base=self._rest_pose)
-                     if animation is not None else copy.deepcopy(self._rest_pose))
+                     if animation is not None else self._rest_pose.copy())
         ps = self.pose_space
         values = ps.complete(pose) if ps else {}
         if ps is None:
@@ -375,7 +374,7 @@ class Rig:
         """Per-pose inputs: bone texels (or the model matrix) and activations."""
         mode = self.check_mode(mode)
         node_pose, values = self.node_pose(pose, animation=animation, time=time)
-        world = skeleton.world_matrices(self.scene, skeleton.local_matrices(self.scene, node_pose))
+        world = skeleton.world_matrices(self.scene, skeleton.local_matrices(self.scene, node_pose), self._traversal)
         if self.palette is not None:
             texels = deform.bone_texture_data(self.palette.matrices(world))
             model = np.eye(4, dtype=np.float32)
@@ -401,6 +400,11 @@ class Rig:
             else:
                 act = rbf.rbf_activations(s.rbf_solution, u).astype(np.float32)
         return FrameInputs(activations=act, activation_mode=mode_id, bone_texels=texels, model_matrix=model)
+
+    @functools.cached_property
+    def _traversal(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scene's node order for :func:`skeleton.world_matrices`, found once instead of every frame."""
+        return skeleton.traversal_order(self.scene)
 
     def blend_weights(self, weights: Sequence[float] | None, node_pose: skeleton.NodePose | None = None) -> np.ndarray:
         n = len(self.geometry.targets)

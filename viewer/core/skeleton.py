@@ -147,20 +147,24 @@ def traversal_order(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(order, dtype=np.int64), parent
 
 
-def world_matrices(scene: Scene, local: np.ndarray) -> np.ndarray:
+def world_matrices(scene: Scene, local: np.ndarray, traversal: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> np.ndarray:
     """World matrices ``World(n) = World(parent) @ Local(n)``, computed iteratively in traversal order.
 
     Parameters
     ----------
     scene : Scene
     local : (n_nodes, 4, 4) float, from :func:`local_matrices`
+    traversal : (order, parent), optional
+        :func:`traversal_order` of ``scene``, for callers that pose the same scene every frame; computed when
+        omitted.
 
     Returns
     -------
     (n_nodes, 4, 4) float64
     """
     local = np.asarray(local, dtype=np.float64)
-    order, parent = traversal_order(scene)
+    order, parent = traversal if traversal is not None else traversal_order(scene)
     world = local.copy()
     for i in order:
         p = parent[i]
