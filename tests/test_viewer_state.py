@@ -26,6 +26,19 @@ def state(tmp_path):
     s.close()
 
 
+def test_remembered_display_settings_are_applied(state):
+    from viewer.app.app import ViewerApp
+    from viewer.app.settings import Settings
+
+    ViewerApp(state, settings=Settings(lighting="headlight", background=(0.5, 0.25, 0.0)))
+    assert (state.lighting, state.background) == ("headlight", (0.5, 0.25, 0.0))
+    ViewerApp(state, settings=Settings(lighting="no such preset"))
+    assert state.lighting == "headlight" and state.error is None  # a stale name keeps the current preset
+    state.set_display(background=(0.1, 0.2, 0.3))
+    ViewerApp(state)  # no settings (scripted runs): nothing remembered is applied
+    assert state.background == (0.1, 0.2, 0.3)
+
+
 def test_pose_methods_clamp_reset_and_go_to_example(state):
     state.set_axis("bend", 500.0)
     assert state.pose["bend"] == 120.0  # clamped to the axis max

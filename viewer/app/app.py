@@ -65,6 +65,9 @@ class ViewerApp:
         self.script = script
         self.deterministic = deterministic or frames is not None or script is not None
         self.settings = settings
+        if settings is not None:  # the display choices remembered last time (a stale lighting name is skipped)
+            state.set_display(lighting=settings.lighting if settings.lighting in LIGHTING_PRESETS else None,
+                              background=settings.background)
         self.frame_index = 0
         self.ctx = None
         self.viewport = None
