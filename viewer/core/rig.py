@@ -76,6 +76,11 @@ def _derived_normal_deltas(positions, normals, indices, deltas) -> np.ndarray:
     return out
 
 
+def _vertex_major(per_shape: np.ndarray) -> np.ndarray:
+    """``(K, V, 3)`` per-shape deltas as ``(V, K, 3) float32`` coefficients, vertex-major (CONVENTIONS.md)."""
+    return np.ascontiguousarray(np.asarray(per_shape, np.float32).transpose(1, 0, 2))
+
+
 def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[PsdWarning]]:
     """Concatenate the mesh node's primitives (file order) into one vertex set."""
     node = scene.nodes[mesh_node]
@@ -211,10 +216,7 @@ class Rig:
         if mode == "psd" and self.pose_space is None:
             raise PsdError("psd mode needs a pose space (extras.psd); this file has none — use --mode blend or ssd",
                            file=self.source, pointer="/extras/psd")
-        if mode == "ssd" and not self.is_skinned:
-            # Skinning only on an unskinned mesh is its rest shape: allowed, nothing to warn.
-            pass
-        return mode
+        return mode  # ssd on an unskinned mesh is its rest shape: allowed, nothing to warn
 
     # ----------------------------------------------------------------- solving
     @property
@@ -261,8 +263,7 @@ class Rig:
         n = len(centers)
 
         if settings.method == "shepard":
-            to_vertex_major = lambda a: np.ascontiguousarray(np.asarray(a, np.float32).transpose(1, 0, 2))  # noqa
-            return Solve(to_vertex_major(disp), to_vertex_major(ndisp), names, centers, settings)
+            return Solve(_vertex_major(disp), _vertex_major(ndisp), names, centers, settings)
 
         # One factorisation for positions and normals together: 6V right-hand sides.
         values = np.concatenate([disp.reshape(n, -1), ndisp.reshape(n, -1)], axis=1).astype(np.float64)
@@ -270,10 +271,8 @@ class Rig:
                                  smoothing=settings.smoothing, polynomial=settings.polynomial, names=names)
         resolved = settings.replace(sigma=float(solution.sigma))
         warnings = list(solution.diagnostics.warnings)
-        c = solution.coefficients  # (N + P, 6V)
-        k = c.shape[0]
-        coeffs = np.ascontiguousarray(c[:, : 3 * v].reshape(k, v, 3).transpose(1, 0, 2)).astype(np.float32)
-        ncoeffs = np.ascontiguousarray(c[:, 3 * v:].reshape(k, v, 3).transpose(1, 0, 2)).astype(np.float32)
+        both = solution.vertex_coefficients()  # (2V, N + P, 3): the V position rows, then the V normal rows
+        coeffs, ncoeffs = both[:v], both[v:]
         if not settings.weighted:
             return Solve(coeffs, ncoeffs, names, centers, resolved, solution, None, solution.diagnostics, warnings)
 
@@ -314,8 +313,7 @@ class Rig:
             coeffs = np.zeros((v, 0, 3), np.float32)
             ncoeffs = None
         elif mode == "blend":
-            coeffs = np.ascontiguousarray(g.targets.transpose(1, 0, 2))
-            ncoeffs = np.ascontiguousarray(g.target_normals.transpose(1, 0, 2))
+            coeffs, ncoeffs = _vertex_major(g.targets), _vertex_major(g.target_normals)
         else:
             s = self.solved
             coeffs, ncoeffs, weighted = s.coefficients, s.normal_coefficients, s.weighted
