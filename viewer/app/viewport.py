@@ -93,7 +93,7 @@ class Viewport:
             scale = main.auto_heatmap_scale()
         style = self.style(state, scale)
         for side, renderer in drawn:
-            renderer.draw(state.camera, self.side_viewports[side], style=style)
+            renderer.draw(state.camera, self.side_viewports[side], style=style, clear=False)  # cleared above
         self.target.resolve()
         if previous is not None:
             previous.use()
