@@ -489,10 +489,10 @@ class _Loader:
             raise PsdError(f"weight {weights[vtx, slot]} of vertex {vtx} (influence {slot}) is negative; "
                            f"{len(np.unique(neg[:, 0]))} vertices have negative weights", file=self.file, pointer=wp)
         if weights.shape[1] > 4:
-            order = np.argsort(-weights, axis=1, kind="stable")[:, :4]
-            lost = np.take_along_axis(weights, np.argsort(-weights, axis=1, kind="stable")[:, 4:], axis=1).sum(1)
-            joints = np.take_along_axis(joints, order, axis=1)
-            weights = np.take_along_axis(weights, order, axis=1)
+            order = np.argsort(-weights, axis=1, kind="stable")
+            lost = np.take_along_axis(weights, order[:, 4:], axis=1).sum(1)
+            joints = np.take_along_axis(joints, order[:, :4], axis=1)
+            weights = np.take_along_axis(weights, order[:, :4], axis=1)
             self.warn("INFLUENCES_REDUCED", f"{len(sets) * 4} influences per vertex reduced to the 4 largest; "
                       f"{int((lost > 0).sum())} vertices lost weight and were renormalised", wp)
         sums = weights.sum(axis=1)
