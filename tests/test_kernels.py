@@ -8,6 +8,7 @@ import pytest
 
 from viewer.core import kernels
 from viewer.core.frame import KERNEL_IDS
+from viewer.core.posespace import KERNEL_NAMES
 from viewer.core.kernels import DEFINITENESS_SIGN, KERNELS, MIN_POLYNOMIAL_DEGREE, kernel_value
 from viewer.errors import PsdError
 
@@ -52,7 +53,7 @@ def test_float32_stays_float32(name):
 
 
 def test_every_kernel_has_a_shader_id_and_tables():
-    assert set(KERNELS) == set(KERNEL_IDS)
+    assert set(KERNELS) == set(KERNEL_IDS) == set(KERNEL_NAMES)
     assert set(KERNELS) == set(DEFINITENESS_SIGN) == set(MIN_POLYNOMIAL_DEGREE)
 
 

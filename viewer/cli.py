@@ -27,6 +27,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_pose_options(p: argparse.ArgumentParser) -> None:
+    from viewer.core.posespace import KERNEL_NAMES, METHODS
+    from viewer.core.rig import MODES
+
     g = p.add_argument_group("pose")
     g.add_argument("--pose", action="append", default=[], metavar="AXIS=VALUE",
                    help="set a pose-space axis (degrees for joint axes); repeatable")
@@ -34,12 +37,11 @@ def _add_pose_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--animation", metavar="NAME|INDEX", help="sample a glTF animation")
     g.add_argument("--time", type=float, default=0.0, metavar="SECONDS", help="animation time (default 0)")
     g.add_argument("--weights", metavar="W0,W1,...", help="morph weights for --mode blend")
-    g.add_argument("--mode", choices=("ssd", "psd", "blend"),
+    g.add_argument("--mode", choices=MODES,
                    help="ssd: skinning only; blend: shape interpolation; psd: correctives + skinning (default for rigs)")
     s = p.add_argument_group("solver (overrides the file's extras.psd.solver)")
-    s.add_argument("--method", choices=("rbf", "shepard"))
-    s.add_argument("--kernel", choices=("gaussian", "linear", "cubic", "thin_plate", "multiquadric",
-                                        "inverse_multiquadric"))
+    s.add_argument("--method", choices=METHODS)
+    s.add_argument("--kernel", choices=KERNEL_NAMES)
     s.add_argument("--sigma", metavar="S|auto", help="kernel width in normalised pose units, or auto (LOO-CV)")
     s.add_argument("--smoothing", type=float, metavar="L", help="Tikhonov regularisation λ")
     s.add_argument("--polynomial", type=int, choices=(-1, 0, 1), help="polynomial tail degree (-1 none)")
