@@ -120,6 +120,14 @@ def test_infinite_numbers_in_extras_psd_are_refused_with_the_pointer(tmp_path, c
     assert pointer in err and "finite" in err and str(path) in err
 
 
+def test_integer_too_large_for_float64_in_extras_psd_is_refused_with_the_pointer(tmp_path, capsys):
+    # JSON integers have no size limit: 10**400 parses as a Python int that float() cannot hold.
+    path = tmp_path / "huge.glb"
+    write_chain_rig(path, solver={"smoothing": 10**400})
+    err = _cli_error(["info", str(path)], capsys)
+    assert "/extras/psd/solver/smoothing" in err and "finite" in err and str(path) in err
+
+
 def test_nan_in_a_sculpted_shape_is_refused_naming_the_accessor(tmp_path, capsys):
     path = tmp_path / "nan_target.glb"
     targets = np.zeros((4, V, 3), np.float32)

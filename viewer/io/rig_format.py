@@ -43,9 +43,13 @@ class _Reader:
     def number(self, value, *path) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(f"expected a number, got {_kind(value)}", *path)
-        if not math.isfinite(value):
-            raise self.fail(f"expected a finite number, got {value}", *path)
-        return float(value)
+        try:
+            number = float(value)  # a JSON integer has no size limit: 10**400 does not fit a float64
+        except OverflowError:
+            raise self.fail("expected a finite number, got an integer too large for float64", *path) from None
+        if not math.isfinite(number):
+            raise self.fail(f"expected a finite number, got {number}", *path)
+        return number
 
     def integer(self, value, *path) -> int:
         if isinstance(value, float) and value.is_integer():
