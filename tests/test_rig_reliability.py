@@ -128,6 +128,19 @@ def test_integer_too_large_for_float64_in_extras_psd_is_refused_with_the_pointer
     assert "/extras/psd/solver/smoothing" in err and "finite" in err and str(path) in err
 
 
+def test_a_huge_rotation_axis_is_normalised_not_lost_to_overflow(tmp_path):
+    # |[0, 0, 1e300]|^2 overflows float64; the direction is still +z, with the normalisation warning.
+    path = tmp_path / "axis.glb"
+    axes = [dict(a) for a in write_chain_rig(path)["axes"]]
+    axes[0]["rotation_axis"] = [0, 0, 1e300]
+    write_chain_rig(path, axes=axes)
+    huge = load_rig(path)
+    assert huge.pose_space.axes[0].rotation_axis == (0.0, 0.0, 1.0)
+    assert any(w.code == "RIG_AXIS_NORMALISED" for w in huge.warnings)
+    write_chain_rig(path)
+    np.testing.assert_array_equal(huge.deform({"bend": 30.0}), load_rig(path).deform({"bend": 30.0}))
+
+
 def test_nan_in_a_sculpted_shape_is_refused_naming_the_accessor(tmp_path, capsys):
     path = tmp_path / "nan_target.glb"
     targets = np.zeros((4, V, 3), np.float32)

@@ -156,13 +156,16 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
             if not isinstance(ra, list) or len(ra) != 3:
                 raise r.fail(f"expected 3 numbers, got {_kind(ra)}", "axes", i, "rotation_axis")
             vec = np.array([r.number(x, "axes", i, "rotation_axis", k) for k, x in enumerate(ra)])
-            length = float(np.linalg.norm(vec))
+            # Scaled by its largest component first, so that [0, 0, 1e300] does not overflow to a zero direction.
+            scale = float(np.abs(vec).max())
+            direction = vec / scale if scale > 0 else vec
+            length = scale * float(np.linalg.norm(direction))
             if length < 1e-12:
                 raise r.fail("rotation_axis is the zero vector; expected a direction", "axes", i, "rotation_axis")
             if abs(length - 1.0) > 1e-6:
                 r.warn("RIG_AXIS_NORMALISED", f"rotation_axis of {name!r} had length {length:g}; normalised",
                        "axes", i, "rotation_axis")
-            rotation_axis = tuple(float(x) for x in vec / length)
+            rotation_axis = tuple(float(x) for x in direction / np.linalg.norm(direction))
         elif "rotation_axis" in a:
             r.warn("RIG_UNUSED_FIELD", f"axis {name!r} has a rotation_axis but no joint; ignored",
                    "axes", i, "rotation_axis")
