@@ -1,5 +1,6 @@
 // Shading shared by the mesh fragment stage. Colours are given in sRGB and lit in linear light.
-// CPU twins (for legends and tests): viewer.gpu.images.heat_ramp, srgb_to_linear, linear_to_srgb.
+// CPU twins (same names, same order of operations): viewer/core/shading.py; tests/test_gpu_shading.py compares
+// rendered pixels with them.
 
 vec3 srgb_to_linear(vec3 c) { return pow(max(c, vec3(0.0)), vec3(2.2)); }
 

@@ -138,10 +138,10 @@ def skin_normals(normals: np.ndarray, joints: np.ndarray, weights: np.ndarray, t
     """
     m = blend_skin_matrix(joints, weights, texels)
     n = np.einsum("vij,vj->vi", m[:, :3, :3], np.asarray(normals, dtype=np.float32))
-    return normalize_rows(n)
+    return safe_normalize(n)
 
 
-def normalize_rows(vectors: np.ndarray) -> np.ndarray:
+def safe_normalize(vectors: np.ndarray) -> np.ndarray:
     """Unit rows; zero rows stay zero.  GLSL twin: ``safe_normalize``."""
     vectors = np.asarray(vectors, dtype=np.float32)
     length = np.linalg.norm(vectors, axis=-1, keepdims=True)
@@ -157,7 +157,7 @@ def transform_points(matrix: np.ndarray, positions: np.ndarray) -> np.ndarray:
 def transform_normals(matrix: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Apply the inverse transpose of a ``(4, 4)`` matrix's upper 3×3 to normals, then normalise."""
     m = np.linalg.inv(np.asarray(matrix, dtype=np.float64)[:3, :3]).T
-    return normalize_rows(np.asarray(normals, dtype=np.float64) @ m.T)
+    return safe_normalize(np.asarray(normals, dtype=np.float64) @ m.T)
 
 
 def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:

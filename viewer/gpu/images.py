@@ -14,6 +14,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from viewer.core.camera import Camera
+from viewer.core.shading import heat_ramp
 from viewer.core.frame import FrameInputs, StaticInputs
 from viewer.gpu.context import GLLimits, check_errors, clear_errors, release_framebuffer
 from viewer.gpu.renderer import DrawStyle, MeshRenderer, PassthroughRenderer
@@ -22,38 +23,6 @@ from viewer.io.atomic import write_bytes_atomic
 MSAA_SAMPLES = 4  # used when the context supports it (llvmpipe does, deterministically)
 LABEL_HEIGHT = 22  # pixels of the caption strip above each panel
 PANEL_GAP = 4  # pixels between panels
-
-
-# ---- colour twins of shaders/lighting.glsl --------------------------------------------------------------------
-_RAMP = np.array([[0.05, 0.05, 0.35], [0.00, 0.45, 0.90], [0.10, 0.80, 0.60], [0.95, 0.85, 0.10],
-                  [0.85, 0.10, 0.05]])
-
-
-def heat_ramp(t) -> np.ndarray:
-    """sRGB colour of the displacement heat map at ``t`` in [0, 1].  GLSL twin: ``heat_ramp`` in lighting.glsl.
-
-    Parameters
-    ----------
-    t : float or (...) array
-
-    Returns
-    -------
-    (..., 3) float64
-    """
-    x = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0) * 4.0
-    i = np.minimum(np.floor(x).astype(int), 3)
-    f = (x - i)[..., None]
-    return _RAMP[i] * (1.0 - f) + _RAMP[i + 1] * f
-
-
-def srgb_to_linear(c):
-    """GLSL twin: ``srgb_to_linear`` (gamma 2.2)."""
-    return np.power(np.maximum(np.asarray(c, dtype=np.float64), 0.0), 2.2)
-
-
-def linear_to_srgb(c):
-    """GLSL twin: ``linear_to_srgb`` (gamma 2.2)."""
-    return np.power(np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0), 1.0 / 2.2)
 
 
 # ---- offscreen rendering --------------------------------------------------------------------------------------
