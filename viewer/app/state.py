@@ -23,6 +23,7 @@ from viewer.core.camera import Camera, fit_distance
 from viewer.core.frame import FrameInputs, StaticInputs
 from viewer.core.posespace import KERNEL_NAMES
 from viewer.core.rig import Rig, load_rig
+from viewer.core.shading import LIGHTING_PRESETS
 from viewer.errors import PsdError
 
 log = logging.getLogger("psd.viewer")
@@ -46,7 +47,6 @@ VIEW_MODES = {
     "blend": ViewMode("blend", "Shape interpolation (keys)", "blend"),
 }
 
-LIGHTING_PRESETS = ("studio", "headlight", "normals")  # DrawStyle.lighting names (viewer/gpu/renderer.py LIGHTING_IDS)
 
 NUDGE_FRACTION = 0.01  # one arrow-key press moves an axis by 1 % of its range (10 % with shift)
 SWEEP_SAMPLES = 65  # points along the activation sweep curve

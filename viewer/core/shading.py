@@ -13,6 +13,9 @@ import numpy as np
 _RAMP = np.array([[0.05, 0.05, 0.35], [0.00, 0.45, 0.90], [0.10, 0.80, 0.60], [0.95, 0.85, 0.10],
                   [0.85, 0.10, 0.05]])
 
+#: The lighting presets, in the order of ``uniform int u_lighting`` in mesh.frag (0 studio, 1 headlight, 2 normals).
+LIGHTING_PRESETS = ("studio", "headlight", "normals")
+
 KEY_RADIANCE = np.array([1.45, 1.36, 1.24])
 FILL_RADIANCE = np.array([0.26, 0.30, 0.40])
 RIM_COLOR = np.array([0.30, 0.33, 0.40])

@@ -31,6 +31,7 @@ import numpy as np
 
 from viewer.core.camera import Camera
 from viewer.core.frame import ACTIVATION_WEIGHTED, KERNEL_IDS, FrameInputs, StaticInputs
+from viewer.core.shading import LIGHTING_PRESETS
 from viewer.errors import GLBackendError, PsdError
 from viewer.gpu.context import GLLimits, check_errors, clear_errors, parking_framebuffer
 from viewer.gpu.shaders import build_program
@@ -44,7 +45,7 @@ from viewer.gpu.textures import (
     pack_vec4,
 )
 
-LIGHTING_IDS = {"studio": 0, "headlight": 1, "normals": 2}
+LIGHTING_IDS = {name: i for i, name in enumerate(LIGHTING_PRESETS)}  # u_lighting in mesh.frag
 MAX_SKIN_SETS = 4  # JOINTS_0..3 / WEIGHTS_0..3: 16 influences per vertex
 UNIFORM_VECTOR_MARGIN = 32  # vec4 slots kept for the matrices and scalars besides the arrays
 HEATMAP_SAMPLE = 4096  # vertices sampled on the CPU to choose an automatic heat-map scale
