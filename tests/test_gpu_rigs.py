@@ -18,7 +18,7 @@ import pytest
 from viewer import paths
 from viewer.core.frame import ACTIVATION_WEIGHTED
 from viewer.core.posespace import Axis, Example, PoseSpace
-from viewer.core.rig import Rig, _derived_normal_deltas, collect_geometry, load_rig
+from viewer.core.rig import Rig, collect_geometry, derived_normal_deltas, load_rig
 from viewer.core.wpsd import weighted_activations
 from viewer.gpu.readback import deform_gpu_with_normals
 
@@ -181,7 +181,7 @@ def synthetic_psd_rig(path, node: int) -> Rig:
     geometry = dataclasses.replace(
         g, targets=np.concatenate([g.targets.reshape(first, *g.positions.shape), deltas]).astype(np.float32),
         target_normals=np.concatenate([g.target_normals.reshape(first, *g.positions.shape),
-                                       _derived_normal_deltas(g.positions, g.normals, g.indices, deltas)]),
+                                       derived_normal_deltas(g.positions, g.indices, deltas)]),
         target_names=list(g.target_names) + [f"synthetic_{k}" for k in range(len(poses))])
     examples = tuple(Example(f"e{k}", first + k, pose) for k, pose in enumerate(poses))
     pose_space = PoseSpace(node, tuple(axes), examples)

@@ -51,3 +51,12 @@ def test_tone_map_and_gamma_round_trip():
     c = np.linspace(0, 1, 11)
     np.testing.assert_allclose(shading.linear_to_srgb(shading.srgb_to_linear(c)), c, atol=1e-12)
     assert shading.tone_map(4.0) == pytest.approx(2.0)
+
+
+def test_a_mesh_without_triangles_still_clears_its_viewport(gl):
+    camera = Camera(0.0, 0.0, 3.0, (0.0, 0.0, 0.0))
+    p, n, _ = quad((0, 0, 1))
+    background = (0.2, 0.4, 0.6)
+    image = render_positions_image(gl, p, n, np.zeros((0, 3), np.uint32), camera, SIZE,
+                                   style=DrawStyle(background=background), samples=0)
+    np.testing.assert_allclose(image[..., :3].reshape(-1, 3).mean(0), np.round(np.array(background) * 255), atol=1)

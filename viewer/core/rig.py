@@ -67,7 +67,7 @@ class Solve:
     warnings: list[str] = dataclasses.field(default_factory=list)
 
 
-def _derived_normal_deltas(positions, normals, indices, deltas) -> np.ndarray:
+def derived_normal_deltas(positions, indices, deltas) -> np.ndarray:
     """Normal deltas of each shape: normals of the displaced mesh minus the rest normals (same derivation both)."""
     base = geometry.vertex_normals(positions, indices)
     out = np.empty_like(deltas, dtype=np.float32)
@@ -128,7 +128,7 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
     if n_targets and has_target_normals:
         target_normals = np.stack([np.concatenate(t) for t in tnrm]).astype(np.float32)
     else:
-        target_normals = _derived_normal_deltas(positions, normals, indices, targets)
+        target_normals = derived_normal_deltas(positions, indices, targets)
     geom = MeshGeometry(
         positions=positions, normals=normals, indices=indices,
         joints=np.concatenate(jnt).astype(np.uint16) if skinned else None,

@@ -121,8 +121,10 @@ def _matrix_bytes(m: np.ndarray) -> bytes:
 
 
 def _shade(ctx: moderngl.Context, program: moderngl.Program, vao: moderngl.VertexArray, camera: Camera,
-           viewport: tuple[int, int, int, int], style: DrawStyle, heatmap_scale: float, clear: bool) -> None:
-    """The fragment-side uniforms and state shared by both renderers, then the draw."""
+           viewport: tuple[int, int, int, int], style: DrawStyle, heatmap_scale: float, clear: bool,
+           has_triangles: bool = True) -> None:
+    """The fragment-side uniforms and state shared by both renderers, then the draw (a mesh without triangles,
+    e.g. a point primitive, still gets its viewport cleared)."""
     x, y, w, h = (int(v) for v in viewport)
     lighting = style.lighting_id()
     ctx.viewport = (x, y, w, h)
@@ -130,6 +132,8 @@ def _shade(ctx: moderngl.Context, program: moderngl.Program, vao: moderngl.Verte
         ctx.scissor = (x, y, w, h)
         ctx.clear(*style.background, 1.0, depth=1.0)
         ctx.scissor = None
+    if not has_triangles:
+        return
     _set(program, "u_view_projection", _matrix_bytes(camera.view_projection(w / max(h, 1))))
     _set(program, "u_eye", camera.eye().astype(np.float32))
     _set(program, "u_lighting", lighting)
@@ -427,9 +431,7 @@ class MeshRenderer:
         self._bind(program)
         scale = style.heatmap_scale if style.heatmap_scale is not None else (
             self.auto_heatmap_scale() if style.heatmap else 1.0)
-        if self._index_count == 0:
-            return
-        _shade(self.ctx, program, vao, camera, viewport, style, scale, clear)
+        _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, self._index_count > 0)
 
     def auto_heatmap_scale(self) -> float:
         """The automatic heat-map scale of the current frame (see :class:`DrawStyle`)."""
@@ -568,8 +570,7 @@ class PassthroughRenderer:
         _set(program, "u_base_color", DEFAULT_COLOR)
         scale = style.heatmap_scale if style.heatmap_scale is not None else max(
             self._displacement_max, HEATMAP_FLOOR * self._diagonal)
-        if len(self._indices):
-            _shade(self.ctx, program, vao, camera, viewport, style, scale, clear)
+        _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, len(self._indices) > 0)
 
     def release(self) -> None:
         for obj in [*self._vaos.values(), *self._programs.values(), *self._buffers, self._index_buffer]:
