@@ -27,7 +27,6 @@ if str(ROOT) not in sys.path:
 from viewer.io.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder  # noqa: E402
 
 SOURCE = ROOT / "assets" / "samples" / "ICTFaceKit" / "ICTFaceModel_ARKit53.glb"
-FALLBACK_SOURCE = Path("/work/shared/assets/faces/ICT-FaceKit/derived/ICTFaceModel_ARKit53.glb")
 OUTPUT = ROOT / "assets" / "rigs" / "face.glb"
 
 # FACS action unit -> ARKit blendshapes (both sides where the AU is bilateral).
@@ -149,7 +148,9 @@ def condition_number(kernel: str = KERNEL, sigma: float = SIGMA, polynomial: int
 
 
 def build(source: Path | None = None, path: Path = OUTPUT, *, verbose: bool = True) -> None:
-    source = source or (SOURCE if SOURCE.exists() else FALLBACK_SOURCE)
+    source = source or SOURCE
+    if not Path(source).is_file():
+        raise SystemExit(f"{source}: the ICT-FaceKit ARKit GLB is missing (it ships in assets/samples/ICTFaceKit)")
     positions, normals, tris, targets, names, scale, color = load_source(source)
     keys = key_shapes(targets, names)
     b = GltfBuilder(generator="tools/make_face.py")
