@@ -278,3 +278,16 @@ def test_psd_follows_an_animated_joint(tmp_path):
         assert not s.playing
     finally:
         s.close()
+
+
+def test_unreachable_display_is_one_line_with_glfw_reason(tmp_path, monkeypatch, capsys):
+    """DISPLAY set to a server that is not there: glfw's own error is folded into the line, no Python warning."""
+    import warnings
+
+    monkeypatch.setenv("DISPLAY", ":7777")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a leaked GLFWError warning fails the test
+        problem = launch.display_problem()
+    assert problem is not None and problem.startswith("glfw could not initialise the display")
+    assert ":7777" in problem

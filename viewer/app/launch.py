@@ -39,11 +39,17 @@ def display_problem() -> str | None:
     """Why no window can be opened here (None when one can): no DISPLAY, glfw.init fails, or no GL 3.3 window."""
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         return "no display (DISPLAY is not set)"
+    import warnings
+
     import imgui_bundle  # noqa: F401 — first, so pyGLFW binds imgui_bundle's libglfw
     import glfw
 
-    if not glfw.init():
-        return "glfw could not initialise the display"
+    with warnings.catch_warnings(record=True) as caught:  # pyGLFW reports errors as warnings: fold them into the line
+        warnings.simplefilter("always")
+        ok = glfw.init()
+    if not ok:
+        reasons = "; ".join(_glfw_reason(w.message) for w in caught)
+        return "glfw could not initialise the display" + (f" ({reasons})" if reasons else "")
     try:
         glfw.window_hint(glfw.VISIBLE, glfw.FALSE)
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
@@ -58,6 +64,13 @@ def display_problem() -> str | None:
     finally:
         glfw.default_window_hints()
         glfw.terminate()
+
+
+def _glfw_reason(message) -> str:
+    """``GLFWError: (65550) b'X11: Failed to open display :77'`` → ``X11: Failed to open display :77``."""
+    text = str(message)
+    start, end = text.find("b'"), text.rfind("'")
+    return text[start + 2:end] if 0 <= start < end else text
 
 
 def _fallback(rig, args) -> int:
