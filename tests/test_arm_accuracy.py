@@ -28,12 +28,12 @@ sculptor = make_arm.sculptor
 
 ARM = bundled_rig("arm")
 
-# PSD must cut the mean held-out vertex error at least this many times vs SSD (measured: 6.5x PSD, 9.5x wPSD).
+# PSD must cut the mean held-out vertex error at least this many times vs SSD (measured: 5.8x PSD, 6.0x wPSD).
 MIN_IMPROVEMENT = 3.0
 # PSD's and weighted PSD's max vertex errors must be below SSD's max times this at every held-out pose
-# (measured ratio <= 0.71 for PSD, <= 0.70 for weighted PSD).
+# (measured ratio <= 0.54 for PSD, <= 0.52 for weighted PSD).
 MAX_ERROR_RATIO = 1.0
-# PSD must cut the mean |volume change| vs SSD at least this many times (measured: 11.4 % -> 1.6 %).
+# PSD must cut the mean |volume change| vs SSD at least this many times (measured: 12.1 % -> 1.1 %).
 MIN_VOLUME_IMPROVEMENT = 4.0
 # At an example pose PSD reproduces the sculptor up to float32 rounding: positions ~0.6 m carry ~6e-8 m per ulp, and
 # rest + delta, the blended matrix and its product each round; 2 µm is ~30 ulp, far below any modelling error (mm).
@@ -146,7 +146,7 @@ def test_arm_file_structure():
     assert not scene.warnings
     assert 2000 <= len(prim.positions) <= 10000
     assert [a["name"] for a in ps["axes"]] == ["elbow", "twist"]
-    assert len(ps["examples"]) == len(prim.targets) == 5
+    assert len(ps["examples"]) == len(prim.targets) == 4  # the foundation issue: several-fold with 3-4 examples
     assert all(t.normal is not None for t in prim.targets)
 
 

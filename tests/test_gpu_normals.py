@@ -27,9 +27,12 @@ MEAN_ANGLE_LIMIT_DEG = 2.5
 P95_ANGLE_LIMIT_DEG = 8.0
 RATIO_TO_REST_NORMALS = 4.0  # the deltas make the mean error at least this much smaller
 # Lit images: fraction of the arm's pixels whose colour differs by more than 8/255 between the shader's normals
-# and the recomputed ones (measured 2.6 % at 120 degrees), against the rest-normals-only image (measured 34 %).
+# and the recomputed ones. Between examples the normal deltas are blended linearly in rest space while the true
+# normals turn, so the error peaks midway: measured 2.6 % / 6.2 % / 5.1 % at 90 / 105 / 120 degrees with the arm's
+# examples at 70 and 140 (0.1 % at 135, next to an example), against 25 % / 32 % / 37 % with rest normals only.
 PIXEL_TOLERANCE = 8
-LIT_BUDGET = 0.04
+LIT_BUDGET = 0.08
+REST_NORMALS_RATIO = 4.0  # rest normals alone must be at least this much worse at every pose
 
 
 @pytest.fixture(scope="module")
@@ -66,9 +69,10 @@ def test_blended_normals_follow_the_deformed_surface(gl, arm, elbow):
     assert error_rest.mean() > RATIO_TO_REST_NORMALS * error.mean(), (error.mean(), error_rest.mean())
 
 
-def test_lit_elbow_matches_the_surface_normals_image(gl, arm):
+@pytest.mark.parametrize("elbow", [90.0, 105.0, 120.0])
+def test_lit_elbow_matches_the_surface_normals_image(gl, arm, elbow):
     static = arm.static_inputs("psd")
-    frame = arm.frame_inputs({"elbow": 120.0}, mode="psd")
+    frame = arm.frame_inputs({"elbow": elbow}, mode="psd")
     positions, normals = gpu_readback(gl, static, frame)
     _, rest_only = gpu_readback(gl, dataclasses.replace(static, normal_coefficients=None), frame)
     truth = vertex_normals(positions, static.indices)
@@ -82,4 +86,4 @@ def test_lit_elbow_matches_the_surface_normals_image(gl, arm):
         return float((diff[covered] > PIXEL_TOLERANCE).mean())
 
     assert failing("shader") < LIT_BUDGET, failing("shader")
-    assert failing("rest") > 2 * LIT_BUDGET, failing("rest")
+    assert failing("rest") > REST_NORMALS_RATIO * failing("shader"), (failing("rest"), failing("shader"))

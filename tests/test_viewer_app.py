@@ -26,7 +26,7 @@ CHANNEL_TOLERANCE = 5  # /255 per channel: GLX window vs EGL pbuffer on the same
 FAILING_PIXEL_BUDGET = 0.001  # 0.1 % of viewport pixels may exceed it (Filament renderdiff's budget)
 ACTIVATION_TOLERANCE = 1e-9  # the plot draws the very floats example_activations returns (float64 both)
 WINDOW = (1100, 700)
-POSES = {"arm": "elbow_150", "face": "joy"}  # the second pose of each run: an example far from the default
+POSES = {"arm": "elbow_140", "face": "joy"}  # the second pose of each run: an example far from the default
 SUBPROCESS_TIMEOUT = 120
 
 
