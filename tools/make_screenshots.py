@@ -3,8 +3,7 @@
     xvfb-run -a -s "-screen 0 1920x1080x24" python tools/make_screenshots.py [--arm]
 
 Each image is a 1280x800 ``psd view`` window driven through the same state methods the widgets call:
-- docs/images/viewer_arm.png: the arm at elbow 110°, split view SSD | PSD, activation bars and sweep
-  (``--arm``: the committed picture was framed by hand, closer than the F key's fit of every example pose);
+- docs/images/viewer_arm.png: the arm at elbow 110°, split view SSD | PSD, activation bars and sweep, the camera fitted to that pose;
 - docs/images/viewer_face.png: the face between joy and surprise on the valence x arousal pad.
 """
 
@@ -18,7 +17,7 @@ sys.path.insert(0, str(ROOT))
 
 from viewer import paths  # noqa: E402
 from viewer.app.app import ViewerApp  # noqa: E402
-from viewer.app.state import ViewerState  # noqa: E402
+from viewer.app.state import ViewerState, fit_camera  # noqa: E402
 from viewer.core.rig import load_rig  # noqa: E402
 
 SIZE = (1280, 800)
@@ -26,6 +25,7 @@ SETTLE_FRAMES = 6  # frames after the last change: the worker thread's analysis 
 
 
 def shoot(rig_name: str, out: Path, setup) -> None:
+    """Open ``rig_name``, apply ``setup(state)``, fit the camera to the mesh as posed, save the window."""
     path = str(paths.bundled_rig(rig_name))
     state = ViewerState(load_rig(path), path)
 
@@ -33,11 +33,13 @@ def shoot(rig_name: str, out: Path, setup) -> None:
         if frame == 1:
             setup(app.state)
         elif frame == 2:
-            app.state.wait_idle()
-            app.state.frame_mesh()
-        elif frame == 2 + SETTLE_FRAMES:
-            app.state.request_screenshot(str(out))
+            app.state.wait_idle()  # the solve lands on the next poll, and a new solve re-frames the view once
+        elif frame == 4:  # fit this pose, not every example pose as the F key does (the bent arm would be small)
+            s = app.state
+            s.camera = fit_camera(s.base_rig.deform(s.effective_pose(), mode="psd"), aspect=s.viewport_aspect)
         elif frame == 4 + SETTLE_FRAMES:
+            app.state.request_screenshot(str(out))
+        elif frame == 6 + SETTLE_FRAMES:
             app.exit()
 
     ViewerApp(state, size=SIZE, script=script).run()
