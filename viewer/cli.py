@@ -49,25 +49,29 @@ def _add_pose_options(p: argparse.ArgumentParser) -> None:
     s.add_argument("--power", type=float, help="Shepard exponent (default 2)")
 
 
+RIG_HELP = "a .glb/.gltf file, or arm / face for the bundled rigs"
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="psd", description="Pose-space deformation viewer and rig toolkit.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser("info", help="describe a rig or glTF file")
-    p.add_argument("rig", metavar="RIG")
+    p.add_argument("rig", metavar="RIG", help=RIG_HELP)
     _add_pose_options(p)
 
     p = sub.add_parser("pose", help="write deformed vertex positions to a .npy file")
-    p.add_argument("rig", metavar="RIG")
+    p.add_argument("rig", metavar="RIG", help=RIG_HELP)
     _add_pose_options(p)
     p.add_argument("--backend", choices=("cpu", "gpu"), default="cpu")
     p.add_argument("--vertices", required=True, metavar="OUT.npy", help="float32 (V, 3) world positions")
 
     p = sub.add_parser("render", help="render a pose (or a contact sheet) to PNG, headless")
-    p.add_argument("rig", metavar="RIG")
+    p.add_argument("rig", metavar="RIG", help=RIG_HELP)
     _add_pose_options(p)
-    p.add_argument("--out", required=True, metavar="FRAME.png")
-    p.add_argument("--size", default="960x720", metavar="WxH")
+    p.add_argument("--out", required=True, metavar="FRAME.png", help="PNG to write (atomically)")
+    p.add_argument("--size", default="960x720", metavar="WxH",
+                   help="image size (default 960x720); with --sheet, each panel's size (default 300x300)")
     p.add_argument("--camera", metavar="AZIMUTH,ELEVATION,DISTANCE", help="degrees, degrees, metres")
     p.add_argument("--compare", choices=("ssd", "blend"), help="render the same pose side by side in this mode")
     p.add_argument("--heatmap", action="store_true", help="colour by corrective displacement magnitude")
@@ -75,10 +79,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sheet", action="store_true", help="contact sheet of the examples and poses between them")
 
     p = sub.add_parser("view", help="open the interactive viewer (default: the bundled arm)")
-    p.add_argument("rig", metavar="RIG", nargs="?")
+    p.add_argument("rig", metavar="RIG", nargs="?", help=RIG_HELP + " (default: the last file opened, else arm)")
     p.add_argument("--frames", type=int, metavar="N", help="run N frames, then exit")
     p.add_argument("--screenshot", metavar="OUT.png", help="save the window after the last frame")
-    p.add_argument("--size", default="1280x800", metavar="WxH")
+    p.add_argument("--size", default="1280x800", metavar="WxH", help="window size (default: the last one used)")
     p.add_argument("--fallback", metavar="SHEET.png", default=None,
                    help="where there is no display, render a contact sheet here instead (default out/<rig>_sheet.png)")
     return parser
