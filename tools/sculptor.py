@@ -71,15 +71,6 @@ def twist_profile(x: np.ndarray) -> np.ndarray:
     return _smoothstep((np.asarray(x, dtype=np.float64) - TWIST_START_X) / (WRIST_X - TWIST_START_X))
 
 
-def _rotate_z(points: np.ndarray, angle: float, centre_x: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    out = points.copy()
-    dx = points[:, 0] - centre_x
-    out[:, 0] = centre_x + c * dx - s * points[:, 1]
-    out[:, 1] = s * dx + c * points[:, 1]
-    return out
-
-
 def _twist(points: np.ndarray, twist: float) -> np.ndarray:
     angle = twist * twist_profile(points[:, 0])
     c, s = np.cos(angle), np.sin(angle)
