@@ -10,7 +10,7 @@ import pytest
 from conftest import random_bones, random_frame, random_static
 
 from viewer.core import kernels
-from viewer.core.deform import bone_texture_data, deform_cpu
+from viewer.core.deform import deform_cpu
 from viewer.core.frame import ACTIVATION_UNIFORM, ACTIVATION_WEIGHTED, KERNEL_IDS, FrameInputs, StaticInputs, WeightedParams
 from viewer.core.shepard import shepard_activations
 from viewer.gpu.renderer import MeshRenderer

@@ -9,6 +9,7 @@ import pytest
 
 from viewer import paths
 from viewer.cli import main
+from viewer.core.camera import TIGHT_FRAMING_MARGIN, frame_points
 from viewer.core.rig import load_rig
 from viewer.gpu import jobs
 from viewer.gpu.images import LABEL_HEIGHT, PANEL_GAP, load_png
@@ -119,11 +120,11 @@ def test_frame_points_is_tight_and_contains_every_point():
     rng = np.random.default_rng(0)
     points = rng.normal(size=(500, 3)) * [0.3, 1.0, 0.2] + [2.0, -1.0, 0.5]
     for aspect in (0.5, 1.0, 2.0):
-        camera = jobs.frame_points(points, azimuth_deg=30.0, elevation_deg=10.0, aspect=aspect)
+        camera = frame_points(points, azimuth_deg=30.0, elevation_deg=10.0, aspect=aspect)
         clip = np.c_[points, np.ones(len(points))] @ camera.view_projection(aspect).T
         ndc = np.abs(clip[:, :2] / clip[:, 3:])
-        assert ndc.max() <= 1.0 / jobs.FRAMING_MARGIN + 1e-9
-        assert ndc.max() > 0.98 / jobs.FRAMING_MARGIN, "tight on the limiting side"
+        assert ndc.max() <= 1.0 / TIGHT_FRAMING_MARGIN + 1e-9
+        assert ndc.max() > 0.98 / TIGHT_FRAMING_MARGIN, "tight on the limiting side"
 
 
 @pytest.mark.parametrize("argv, needle", [

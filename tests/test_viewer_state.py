@@ -158,7 +158,7 @@ def _ndc(camera, points, aspect):
 
 @pytest.mark.parametrize("aspect", [0.45, 1.0, 1.8])
 def test_fit_camera_fills_the_viewport_and_centres_the_points(aspect):
-    from viewer.app.state import FRAMING_FILL, fit_camera
+    from viewer.core.camera import FRAMING_FILL, fit_camera
 
     rng = np.random.default_rng(3)
     points = rng.normal(size=(500, 3)) * [0.6, 0.05, 0.2] + [3.0, -1.0, 0.5]  # long and thin, off the origin

@@ -17,7 +17,8 @@ sys.path.insert(0, str(ROOT))
 
 from viewer import paths  # noqa: E402
 from viewer.app.app import ViewerApp  # noqa: E402
-from viewer.app.state import ViewerState, fit_camera  # noqa: E402
+from viewer.app.state import ViewerState  # noqa: E402
+from viewer.core.camera import fit_camera  # noqa: E402
 from viewer.core.rig import load_rig  # noqa: E402
 
 SIZE = (1280, 800)

@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from imgui_bundle import hello_imgui, imgui, immapp, implot
+from imgui_bundle import hello_imgui, imgui, immapp
 
 from viewer.app import panels
 from viewer.app.settings import Settings, save_settings

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from viewer.core.camera import Camera, fit_distance
+from viewer.core.camera import Camera, fit_camera
 from viewer.core.frame import FrameInputs, StaticInputs
 from viewer.core.posespace import KERNEL_NAMES
 from viewer.core.rig import Rig, load_rig
@@ -52,10 +52,6 @@ NUDGE_FRACTION = 0.01  # one arrow-key press moves an axis by 1 % of its range (
 SWEEP_SAMPLES = 65  # points along the activation sweep curve
 MAX_MESSAGES = 200  # log lines kept for the in-window log
 PREPARED_CACHE = 6  # solved (mode, settings) pairs kept, so switching modes back and forth does not re-solve
-FRAMING_FILL = 0.86  # the framed mesh reaches 86 % of the viewport's half-extent: fills it, with a margin
-FRAMING_AZIMUTH_DEG = 30.0  # a three-quarter view: the arm's bend and the face's profile both read
-FRAMING_ELEVATION_DEG = 15.0
-FRAMING_CENTRING_STEPS = 3  # target shifts towards the projected centre (converges in 2-3 steps)
 
 
 @dataclasses.dataclass
@@ -82,51 +78,6 @@ class Job:
     @property
     def elapsed(self) -> float:
         return time.perf_counter() - self.started
-
-
-def fit_camera(points: np.ndarray, *, aspect: float, azimuth_deg: float = FRAMING_AZIMUTH_DEG,
-               elevation_deg: float = FRAMING_ELEVATION_DEG, fov_deg: float = 35.0,
-               fill: float = FRAMING_FILL) -> Camera:
-    """An orbit camera from a fixed direction whose view is filled by ``points``.
-
-    The target is moved in the view plane until the points' projection is centred, then the distance is the
-    smallest at which every point lies inside ``fill`` of the half-extent of the viewport (both directions), so
-    the mesh spans ``fill`` of the viewport's width or height, whichever binds. (``Camera.framing`` fits the box's
-    bounding sphere instead, which leaves a long thin mesh such as the arm small.)
-
-    Parameters
-    ----------
-    points : (n, 3) float
-        World-space positions to frame (n >= 1).
-    aspect : float
-        Viewport width / height.
-    fill : float
-        Fraction of the viewport's half-width / half-height the farthest point may reach, in (0, 1].
-    """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    if not len(pts):
-        pts = np.zeros((1, 3))
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    cam = Camera(azimuth_deg, elevation_deg, 1.0, 0.5 * (lo + hi), fov_deg)
-    right, up, back = cam.basis()
-    tan_y = math.tan(math.radians(fov_deg) / 2.0) * fill
-    tan_x = tan_y * max(float(aspect), 1e-3)
-    size = max(float(np.linalg.norm(hi - lo)), 1e-6)
-
-    def distance(target):
-        rel = pts - target
-        x, y, z = rel @ right, rel @ up, rel @ back
-        return max(fit_distance(x, y, z, tan_x, tan_y), float(np.max(z)) + 1e-3 * size), x, y, z
-
-    target = cam.target
-    for _ in range(FRAMING_CENTRING_STEPS):  # centre the projection: shift by the midpoint of the image extent
-        d, x, y, z = distance(target)
-        u, v = x / (d - z), y / (d - z)
-        target = target + d * (0.5 * (u.max() + u.min()) * right + 0.5 * (v.max() + v.min()) * up)
-    cam.target = target
-    cam.distance = distance(target)[0]
-    return cam
 
 
 class ViewerState:
@@ -649,4 +600,4 @@ class ViewerState:
         del self.messages[:-MAX_MESSAGES]
 
 
-__all__ = ["KERNEL_NAMES", "LIGHTING_PRESETS", "VIEW_MODES", "Prepared", "ViewMode", "ViewerState", "fit_camera"]
+__all__ = ["KERNEL_NAMES", "LIGHTING_PRESETS", "VIEW_MODES", "Prepared", "ViewMode", "ViewerState"]

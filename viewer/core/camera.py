@@ -20,6 +20,14 @@ ELEVATION_LIMIT_DEG = 89.0  # orbit stops short of the poles, where "up" would f
 NEAR_FRACTION = 0.01  # near plane = distance * NEAR_FRACTION
 FAR_FACTOR = 100.0  # far plane = distance * FAR_FACTOR (depth ratio 1e4: ample for a 24-bit depth buffer)
 FRAMING_MARGIN = 1.15  # framing leaves this much room around the bounding sphere
+# Tight framings (fit the projected points, not the bounding sphere):
+FRAMING_FILL = 0.86  # fit_camera (the viewer): the mesh reaches 86 % of the viewport's half-extent
+FRAMING_AZIMUTH_DEG = 30.0  # the viewer's three-quarter view: the arm's bend and the face's profile both read
+FRAMING_ELEVATION_DEG = 15.0
+FRAMING_CENTRING_STEPS = 3  # target shifts towards the projected centre (converges in 2-3 steps)
+TIGHT_FRAMING_MARGIN = 1.08  # frame_points (psd render): the mesh fills the frame up to this margin
+RENDER_AZIMUTH_DEG = 20.0  # psd render's three-quarter view: depth shows without hiding the bend plane
+RENDER_ELEVATION_DEG = 12.0
 
 
 def fit_distance(x: np.ndarray, y: np.ndarray, z: np.ndarray, tan_x: float, tan_y: float) -> float:
@@ -27,8 +35,7 @@ def fit_distance(x: np.ndarray, y: np.ndarray, z: np.ndarray, tan_x: float, tan_
 
     The camera looks along −back from ``target + distance * back``; a point at camera-frame offsets ``(x, y, z)``
     from the target (along right, up, back) is inside the frame when ``|x| <= tan_x * (distance − z)`` and
-    ``|y| <= tan_y * (distance − z)``. Used by ``viewer.app.state.fit_camera`` and
-    ``viewer.gpu.jobs.frame_points``.
+    ``|y| <= tan_y * (distance − z)``. Used by :func:`fit_camera` (the viewer) and :func:`frame_points` (``psd render``).
 
     Parameters
     ----------
@@ -159,3 +166,77 @@ class Camera:
             raise ValueError(f"zoom factor must be > 0, got {factor}")
         self.distance = self.distance / factor
         return self
+
+
+def fit_camera(points: np.ndarray, *, aspect: float, azimuth_deg: float = FRAMING_AZIMUTH_DEG,
+               elevation_deg: float = FRAMING_ELEVATION_DEG, fov_deg: float = 35.0,
+               fill: float = FRAMING_FILL) -> Camera:
+    """An orbit camera from a fixed direction whose view is filled by ``points``.
+
+    The target is moved in the view plane until the points' projection is centred, then the distance is the
+    smallest at which every point lies inside ``fill`` of the half-extent of the viewport (both directions), so
+    the mesh spans ``fill`` of the viewport's width or height, whichever binds. (``Camera.framing`` fits the box's
+    bounding sphere instead, which leaves a long thin mesh such as the arm small.)
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        World-space positions to frame (n >= 1).
+    aspect : float
+        Viewport width / height.
+    fill : float
+        Fraction of the viewport's half-width / half-height the farthest point may reach, in (0, 1].
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        pts = np.zeros((1, 3))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    cam = Camera(azimuth_deg, elevation_deg, 1.0, 0.5 * (lo + hi), fov_deg)
+    right, up, back = cam.basis()
+    tan_y = math.tan(math.radians(fov_deg) / 2.0) * fill
+    tan_x = tan_y * max(float(aspect), 1e-3)
+    size = max(float(np.linalg.norm(hi - lo)), 1e-6)
+
+    def distance(target):
+        rel = pts - target
+        x, y, z = rel @ right, rel @ up, rel @ back
+        return max(fit_distance(x, y, z, tan_x, tan_y), float(np.max(z)) + 1e-3 * size), x, y, z
+
+    target = cam.target
+    for _ in range(FRAMING_CENTRING_STEPS):  # centre the projection: shift by the midpoint of the image extent
+        d, x, y, z = distance(target)
+        u, v = x / (d - z), y / (d - z)
+        target = target + d * (0.5 * (u.max() + u.min()) * right + 0.5 * (v.max() + v.min()) * up)
+    cam.target = target
+    cam.distance = distance(target)[0]
+    return cam
+
+
+def frame_points(points: np.ndarray, *, azimuth_deg: float = RENDER_AZIMUTH_DEG, elevation_deg: float = RENDER_ELEVATION_DEG,
+                 aspect: float = 1.0, margin: float = TIGHT_FRAMING_MARGIN) -> Camera:
+    """A camera at the given angles that frames ``points`` tightly in a viewport of ``aspect`` (width / height).
+
+    The target is the centre of the points' extent in the view plane (and in depth); the distance is the smallest
+    at which every point projects inside the frame shrunk by ``margin``. Tighter than ``Camera.framing``, which fits
+    the bounding sphere, so a tall head in a square panel fills it.
+
+    Parameters
+    ----------
+    points : (P, 3) float
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if not len(points):
+        return Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
+    probe = Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
+    basis = np.stack(probe.basis())  # rows: right, up, back
+    local = points @ basis.T
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    rel = local - centre
+    tan_y = math.tan(math.radians(probe.fov_deg) / 2.0)
+    tan_x = tan_y * max(aspect, 1e-6)
+    extent = float(np.max(hi - lo)) or 1.0
+    distance = fit_distance(margin * rel[:, 0], margin * rel[:, 1], rel[:, 2], tan_x, tan_y)
+    distance = max(distance, float(rel[:, 2].max()) + 0.05 * extent, 1e-6)
+    return Camera(azimuth_deg, elevation_deg, distance, centre @ basis, probe.fov_deg)

@@ -7,24 +7,20 @@ Everything is solved on the CPU first (``Rig``); one headless context is made fo
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Iterator, Mapping
 
 import numpy as np
 
-from viewer.core.camera import Camera, fit_distance
+from viewer.core.camera import Camera, frame_points
 from viewer.core.geometry import bounding_box
 from viewer.errors import PsdError
 from viewer.gpu.context import create_headless_context
 from viewer.gpu.images import contact_sheet, heat_legend, label_image, render_with, save_png, side_by_side
 from viewer.gpu.renderer import DrawStyle, MeshRenderer
 
-DEFAULT_AZIMUTH = 20.0  # degrees: a three-quarter view shows depth without hiding the bend plane
-DEFAULT_ELEVATION = 12.0
 SHEET_CELL = (300, 300)  # default panel size of a contact sheet (pixels)
 SHEET_MAX_COLUMNS = 5  # a sheet wraps into bands of at most this many poses (each band: SSD/keys above PSD)
 SHEET_BAND_GAP = 14  # pixels between bands, so a band's two rows read as one pair
-FRAMING_MARGIN = 1.08  # the projected mesh fills the frame up to this margin on its tightest side
 FRAMING_SAMPLE = 20000  # vertices per pose used to choose the framing (a regular subsample)
 MODE_LABELS = {"ssd": "SSD", "psd": "PSD", "blend": "blend"}
 SHEET_BACKGROUND = (24, 25, 28, 255)
@@ -71,35 +67,6 @@ def pose_label(rig, values: Mapping[str, float] | None, mode: str, *, animation:
 def _request_label(rig, request: Mapping) -> str:
     return pose_label(rig, request.get("pose"), request["mode"], animation=request.get("animation"),
                       time=request.get("time", 0.0))
-
-
-def frame_points(points: np.ndarray, *, azimuth_deg: float = DEFAULT_AZIMUTH, elevation_deg: float = DEFAULT_ELEVATION,
-                 aspect: float = 1.0, margin: float = FRAMING_MARGIN) -> Camera:
-    """A camera at the given angles that frames ``points`` tightly in a viewport of ``aspect`` (width / height).
-
-    The target is the centre of the points' extent in the view plane (and in depth); the distance is the smallest
-    at which every point projects inside the frame shrunk by ``margin``. Tighter than ``Camera.framing``, which fits
-    the bounding sphere, so a tall head in a square panel fills it.
-
-    Parameters
-    ----------
-    points : (P, 3) float
-    """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if not len(points):
-        return Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
-    probe = Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
-    basis = np.stack(probe.basis())  # rows: right, up, back
-    local = points @ basis.T
-    lo, hi = local.min(axis=0), local.max(axis=0)
-    centre = 0.5 * (lo + hi)
-    rel = local - centre
-    tan_y = math.tan(math.radians(probe.fov_deg) / 2.0)
-    tan_x = tan_y * max(aspect, 1e-6)
-    extent = float(np.max(hi - lo)) or 1.0
-    distance = fit_distance(margin * rel[:, 0], margin * rel[:, 1], rel[:, 2], tan_x, tan_y)
-    distance = max(distance, float(rel[:, 2].max()) + 0.05 * extent, 1e-6)
-    return Camera(azimuth_deg, elevation_deg, distance, centre @ basis, probe.fov_deg)
 
 
 class _Job:
