@@ -36,6 +36,15 @@ from viewer.errors import PsdError
 MIN_EXAMPLE_DISTANCE = 1e-6
 # A 2-norm condition number above this loses more than ~10 of float64's ~16 digits: warn.
 CONDITION_WARN = 1e10
+
+# Errors about the pose space carry a JSON pointer relative to the rig format's ``extras.psd`` object (the math does
+# not know the file); ``viewer.core.rig`` prefixes ``/extras/psd`` and names the file.
+EXAMPLES_FIELD = "/examples"
+
+
+def solver_field(name: str) -> str:
+    """Pointer of a solver setting relative to ``extras.psd``: ``solver_field("sigma") == "/solver/sigma"``."""
+    return f"/solver/{name}"
 # A relative residual ‖A C − B‖ / ‖B‖ above this means the solve did not reproduce its own system: warn.
 RESIDUAL_WARN = 1e-6
 # Coefficients this many times larger than the values they reproduce cancel when summed in float32 on the GPU
@@ -197,29 +206,32 @@ def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: f
         raise PsdError(f"example poses have shape {centers.shape}, expected (N, D)")
     n, d = centers.shape
     if n < 1:
-        raise PsdError("the pose space has no examples, expected at least 1")
+        raise PsdError("the pose space has no examples, expected at least 1", pointer=EXAMPLES_FIELD)
     names = _example_names(names, n)
     bad = np.flatnonzero(~np.isfinite(centers).all(axis=1))
     if bad.size:
-        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite pose {centers[bad[0]].tolist()}")
+        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite pose {centers[bad[0]].tolist()}",
+                       pointer=EXAMPLES_FIELD)
     if polynomial not in POLYNOMIAL_DEGREES:
-        raise PsdError(f"polynomial degree {polynomial!r}, expected one of -1, 0, 1")
+        raise PsdError(f"polynomial degree {polynomial!r}, expected one of -1, 0, 1", pointer=solver_field("polynomial"))
     if not (np.isfinite(smoothing) and smoothing >= 0):
-        raise PsdError(f"smoothing {smoothing!r}, expected a finite number >= 0")
+        raise PsdError(f"smoothing {smoothing!r}, expected a finite number >= 0", pointer=solver_field("smoothing"))
     if not isinstance(sigma, str) and not (np.isfinite(sigma) and sigma > 0):
-        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'")
+        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'", pointer=solver_field("sigma"))
     if isinstance(sigma, str) and sigma != "auto":
-        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'")
+        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'", pointer=solver_field("sigma"))
     p = polynomial_size(polynomial, d)
     if n < p:
         raise PsdError(f"{n} examples cannot fit a degree-{polynomial} polynomial in {d} dimensions, "
-                       f"expected at least {p} examples (or a lower polynomial degree)")
+                       f"expected at least {p} examples (or a lower polynomial degree)",
+                       pointer=solver_field("polynomial"))
     if polynomial == 1 and d > 0:
         rank = np.linalg.matrix_rank(polynomial_basis(centers, 1))
         if rank < p:
             raise PsdError(f"the examples span only {rank - 1} of the {d} pose dimensions (they lie on a line or "
                            f"plane, or an axis has no example away from 0): a degree-1 polynomial is not determined, "
-                           f"expected polynomial 0 or -1, or examples along every axis")
+                           f"expected polynomial 0 or -1, or examples along every axis",
+                           pointer=solver_field("polynomial"))
     warnings: list[str] = []
     nearest = None
     if n >= 2:
@@ -234,7 +246,7 @@ def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: f
                     f"{MIN_EXAMPLE_DISTANCE:g} normalised units" + (f" ({close} such pairs)" if close > 1 else ""))
             if smoothing <= 0:
                 raise PsdError(what + ": the interpolation matrix is singular; remove or move one of them, "
-                               "or set smoothing > 0 to regularise")
+                               "or set smoothing > 0 to regularise", pointer=EXAMPLES_FIELD)
             warnings.append(what + f"; smoothing {smoothing:g} blends them")
     if polynomial < MIN_POLYNOMIAL_DEGREE[kernel]:
         need = MIN_POLYNOMIAL_DEGREE[kernel]
@@ -390,7 +402,8 @@ def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str =
     bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad.size:
         col = int(np.flatnonzero(~np.isfinite(values[bad[0]]))[0])
-        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite value at column {col}")
+        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite value at column {col}",
+                       pointer=EXAMPLES_FIELD)
     m = values.shape[1]
     smoothing = float(smoothing)
 
@@ -423,7 +436,8 @@ def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str =
     if not np.isfinite(coefficients).all():
         raise PsdError(f"the interpolation system is singular (condition number {cond:.3g}) for kernel {kernel!r}, "
                        f"sigma {sigma:g}, polynomial {polynomial}: expected distinct examples and a well-posed kernel "
-                       f"choice; set smoothing > 0 or change sigma/polynomial")
+                       f"choice; set smoothing > 0 or change sigma/polynomial",
+                       pointer=solver_field("sigma"))
     scale = np.linalg.norm(rhs)
     residual = float(np.linalg.norm(a @ coefficients - rhs) / scale) if scale > 0 else 0.0
     if cond > CONDITION_WARN:

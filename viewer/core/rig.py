@@ -237,8 +237,9 @@ class Rig:
             except PsdError as e:
                 if e.file is not None:
                     raise
-                # The math names the examples but not the file: say which file and which field.
-                raise PsdError(e.message, file=self.source, pointer=_solve_error_pointer(e.message)) from None
+                # The math names the field relative to extras.psd but not the file: say which file and where.
+                field = e.pointer or rbf.EXAMPLES_FIELD
+                raise PsdError(e.message, file=self.source, pointer="/extras/psd" + field) from None
         if progress is not None:
             progress(1.0)
         return self._solve
@@ -458,16 +459,6 @@ class Rig:
                 return self.pose_space.complete(e.pose)
         raise PsdError(f"unknown example {name!r}; the rig has {', '.join(self.example_names) or 'none'}",
                        file=self.source, pointer="/extras/psd/examples")
-
-
-def _solve_error_pointer(message: str) -> str:
-    """The ``extras.psd`` field a solver error is about: the examples it names, else the setting it names."""
-    if message.startswith("example"):
-        return "/extras/psd/examples"
-    for setting in ("polynomial", "smoothing", "sigma"):
-        if setting in message:
-            return f"/extras/psd/solver/{setting}"
-    return "/extras/psd/examples"
 
 
 def load_rig(path, *, solver: SolverSettings | None = None, limits=None, whole_scene: bool = False) -> Rig:

@@ -23,9 +23,11 @@ import numpy as np
 
 from viewer.core.kernels import DEFINITENESS_SIGN, KERNELS
 from viewer.core.rbf import (
+    EXAMPLES_FIELD,
     MIN_EXAMPLE_DISTANCE,
     float32_gain_warning,
     polynomial_size,
+    solver_field,
     validate_pose_space,
 )
 from viewer.errors import PsdError
@@ -170,7 +172,7 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     """
     if isinstance(sigma, str):
         raise PsdError(f"sigma {sigma!r} for weighted PSD, expected a number > 0 (choose it first with "
-                       "solve_rbf(..., sigma='auto') on the unweighted examples)")
+                       "solve_rbf(..., sigma='auto') on the unweighted examples)", pointer=solver_field("sigma"))
     centers, names, _nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
                                                              smoothing=smoothing, polynomial=polynomial)
     n, a_dims = centers.shape
@@ -184,7 +186,8 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     channels = disp.shape[2]
     bad = np.flatnonzero(~np.isfinite(disp).reshape(n, -1).all(axis=1))
     if bad.size:
-        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has non-finite displacements")
+        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has non-finite displacements",
+                       pointer=EXAMPLES_FIELD)
     if not (np.isfinite(w).all() and (w >= 0).all()):
         v = int(np.flatnonzero(~(np.isfinite(w) & (w >= 0)).all(axis=1))[0])
         raise PsdError(f"axis weights of vertex {v} are {w[v].tolist()}, expected finite numbers >= 0")
