@@ -70,7 +70,7 @@ def synthetic(vertices: int, examples: int, *, joints: int = 24, axes: int = 4, 
 
 def rig_case(name: str):
     """A bundled rig at random poses: (static, frame factory, centers, displacements, σ)."""
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
     from viewer.paths import bundled_rig
 
     rig = load_rig(bundled_rig(name))

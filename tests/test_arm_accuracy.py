@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from tool_modules import load_tool
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 from viewer.io.gltf import load_scene
 from viewer.paths import bundled_rig
 

@@ -10,7 +10,7 @@ import pytest
 
 from rig_factory import write_chain_rig
 from viewer.cli import main
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 
 
 @pytest.fixture

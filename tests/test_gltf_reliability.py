@@ -163,7 +163,7 @@ def test_skin_joints_without_a_common_root_load_with_a_named_warning(tmp_path):
     scene = load_scene(tmp_path / "roots.glb")
     found = [w for w in scene.warnings if w.code == "SKIN_NO_COMMON_ROOT"]
     assert len(found) == 1 and found[0].pointer == "/skins/0/joints" and "2 separate hierarchies" in found[0].message
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     # Identity IBMs: each vertex moves by half of joint a's translation.
     np.testing.assert_allclose(load_rig(tmp_path / "roots.glb").deform(mode="ssd"),

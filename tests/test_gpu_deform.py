@@ -10,8 +10,9 @@ import pytest
 from conftest import random_bones, random_frame, random_static
 
 from viewer.core import kernels
+from viewer.core.kernels import KERNELS
 from viewer.core.deform import deform_cpu
-from viewer.core.frame import ACTIVATION_UNIFORM, ACTIVATION_WEIGHTED, KERNEL_IDS, FrameInputs, StaticInputs, WeightedParams
+from viewer.core.frame import ACTIVATION_UNIFORM, ACTIVATION_WEIGHTED, FrameInputs, StaticInputs, WeightedParams
 from viewer.core.shepard import shepard_activations
 from viewer.gpu.renderer import MeshRenderer
 from viewer.gpu.shaders import build_program
@@ -75,10 +76,10 @@ def test_a_skinned_mesh_without_bone_matrices_uses_the_model_matrix_like_the_cpu
     assert_matches_cpu(gl, static, FrameInputs(np.ones(2, np.float32), ACTIVATION_UNIFORM, None, model))
 
 
-@pytest.mark.parametrize("kernel", sorted(KERNEL_IDS))
+@pytest.mark.parametrize("kernel", sorted(KERNELS))
 def test_rbf_psd_with_each_kernel(gl, kernel):
     """Plain PSD: the kernel values are computed once per frame on the CPU and passed as the activations."""
-    rng = np.random.default_rng(10 + KERNEL_IDS[kernel])
+    rng = np.random.default_rng(10 + KERNELS[kernel].id)
     centers = rng.uniform(-1, 1, size=(9, 2))
     pose = rng.uniform(-1, 1, size=2)
     activations = kernels.kernel_value(kernel, np.linalg.norm(pose - centers, axis=1), 0.7).astype(np.float32)
@@ -105,7 +106,7 @@ WEIGHTED_CASES = [("gaussian", -1), ("linear", 0), ("cubic", 1), ("thin_plate", 
 
 @pytest.mark.parametrize(("kernel", "polynomial"), WEIGHTED_CASES)
 def test_weighted_psd_per_vertex_kernel_in_the_shader(gl, kernel, polynomial):
-    rng = np.random.default_rng(30 + KERNEL_IDS[kernel] + 7 * polynomial)
+    rng = np.random.default_rng(30 + KERNELS[kernel].id + 7 * polynomial)
     n, a, v = 7, 5, 900  # 5 axes: the axis weights take two texels per vertex
     basis = n + (1 if polynomial >= 0 else 0) + (a if polynomial == 1 else 0)
     static = random_static(rng, v, basis, normal_deltas=polynomial == 1, scale=0.02)
@@ -196,7 +197,7 @@ def test_glsl_kernels_match_their_formulas(gl, tmp_path):
             "multiquadric": np.sqrt(x ** 2 + sigma ** 2),
             "inverse_multiquadric": 1 / np.sqrt(x ** 2 + sigma ** 2),
         }
-    for name, k in KERNEL_IDS.items():
+    for name, k in ((name, kern.id) for name, kern in KERNELS.items()):
         scale = np.maximum(np.abs(formulas[name]), 1.0)
         np.testing.assert_allclose(got[:, k] / scale, formulas[name] / scale, atol=KERNEL_RELATIVE_TOLERANCE, err_msg=name)
         twin = kernels.kernel_value(name, r, np.float32(sigma))

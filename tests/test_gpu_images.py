@@ -14,7 +14,7 @@ import pytest
 from viewer import paths
 from viewer.core.camera import Camera
 from viewer.core.deform import pose_space_displacement
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 from viewer.core.shading import heat_ramp
 from viewer.gpu.images import load_png, render_image, render_positions_image, save_png
 from viewer.gpu.renderer import DrawStyle

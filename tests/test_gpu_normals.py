@@ -14,7 +14,7 @@ import pytest
 from viewer import paths
 from viewer.core.camera import Camera
 from viewer.core.geometry import vertex_normals
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 from viewer.gpu.images import render_positions_image
 from viewer.gpu.renderer import MeshRenderer
 

@@ -10,7 +10,7 @@ import pytest
 from viewer import paths
 from viewer.cli import main
 from viewer.core.camera import TIGHT_FRAMING_MARGIN, frame_points
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 from viewer.gpu import jobs
 from viewer.gpu.images import LABEL_HEIGHT, PANEL_GAP, load_png
 

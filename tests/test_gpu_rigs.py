@@ -18,7 +18,9 @@ import pytest
 from viewer import paths
 from viewer.core.frame import ACTIVATION_WEIGHTED
 from viewer.core.posespace import Axis, Example, PoseSpace
-from viewer.core.rig import Rig, collect_geometry, derived_normal_deltas, load_rig
+from viewer.core.mesh_geometry import collect_geometry, derived_normal_deltas
+from viewer.core.rig import Rig
+from viewer.io.rigs import load_rig
 from viewer.core.wpsd import weighted_activations
 from viewer.gpu.readback import deform_gpu_with_normals
 
@@ -185,7 +187,7 @@ def synthetic_psd_rig(path, node: int) -> Rig:
         target_names=list(g.target_names) + [f"synthetic_{k}" for k in range(len(poses))])
     examples = tuple(Example(f"e{k}", first + k, pose) for k, pose in enumerate(poses))
     pose_space = PoseSpace(node, tuple(axes), examples)
-    rig = Rig(scene, pose_space, node, geometry_cache=(geometry, warnings))
+    rig = Rig(scene, pose_space, node, geometry=(geometry, warnings))
     return rig.with_solver(sigma=SYNTHETIC_SIGMA)
 
 

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 from viewer.core import kernels
-from viewer.core.frame import KERNEL_IDS
-from viewer.core.posespace import KERNEL_NAMES
-from viewer.core.kernels import DEFINITENESS_SIGN, KERNELS, MIN_POLYNOMIAL_DEGREE, kernel_value
+from viewer.core.kernels import KERNEL_NAMES
+from viewer.core.kernels import KERNELS, kernel_value
 from viewer.errors import PsdError
 
 # Closed-form values computed by hand carry only float64 rounding.
@@ -40,7 +39,7 @@ def test_kernel_values(name, r, sigma, expected):
 def test_thin_plate_at_zero_is_zero_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        out = kernels.thin_plate(np.array([0.0, 0.0, 1e-300]), 1.0)
+        out = kernels.kernel_thin_plate(np.array([0.0, 0.0, 1e-300]), 1.0)
     assert out[0] == 0.0 and out[1] == 0.0 and abs(out[2]) < 1e-290
 
 
@@ -52,9 +51,10 @@ def test_float32_stays_float32(name):
     np.testing.assert_allclose(out, KERNELS[name](r.astype(np.float64), 0.7), rtol=RTOL_FLOAT32, atol=1e-7)
 
 
-def test_every_kernel_has_a_shader_id_and_tables():
-    assert set(KERNELS) == set(KERNEL_IDS) == set(KERNEL_NAMES)
-    assert set(KERNELS) == set(DEFINITENESS_SIGN) == set(MIN_POLYNOMIAL_DEGREE)
+def test_one_kernel_table_names_ids_and_order():
+    assert tuple(KERNELS) == KERNEL_NAMES
+    assert sorted(k.id for k in KERNELS.values()) == list(range(len(KERNELS)))
+    assert all(k.name == name for name, k in KERNELS.items())
 
 
 def test_unknown_kernel_is_a_psd_error():
@@ -69,8 +69,8 @@ def test_definiteness_sign(name):
     rng = np.random.default_rng(7)
     x = rng.uniform(-1, 1, (25, 3))
     r = np.linalg.norm(x[:, None] - x[None], axis=-1)
-    psi = DEFINITENESS_SIGN[name] * KERNELS[name](r, 0.8)
-    degree = MIN_POLYNOMIAL_DEGREE[name]
+    psi = KERNELS[name].definiteness * KERNELS[name](r, 0.8)
+    degree = KERNELS[name].min_polynomial
     if degree < 0:
         q = np.eye(len(x))
     else:

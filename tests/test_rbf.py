@@ -8,7 +8,7 @@ from scipy.interpolate import RBFInterpolator
 
 from viewer.core import rbf
 from viewer.core.deform import pose_space_displacement
-from viewer.core.kernels import KERNELS, MIN_POLYNOMIAL_DEGREE
+from viewer.core.kernels import KERNELS
 from viewer.core.rbf import (
     MIN_EXAMPLE_DISTANCE,
     evaluate_rbf,
@@ -92,7 +92,7 @@ def test_smoothing_sign_matters(rig):
 @pytest.mark.parametrize("kernel", sorted(KERNELS))
 def test_examples_are_reproduced(rig, kernel):
     centers, values, _ = rig
-    solution = solve_rbf(centers, values, kernel=kernel, sigma=SIGMA, polynomial=max(MIN_POLYNOMIAL_DEGREE[kernel], 0))
+    solution = solve_rbf(centers, values, kernel=kernel, sigma=SIGMA, polynomial=max(KERNELS[kernel].min_polynomial, 0))
     np.testing.assert_allclose(evaluate_rbf(solution, centers), values, rtol=0, atol=ATOL_REPRODUCE)
     assert solution.diagnostics.relative_residual < ATOL_REPRODUCE
     assert 1 <= solution.diagnostics.condition_number < 1e5

@@ -9,7 +9,8 @@ import pytest
 
 from rig_factory import write_chain_rig
 from viewer.core.deform import pose_space_displacement
-from viewer.core.rig import IMPLICIT_DEFAULT_NAME, load_rig
+from viewer.core.rig import IMPLICIT_DEFAULT_NAME
+from viewer.io.rigs import load_rig
 from viewer.core.wpsd import weighted_activations
 from viewer.errors import PsdError
 
@@ -176,7 +177,7 @@ def test_animation_drives_joint_axis_by_twist_readback(tmp_path):
 
 def test_with_solver_keeps_each_geometry_warning_once(tmp_path):
     from viewer.core.model import MorphTarget, Primitive
-    from viewer.core.rig import rig_from_scene
+    from viewer.io.rigs import rig_from_scene
     from viewer.io.gltf import load_scene
 
     path = tmp_path / "chain.glb"

@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from viewer.cli import main
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 from viewer.io.gltf_builder import GltfBuilder
 from viewer.paths import assets_dir
 

@@ -14,7 +14,7 @@ import pytest
 from rig_factory import chain_mesh, write_chain_rig
 from viewer.cli import main
 from viewer.core import wpsd
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 from viewer.errors import PsdError
 
 #: float32 positions of a ~2 m rig: agreement to a few ulps of the coordinates.

@@ -13,7 +13,7 @@ from scipy.interpolate import RBFInterpolator
 
 from rig_factory import write_chain_rig
 from viewer.core.deform import pose_space_displacement
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 
 # Each case: our kernel, scipy's name, epsilon from sigma, smoothing map (scipy's λ from ours), polynomial degree.
 # Our multiquadric sqrt(r²+σ²) is −σ × scipy's −sqrt(1+(r/σ)²), our inverse multiquadric 1/σ × scipy's, our linear

@@ -39,7 +39,7 @@ def test_animated_pose_moves_the_mesh(path, tmp_path, capsys):
     rest, moved = tmp_path / "a.npy", tmp_path / "b.npy"
     assert main(["pose", str(path), "--animation", "0", "--time", "0", "--vertices", str(rest)]) == 0
     # Somewhere inside the first animation the mesh must differ from its first frame (some loop back by the middle).
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     duration = load_rig(path).scene.animations[0].duration
     change = 0.0

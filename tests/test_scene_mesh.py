@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from viewer import paths
-from viewer.core.rig import Rig, load_rig
+from viewer.core.rig import Rig
+from viewer.io.rigs import load_rig
 
 SAMPLES = paths.assets_dir() / "samples"
 #: Merged and single-node paths do the same float32 arithmetic in a different grouping: agreement to ~1e-6 relative.

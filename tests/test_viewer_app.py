@@ -42,7 +42,7 @@ def _drive(rig_name: str, out: str) -> int:
     from viewer import paths
     from viewer.app.app import ViewerApp
     from viewer.app.state import ViewerState
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     path = str(paths.bundled_rig(rig_name))
     state = ViewerState(load_rig(path), path)
@@ -140,7 +140,7 @@ def _headless(gl, rig, mode: str, pose, data, size, capture: str) -> np.ndarray:
 def test_viewer_scripted_session(rig_name, tmp_path, gl):
     _needs_display()
     from viewer import paths
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     data = _run_driver(rig_name, tmp_path)
     assert int(data["status"]) == 0
@@ -217,7 +217,7 @@ def _remember(path: str) -> int:
     from viewer.app.app import ViewerApp
     from viewer.app.settings import load_settings
     from viewer.app.state import ViewerState
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     def script(app, frame):
         if frame == 1:

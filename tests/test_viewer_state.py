@@ -12,7 +12,7 @@ from rig_factory import write_chain_rig
 from viewer.app import launch
 from viewer.app.settings import Settings, load_settings, save_settings, settings_path
 from viewer.app.state import LIGHTING_PRESETS, ViewerState
-from viewer.core.rig import load_rig
+from viewer.io.rigs import load_rig
 from viewer.errors import PsdError
 
 

@@ -359,7 +359,7 @@ def accuracy_rows(rig_path: Path = OUTPUT, poses=HELD_OUT_POSES) -> list[dict]:
     list of dict with keys ``pose`` (elbow, twist), and for each method in ("ssd", "psd", "wpsd") ``<m>_mean``,
     ``<m>_max`` (mm) and ``<m>_volume`` (volume loss, % of rest volume; positive = lost).
     """
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     rig = load_rig(rig_path)
     weighted = rig.with_solver(weighted=True)
@@ -404,7 +404,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def write_report(rows: list[dict], path: Path = REPORT) -> str:
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
     from viewer.io.atomic import write_bytes_atomic
 
     rig = load_rig(OUTPUT)

@@ -19,7 +19,7 @@ from viewer import paths  # noqa: E402
 from viewer.app.app import ViewerApp  # noqa: E402
 from viewer.app.state import ViewerState  # noqa: E402
 from viewer.core.camera import fit_camera  # noqa: E402
-from viewer.core.rig import load_rig  # noqa: E402
+from viewer.io.rigs import load_rig  # noqa: E402
 
 SIZE = (1280, 800)
 SETTLE_FRAMES = 6  # frames after the last change: the worker thread's analysis and the plots catch up

@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from viewer import paths  # noqa: E402
 from viewer.core.camera import Camera  # noqa: E402
-from viewer.core.rig import load_rig  # noqa: E402
+from viewer.io.rigs import load_rig  # noqa: E402
 
 REFERENCE_DIR = REPO / "tests" / "data" / "reference"
 SIZE = (192, 192)

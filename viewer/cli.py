@@ -27,8 +27,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_pose_options(p: argparse.ArgumentParser) -> None:
-    from viewer.core.posespace import KERNEL_NAMES, METHODS
-    from viewer.core.rig import MODES
+    from viewer.core.kernels import KERNEL_NAMES
+    from viewer.core.modes import MODES
+    from viewer.core.posespace import METHODS
 
     g = p.add_argument_group("pose")
     g.add_argument("--pose", action="append", default=[], metavar="AXIS=VALUE",
@@ -37,8 +38,9 @@ def _add_pose_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--animation", metavar="NAME|INDEX", help="sample a glTF animation")
     g.add_argument("--time", type=float, default=0.0, metavar="SECONDS", help="animation time (default 0)")
     g.add_argument("--weights", metavar="W0,W1,...", help="morph weights for --mode blend")
-    g.add_argument("--mode", choices=MODES,
-                   help="ssd: skinning only; blend: shape interpolation; psd: correctives + skinning (default for rigs)")
+    g.add_argument("--mode", choices=tuple(MODES),
+                   help="ssd: skinning only; blend: shape interpolation; psd: correctives + skinning (default for "
+                        "rigs); wpsd: weighted PSD; shepard: Shepard interpolation")
     s = p.add_argument_group("solver (overrides the file's extras.psd.solver)")
     s.add_argument("--method", choices=METHODS)
     s.add_argument("--kernel", choices=KERNEL_NAMES)
@@ -113,18 +115,19 @@ def _solver_overrides(args) -> dict:
 def load_rig_from_args(args, *, whole_scene: bool = False):
     """Load the rig named by ``args.rig`` with the command line's solver overrides applied (``whole_scene``: a plain
     glTF shows every mesh node, for pictures; ``psd pose`` keeps the single-node contract)."""
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     return _with_overrides(load_rig(_resolve_rig_path(args.rig), whole_scene=whole_scene), args)
 
 
 def _with_overrides(rig, args):
-    from viewer.io.rig_format import validate_solver_settings
-
     overrides = _solver_overrides(args)
     if any(v is not None for v in overrides.values()):
         rig = rig.with_solver(**overrides)
-        validate_solver_settings(rig.solver)
+        try:
+            rig.solver.validate()
+        except PsdError as e:
+            raise e.located(pointer=f"option --{e.field[-1]}" if e.field else "command line") from None
     return rig
 
 
@@ -187,7 +190,7 @@ def _save_npy_atomic(path: str, array: np.ndarray) -> None:
 
 # ------------------------------------------------------------------------------------------ commands
 def cmd_info(args) -> int:
-    from viewer.core.rig import rig_from_scene
+    from viewer.io.rigs import rig_from_scene
     from viewer.info import describe, describe_scene
     from viewer.io.gltf import load_scene
     from viewer.io.rig_format import default_mesh_node

@@ -23,13 +23,26 @@ class PsdError(Exception):
     pointer : str, optional
         JSON pointer of the field (``/meshes/0/primitives/0/attributes/WEIGHTS_0``), or a byte offset
         written as ``"byte 1234"`` for binary containers.
+    field : tuple of str/int, optional
+        Where the fault is in the pose space's own terms, for errors raised by the math, which knows no files:
+        ``("solver", "sigma")``, ``("examples",)``. The layer that knows the source turns it into a pointer
+        (``viewer.io.rig_format.field_pointer``), a command-line option or a panel name (:meth:`located`).
     """
 
-    def __init__(self, message: str, *, file: str | os.PathLike | None = None, pointer: str | None = None):
+    def __init__(self, message: str, *, file: str | os.PathLike | None = None, pointer: str | None = None,
+                 field: tuple | None = None):
         self.message = message
         self.file = os.fspath(file) if file is not None else None
         self.pointer = pointer
+        self.field = tuple(field) if field is not None else None
         super().__init__(self.__str__())
+
+    def located(self, *, file: str | os.PathLike | None = None, pointer: str | None = None) -> "PsdError":
+        """The same error (same class, same field) naming ``file`` and ``pointer`` where it named none."""
+        error = type(self)(self.message, file=self.file if self.file is not None else file,
+                           pointer=self.pointer if self.pointer else pointer, field=self.field)
+        error.__cause__ = self.__cause__
+        return error
 
     def __str__(self) -> str:
         where = []

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from viewer.core.kernels import SHAPE_KERNELS
+from viewer.core.kernels import KERNELS
 from viewer.core.model import Scene
-from viewer.core.rig import IMPLICIT_DEFAULT_NAME, Rig
+from viewer.core.rig import Rig
+from viewer.core.solve import IMPLICIT_DEFAULT_NAME
 
 
 def _mib(n_bytes: int) -> str:
@@ -74,7 +75,7 @@ def describe(rig: Rig) -> str:
             out.append("  the default pose is an implicit example with zero displacement")
         d = solve.diagnostics
         if d is not None:
-            if solve.settings.kernel in SHAPE_KERNELS:
+            if KERNELS[solve.settings.kernel].shaped:
                 sigma = f"{solve.settings.sigma:g}"
                 if d.sigma_chosen_by_loo:
                     sigma += f" (chosen by leave-one-out, LOO RMS error {d.loo_error:.3g})"

@@ -93,7 +93,7 @@ def run_view(args, rig_path: str) -> int:
     and ``fallback`` as ``viewer.cli`` parses them.
     """
     from viewer.app.settings import load_settings
-    from viewer.core.rig import load_rig
+    from viewer.io.rigs import load_rig
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

@@ -12,8 +12,7 @@ import numpy as np
 from imgui_bundle import imgui, implot
 
 from viewer.app.state import LIGHTING_PRESETS, VIEW_MODES, ViewerState
-from viewer.core.kernels import SHAPE_KERNELS
-from viewer.core.posespace import KERNEL_NAMES
+from viewer.core.kernels import KERNEL_NAMES, KERNELS
 
 ERROR_COLOR = imgui.ImVec4(1.0, 0.45, 0.40, 1.0)
 WARN_COLOR = imgui.ImVec4(1.0, 0.80, 0.35, 1.0)
@@ -235,14 +234,14 @@ def tune_section(state: ViewerState) -> None:
     if changed:
         state.set_solver(kernel=kernels[k])
     auto = s.sigma == "auto"
-    if s.kernel not in SHAPE_KERNELS:  # linear, cubic, thin plate: no width to tune
+    if not KERNELS[s.kernel].shaped:  # linear, cubic, thin plate: no width to tune
         imgui.text_colored(DIM_COLOR, f"the {s.kernel} kernel has no width (sigma)")
     else:
         changed, auto_new = imgui.checkbox("auto sigma (LOO)", auto)
         if changed:
             resolved = state.diagnostics().get("sigma", 0.5)
             state.set_solver(sigma="auto" if auto_new else float(resolved))
-    if not auto and s.kernel in SHAPE_KERNELS:
+    if not auto and KERNELS[s.kernel].shaped:
         imgui.same_line()
         imgui.set_next_item_width(-1)
         sigma = _released_slider("##sigma", float(s.sigma), *SIGMA_RANGE, "sigma %.3f", imgui.SliderFlags_.logarithmic)
@@ -357,7 +356,7 @@ def diagnostics_section(state: ViewerState) -> None:
     if "condition_number" in d:
         color = ERROR_COLOR if d["ill_conditioned"] else imgui.ImVec4(0.6, 0.9, 0.6, 1.0)
         imgui.text_colored(color, f"condition number {d['condition_number']:.3g}")
-        if state.solver.kernel in SHAPE_KERNELS:
+        if KERNELS[state.solver.kernel].shaped:
             imgui.same_line()
             by = " (auto, LOO)" if d["sigma_chosen_by_loo"] else ""
             imgui.text(f"sigma = {d['sigma']:.4g}{by}")

@@ -21,8 +21,9 @@ import numpy as np
 
 from viewer.core.camera import Camera, fit_camera
 from viewer.core.frame import FrameInputs, StaticInputs
-from viewer.core.posespace import KERNEL_NAMES
-from viewer.core.rig import Rig, load_rig
+from viewer.core.kernels import KERNEL_NAMES
+from viewer.core.rig import Rig
+from viewer.io.rigs import load_rig
 from viewer.core.shading import LIGHTING_PRESETS
 from viewer.errors import PsdError
 
@@ -261,15 +262,14 @@ class ViewerState:
 
         Invalid values are reported (in the window and the log) and not applied.
         """
-        from viewer.io.rig_format import validate_solver_settings
-
         unknown = set(overrides) - {"kernel", "sigma", "smoothing", "polynomial", "power"}
         if unknown:
             self.report_error(f"unknown solver setting(s) {', '.join(sorted(unknown))}")
             return
         try:
-            settings = validate_solver_settings(self.solver.replace(**overrides), source="viewer Tune panel")
+            settings = self.solver.replace(**overrides).validate()
         except PsdError as e:
+            e = e.located(pointer="viewer Tune panel")
             self.report_error(str(e))
             return
         if settings == self.solver:

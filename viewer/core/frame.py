@@ -17,17 +17,6 @@ import numpy as np
 ACTIVATION_UNIFORM = 0  # a_k is the same for every vertex: uploaded as a vec4-packed uniform array
 ACTIVATION_WEIGHTED = 1  # weighted PSD: a_vk evaluated per vertex from axis weights (shader mirrors wpsd.py)
 
-# Kernel ids, shared with the shader (``kernels.glsl``).
-KERNEL_IDS = {
-    "gaussian": 0,
-    "linear": 1,
-    "cubic": 2,
-    "thin_plate": 3,
-    "multiquadric": 4,
-    "inverse_multiquadric": 5,
-}
-
-
 @dataclasses.dataclass
 class WeightedParams:
     """Everything the per-vertex kernel of weighted PSD needs (see ``viewer.core.wpsd``).

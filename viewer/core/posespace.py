@@ -11,14 +11,16 @@ Distances are Euclidean in ``u``, and σ is measured in these units, so one σ m
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 
 import numpy as np
 
+from viewer.core.kernels import KERNEL_NAMES, KERNELS
 from viewer.errors import PsdError
 
 METHODS = ("rbf", "shepard")
-KERNEL_NAMES = ("gaussian", "linear", "cubic", "thin_plate", "multiquadric", "inverse_multiquadric")
+POLYNOMIAL_DEGREES = (-1, 0, 1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,13 +65,42 @@ class SolverSettings:
         """A copy with the given fields replaced (None values are ignored)."""
         return dataclasses.replace(self, **{k: v for k, v in overrides.items() if v is not None})
 
+    def validate(self) -> "SolverSettings":
+        """The one check of solver settings, wherever they come from (a file, the command line, the viewer).
+
+        Returns ``self``; raises :class:`PsdError` whose ``field`` is ``("solver", NAME)``. The caller that knows
+        where the settings came from names it (a JSON pointer, an option, a panel): :meth:`PsdError.located`.
+        """
+        def fail(name: str, message: str) -> PsdError:
+            return PsdError(message, field=("solver", name))
+
+        if self.method not in METHODS:
+            raise fail("method", f"unknown method {self.method!r}, expected one of {', '.join(METHODS)}")
+        if self.kernel not in KERNELS:
+            raise fail("kernel", f"unknown kernel {self.kernel!r}, expected one of {', '.join(KERNEL_NAMES)}")
+        if isinstance(self.sigma, str):
+            if self.sigma != "auto":
+                raise fail("sigma", f"sigma {self.sigma!r}, expected a finite number > 0 or 'auto'")
+        elif isinstance(self.sigma, bool) or not isinstance(self.sigma, (int, float, np.floating, np.integer)) \
+                or not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise fail("sigma", f"sigma {self.sigma!r}, expected a finite number > 0 or 'auto'")
+        if isinstance(self.smoothing, bool) or not isinstance(self.smoothing, (int, float, np.floating, np.integer)) \
+                or not (math.isfinite(self.smoothing) and self.smoothing >= 0):
+            raise fail("smoothing", f"smoothing {self.smoothing!r}, expected a finite number >= 0")
+        if isinstance(self.polynomial, bool) or self.polynomial not in POLYNOMIAL_DEGREES:
+            raise fail("polynomial", f"polynomial degree {self.polynomial!r}, expected -1 (none), 0 or 1")
+        if not isinstance(self.weighted, (bool, np.bool_)):
+            raise fail("weighted", f"weighted {self.weighted!r}, expected true or false")
+        if isinstance(self.power, bool) or not isinstance(self.power, (int, float, np.floating, np.integer)) \
+                or not (math.isfinite(self.power) and self.power > 0):
+            raise fail("power", f"Shepard power {self.power!r}, expected a finite number > 0")
+        return self
+
     def describe(self) -> str:
         if self.method == "shepard":
             return f"shepard (power {self.power:g})"
-        from viewer.core.kernels import SHAPE_KERNELS
-
         sigma = self.sigma if isinstance(self.sigma, str) else f"{self.sigma:g}"
-        width = f", sigma {sigma}" if self.kernel in SHAPE_KERNELS else ""  # linear, cubic, thin plate have none
+        width = f", sigma {sigma}" if KERNELS[self.kernel].shaped else ""  # linear, cubic, thin plate have none
         text = f"rbf {self.kernel}{width}, smoothing {self.smoothing:g}, polynomial {self.polynomial}"
         return text + (", weighted" if self.weighted else "")
 

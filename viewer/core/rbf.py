@@ -6,7 +6,7 @@ Solve once::
     [ Pᵀ        0 ] [ b ] = [ 0 ]        D : (N, M) example values, M = 3V corrective numbers
 
 with one factorisation shared by all M right-hand sides (float64). ``s`` is the kernel's definiteness sign
-(``viewer.core.kernels.DEFINITENESS_SIGN``: −1 for linear and multiquadric, +1 otherwise) so that smoothing
+(``Kernel.definiteness`` in ``viewer.core.kernels``: −1 for linear and multiquadric, +1 otherwise) so that smoothing
 ``λ > 0`` always regularises. Per frame the displacement is ``d(x) = a(x) · C`` with activations
 ``a(x) = [ψ(‖x − x_k‖) ..., 1, x_1 .. x_D]`` (:func:`rbf_activations`) and coefficients ``C = [w; b]``.
 
@@ -23,13 +23,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from viewer.core.kernels import (
-    DEFINITENESS_SIGN,
-    KERNELS,
-    MIN_POLYNOMIAL_DEGREE,
-    SHAPE_KERNELS,
-    check_kernel_name,
-)
+from viewer.core.kernels import KERNELS
+from viewer.core.posespace import POLYNOMIAL_DEGREES, SolverSettings
 from viewer.errors import PsdError
 
 # Two examples closer than this (normalised pose units) make Ψ numerically singular: refused unless smoothing > 0.
@@ -37,14 +32,16 @@ MIN_EXAMPLE_DISTANCE = 1e-6
 # A 2-norm condition number above this loses more than ~10 of float64's ~16 digits: warn.
 CONDITION_WARN = 1e10
 
-# Errors about the pose space carry a JSON pointer relative to the rig format's ``extras.psd`` object (the math does
-# not know the file); ``viewer.core.rig`` prefixes ``/extras/psd`` and names the file.
-EXAMPLES_FIELD = "/examples"
+# Errors about the pose space name their field in the pose space's own terms (``PsdError.field``); the math does not
+# know the file. ``viewer.io.rig_format.field_pointer`` turns a field into a JSON pointer.
+EXAMPLES_FIELD = ("examples",)
 
 
-def solver_field(name: str) -> str:
-    """Pointer of a solver setting relative to ``extras.psd``: ``solver_field("sigma") == "/solver/sigma"``."""
-    return f"/solver/{name}"
+def solver_field(name: str) -> tuple[str, str]:
+    """The field of a solver setting: ``solver_field("sigma") == ("solver", "sigma")``."""
+    return ("solver", name)
+
+
 # A relative residual ‖A C − B‖ / ‖B‖ above this means the solve did not reproduce its own system: warn.
 RESIDUAL_WARN = 1e-6
 # Coefficients this many times larger than the values they reproduce cancel when summed in float32 on the GPU
@@ -56,7 +53,6 @@ AUTO_SIGMA_RANGE = (0.05, 20.0)
 AUTO_SIGMA_GRID = 25
 # A Rippa denominator (A⁻¹)_kk this small relative to max |A⁻¹| means the reduced system is singular: LOO undefined.
 LOO_DENOMINATOR_EPS = 1e-13
-POLYNOMIAL_DEGREES = (-1, 0, 1)
 
 
 @dataclasses.dataclass
@@ -161,7 +157,7 @@ def system_matrix(centers: np.ndarray, *, kernel: str, sigma: float, smoothing: 
     centers = np.asarray(centers, dtype=np.float64)
     n, d = centers.shape
     psi = KERNELS[kernel](pairwise_distances(centers, centers), sigma)
-    psi[np.diag_indices(n)] += DEFINITENESS_SIGN[kernel] * smoothing
+    psi[np.diag_indices(n)] += KERNELS[kernel].definiteness * smoothing
     p = polynomial_basis(centers, polynomial)
     k = p.shape[1]
     out = np.zeros((n + k, n + k))
@@ -200,38 +196,30 @@ def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: f
     nearest_pair : (name_a, name_b, distance) or None
     warnings : list of str
     """
-    check_kernel_name(kernel)
+    SolverSettings(kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial).validate()
     centers = np.asarray(centers, dtype=np.float64)
     if centers.ndim != 2:
         raise PsdError(f"example poses have shape {centers.shape}, expected (N, D)")
     n, d = centers.shape
     if n < 1:
-        raise PsdError("the pose space has no examples, expected at least 1", pointer=EXAMPLES_FIELD)
+        raise PsdError("the pose space has no examples, expected at least 1", field=EXAMPLES_FIELD)
     names = _example_names(names, n)
     bad = np.flatnonzero(~np.isfinite(centers).all(axis=1))
     if bad.size:
         raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite pose {centers[bad[0]].tolist()}",
-                       pointer=EXAMPLES_FIELD)
-    if polynomial not in POLYNOMIAL_DEGREES:
-        raise PsdError(f"polynomial degree {polynomial!r}, expected one of -1, 0, 1", pointer=solver_field("polynomial"))
-    if not (np.isfinite(smoothing) and smoothing >= 0):
-        raise PsdError(f"smoothing {smoothing!r}, expected a finite number >= 0", pointer=solver_field("smoothing"))
-    if not isinstance(sigma, str) and not (np.isfinite(sigma) and sigma > 0):
-        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'", pointer=solver_field("sigma"))
-    if isinstance(sigma, str) and sigma != "auto":
-        raise PsdError(f"sigma {sigma!r}, expected a finite number > 0 or 'auto'", pointer=solver_field("sigma"))
+                       field=EXAMPLES_FIELD)
     p = polynomial_size(polynomial, d)
     if n < p:
         raise PsdError(f"{n} examples cannot fit a degree-{polynomial} polynomial in {d} dimensions, "
                        f"expected at least {p} examples (or a lower polynomial degree)",
-                       pointer=solver_field("polynomial"))
+                       field=solver_field("polynomial"))
     if polynomial == 1 and d > 0:
         rank = np.linalg.matrix_rank(polynomial_basis(centers, 1))
         if rank < p:
             raise PsdError(f"the examples span only {rank - 1} of the {d} pose dimensions (they lie on a line or "
                            f"plane, or an axis has no example away from 0): a degree-1 polynomial is not determined, "
                            f"expected polynomial 0 or -1, or examples along every axis",
-                           pointer=solver_field("polynomial"))
+                           field=solver_field("polynomial"))
     warnings: list[str] = []
     nearest = None
     if n >= 2:
@@ -246,10 +234,10 @@ def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: f
                     f"{MIN_EXAMPLE_DISTANCE:g} normalised units" + (f" ({close} such pairs)" if close > 1 else ""))
             if smoothing <= 0:
                 raise PsdError(what + ": the interpolation matrix is singular; remove or move one of them, "
-                               "or set smoothing > 0 to regularise", pointer=EXAMPLES_FIELD)
+                               "or set smoothing > 0 to regularise", field=EXAMPLES_FIELD)
             warnings.append(what + f"; smoothing {smoothing:g} blends them")
-    if polynomial < MIN_POLYNOMIAL_DEGREE[kernel]:
-        need = MIN_POLYNOMIAL_DEGREE[kernel]
+    if polynomial < KERNELS[kernel].min_polynomial:
+        need = KERNELS[kernel].min_polynomial
         warnings.append(f"kernel {kernel!r} is only conditionally positive definite: polynomial >= {need} is the "
                         f"well-posed choice (got {polynomial}); the solve may be singular or oscillate")
     return centers, names, nearest, warnings
@@ -403,14 +391,14 @@ def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str =
     if bad.size:
         col = int(np.flatnonzero(~np.isfinite(values[bad[0]]))[0])
         raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite value at column {col}",
-                       pointer=EXAMPLES_FIELD)
+                       field=EXAMPLES_FIELD)
     m = values.shape[1]
     smoothing = float(smoothing)
 
     by_loo = False
     loo_mse = None
     if isinstance(sigma, str):
-        if kernel not in SHAPE_KERNELS:
+        if not KERNELS[kernel].shaped:
             warnings.append(f"sigma 'auto' has no effect on kernel {kernel!r} (it has no shape parameter): sigma = 1")
             sigma = 1.0
         elif n < 2:
@@ -430,18 +418,18 @@ def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str =
     a = system_matrix(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial)
     p = a.shape[0] - n
     rhs = np.concatenate([values, np.zeros((p, m))], axis=0)
-    spd = p == 0 and kernel in ("gaussian", "inverse_multiquadric")
+    spd = p == 0 and KERNELS[kernel].positive_definite
     coefficients = _factor_and_solve(a, rhs, spd=spd)
     cond = float(np.linalg.cond(a))
     if not np.isfinite(coefficients).all():
         raise PsdError(f"the interpolation system is singular (condition number {cond:.3g}) for kernel {kernel!r}, "
                        f"sigma {sigma:g}, polynomial {polynomial}: expected distinct examples and a well-posed kernel "
                        f"choice; set smoothing > 0 or change sigma/polynomial",
-                       pointer=solver_field("sigma"))
+                       field=solver_field("sigma"))
     scale = np.linalg.norm(rhs)
     residual = float(np.linalg.norm(a @ coefficients - rhs) / scale) if scale > 0 else 0.0
     if cond > CONDITION_WARN:
-        if kernel in SHAPE_KERNELS:
+        if KERNELS[kernel].shaped:
             advice = (f"the {kernel} kernel is too wide for the example spacing: lower sigma (now {sigma:g}) "
                       "or set smoothing > 0")
         else:

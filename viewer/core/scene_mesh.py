@@ -12,34 +12,12 @@ single skinned mesh, on the CPU and the GPU alike.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from viewer.core import skeleton
+from viewer.core.mesh_geometry import BonePalette, MeshGeometry, SceneParts, collect_geometry
 from viewer.core.model import Scene
 from viewer.errors import PsdWarning
-
-
-@dataclasses.dataclass
-class BonePalette:
-    """Palette entry ``p`` is driven by ``World(nodes[p]) @ inverse_bind[p]``."""
-
-    nodes: np.ndarray  # (P,) int node indices
-    inverse_bind: np.ndarray  # (P, 4, 4) float64
-
-    def matrices(self, world: np.ndarray) -> np.ndarray:
-        """Palette matrices for the scene's world matrices ``(n_nodes, 4, 4)``: ``(P, 4, 4) float64``."""
-        return np.matmul(world[self.nodes], self.inverse_bind)
-
-
-@dataclasses.dataclass
-class SceneParts:
-    """Where each mesh node landed in the merged mesh."""
-
-    nodes: list[int]  # mesh nodes, in file order
-    vertex_slices: list[slice]  # their vertices in the merged mesh
-    target_slices: list[slice]  # their morph targets in the merged target list
 
 
 def reachable_mesh_nodes(scene: Scene) -> list[int]:
@@ -49,18 +27,15 @@ def reachable_mesh_nodes(scene: Scene) -> list[int]:
     return [i for i in scene.mesh_nodes() if i in reachable]
 
 
-def collect_scene_geometry(scene: Scene):
+def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]]:
     """Merge every reachable mesh node into one palette-skinned mesh.
 
     Returns
     -------
-    geometry : viewer.core.rig.MeshGeometry (joints index the palette; targets concatenated per node)
-    palette : BonePalette
-    parts : SceneParts
+    geometry : MeshGeometry, joints index ``geometry.palette``; targets concatenated per node; ``geometry.parts``
+        says where each node landed
     warnings : list of PsdWarning
     """
-    from viewer.core.rig import MeshGeometry, collect_geometry
-
     nodes = reachable_mesh_nodes(scene)
     pieces, warnings = [], []
     pal_nodes: list[int] = []
@@ -109,10 +84,10 @@ def collect_scene_geometry(scene: Scene):
         parts.vertex_slices.append(slice(v0, v0 + v))
         parts.target_slices.append(slice(t0, t0 + t))
         v0, t0 = v0 + v, t0 + t
+    palette = BonePalette(np.asarray(pal_nodes, dtype=np.int64), np.asarray(pal_ibm, dtype=np.float64))
     geometry = MeshGeometry(
         positions=np.concatenate(pos), normals=np.concatenate(nrm), indices=np.concatenate(idx),
         joints=np.concatenate(jnt).astype(np.uint16), weights=np.concatenate(wgt).astype(np.float32),
         targets=targets, target_normals=target_normals, target_names=names, base_color=np.concatenate(col),
-        primitive_offsets=offsets)
-    palette = BonePalette(np.asarray(pal_nodes, dtype=np.int64), np.asarray(pal_ibm, dtype=np.float64))
-    return geometry, palette, parts, warnings
+        primitive_offsets=offsets, palette=palette, parts=parts)
+    return geometry, warnings

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from viewer.core.kernels import DEFINITENESS_SIGN, KERNELS
+from viewer.core.kernels import KERNELS
 from viewer.core.rbf import (
     EXAMPLES_FIELD,
     MIN_EXAMPLE_DISTANCE,
@@ -89,7 +89,7 @@ def _group_systems(centers: np.ndarray, diff2: np.ndarray, w: np.ndarray, *, ker
     min_distance = (r + np.diag(np.full(n, np.inf))).min(axis=(1, 2)) if n > 1 else np.full(g, np.inf)
     out = np.zeros((g, n + p, n + p))
     psi = KERNELS[kernel](r, sigma)
-    psi[:, np.arange(n), np.arange(n)] += DEFINITENESS_SIGN[kernel] * smoothing
+    psi[:, np.arange(n), np.arange(n)] += KERNELS[kernel].definiteness * smoothing
     out[:, :n, :n] = psi
     if p:
         out[:, :n, n] = 1.0
@@ -172,7 +172,7 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     """
     if isinstance(sigma, str):
         raise PsdError(f"sigma {sigma!r} for weighted PSD, expected a number > 0 (choose it first with "
-                       "solve_rbf(..., sigma='auto') on the unweighted examples)", pointer=solver_field("sigma"))
+                       "solve_rbf(..., sigma='auto') on the unweighted examples)", field=solver_field("sigma"))
     centers, names, _nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
                                                              smoothing=smoothing, polynomial=polynomial)
     n, a_dims = centers.shape
@@ -187,7 +187,7 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     bad = np.flatnonzero(~np.isfinite(disp).reshape(n, -1).all(axis=1))
     if bad.size:
         raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has non-finite displacements",
-                       pointer=EXAMPLES_FIELD)
+                       field=EXAMPLES_FIELD)
     if not (np.isfinite(w).all() and (w >= 0).all()):
         v = int(np.flatnonzero(~(np.isfinite(w) & (w >= 0)).all(axis=1))[0])
         raise PsdError(f"axis weights of vertex {v} are {w[v].tolist()}, expected finite numbers >= 0")

@@ -30,7 +30,8 @@ import moderngl
 import numpy as np
 
 from viewer.core.camera import Camera
-from viewer.core.frame import ACTIVATION_WEIGHTED, KERNEL_IDS, FrameInputs, StaticInputs
+from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
+from viewer.core.kernels import KERNELS
 from viewer.core.shading import LIGHTING_PRESETS
 from viewer.errors import GLBackendError, PsdError
 from viewer.gpu.context import GLLimits, check_errors, clear_errors, parking_framebuffer
@@ -242,12 +243,12 @@ class MeshRenderer:
                                    f"{expected} basis functions, but the coefficients have {c}")
                 if np.shape(wp.axis_weights) != (v, a):
                     raise PsdError(f"axis_weights have shape {np.shape(wp.axis_weights)}, expected ({v}, {a})")
-                if wp.kernel not in KERNEL_IDS:
-                    raise PsdError(f"unknown kernel {wp.kernel!r}, expected one of {', '.join(KERNEL_IDS)}")
+                if wp.kernel not in KERNELS:
+                    raise PsdError(f"unknown kernel {wp.kernel!r}, expected one of {', '.join(KERNELS)}")
                 av = activation_groups(a)
                 axis_layout = plan_vertex_layout(v, av, max_size=limits.max_texture_size, byte_limit=self._byte_limit,
                                                  max_textures=1, what="weighted-PSD axis weights")
-                d.update(WEIGHTED=1, KERNEL=KERNEL_IDS[wp.kernel], POLYNOMIAL=int(wp.polynomial), EXAMPLE_COUNT=n,
+                d.update(WEIGHTED=1, KERNEL=KERNELS[wp.kernel].id, POLYNOMIAL=int(wp.polynomial), EXAMPLE_COUNT=n,
                          AXIS_COUNT=a, AXIS_VEC4S=av, CENTER_VEC4S=max(1, n * av), AXIS_WIDTH=axis_layout.width)
                 units += 1
                 uniform_vectors += av + n * av

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from viewer.core.model import Scene
-from viewer.core.posespace import KERNEL_NAMES, METHODS, Axis, Example, PoseSpace, SolverSettings
+from viewer.core.posespace import Axis, Example, PoseSpace, SolverSettings
 from viewer.errors import PsdError, PsdWarning, json_pointer
 
 FORMAT_VERSION = 1
@@ -20,6 +20,11 @@ _AXIS_FIELDS = {"name", "min", "max", "default", "joint", "rotation_axis", "labe
 _EXAMPLE_FIELDS = {"name", "target", "pose", "description"}
 _SOLVER_FIELDS = {"method", "kernel", "sigma", "smoothing", "polynomial", "weighted", "power"}
 _TOP_FIELDS = {"version", "mesh_node", "axes", "examples", "solver", "generator", "description"}
+
+
+def field_pointer(field: tuple) -> str:
+    """The JSON pointer of a pose-space field: ``field_pointer(("solver", "sigma")) == "/extras/psd/solver/sigma"``."""
+    return json_pointer("extras", "psd", *(field or ()))
 
 
 class _Reader:
@@ -207,48 +212,26 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
 
 
 def parse_solver(r: _Reader, raw) -> SolverSettings:
+    """``extras.psd.solver``: JSON types here, values by :meth:`SolverSettings.validate` (the one validator)."""
     raw = r.obj(raw, "solver")
     r.unknown(raw, _SOLVER_FIELDS, "solver")
     s = SolverSettings()
     method = raw.get("method", s.method)
-    if method not in METHODS:
-        raise r.fail(f"unknown method {method!r}; expected one of {', '.join(METHODS)}", "solver", "method")
     kernel = raw.get("kernel", s.kernel)
-    if kernel not in KERNEL_NAMES:
-        raise r.fail(f"unknown kernel {kernel!r}; expected one of {', '.join(KERNEL_NAMES)}", "solver", "kernel")
+    for name, value in (("method", method), ("kernel", kernel)):
+        if not isinstance(value, str):
+            raise r.fail(f"expected a string, got {_kind(value)}", "solver", name)
     sigma = raw.get("sigma", s.sigma)
     if sigma != "auto":
         sigma = r.number(sigma, "solver", "sigma")
-        if sigma <= 0:
-            raise r.fail(f"sigma {sigma:g} must be > 0 (or \"auto\")", "solver", "sigma")
     smoothing = r.number(raw.get("smoothing", s.smoothing), "solver", "smoothing")
-    if smoothing < 0:
-        raise r.fail(f"smoothing {smoothing:g} must be >= 0", "solver", "smoothing")
     polynomial = r.integer(raw.get("polynomial", s.polynomial), "solver", "polynomial")
-    if polynomial not in (-1, 0, 1):
-        raise r.fail(f"polynomial {polynomial} is not supported; expected -1 (none), 0 or 1", "solver", "polynomial")
     weighted = raw.get("weighted", s.weighted)
     if not isinstance(weighted, bool):
         raise r.fail(f"expected true or false, got {_kind(weighted)}", "solver", "weighted")
     power = r.number(raw.get("power", s.power), "solver", "power")
-    if power <= 0:
-        raise r.fail(f"power {power:g} must be > 0", "solver", "power")
-    return SolverSettings(method, kernel, sigma, smoothing, polynomial, weighted, power)
-
-
-def validate_solver_settings(settings: SolverSettings, *, source: str = "command line") -> SolverSettings:
-    """Check settings that did not come from a file (command line, UI). Raises PsdError naming the option."""
-    if settings.method not in METHODS:
-        raise PsdError(f"unknown method {settings.method!r}; expected one of {', '.join(METHODS)} ({source})")
-    if settings.kernel not in KERNEL_NAMES:
-        raise PsdError(f"unknown kernel {settings.kernel!r}; expected one of {', '.join(KERNEL_NAMES)} ({source})")
-    if settings.sigma != "auto" and not (isinstance(settings.sigma, (int, float)) and math.isfinite(settings.sigma)
-                                         and settings.sigma > 0):
-        raise PsdError(f"sigma {settings.sigma!r} must be a positive number or \"auto\" ({source})")
-    if not (math.isfinite(settings.smoothing) and settings.smoothing >= 0):
-        raise PsdError(f"smoothing {settings.smoothing!r} must be >= 0 ({source})")
-    if settings.polynomial not in (-1, 0, 1):
-        raise PsdError(f"polynomial {settings.polynomial!r} must be -1, 0 or 1 ({source})")
-    if not (math.isfinite(settings.power) and settings.power > 0):
-        raise PsdError(f"power {settings.power!r} must be > 0 ({source})")
-    return settings
+    settings = SolverSettings(method, kernel, sigma, smoothing, polynomial, weighted, power)
+    try:
+        return settings.validate()
+    except PsdError as e:
+        raise e.located(file=r.file, pointer=field_pointer(e.field)) from None
