@@ -114,21 +114,21 @@ def _assert_images_match(actual: np.ndarray, expected: np.ndarray, what: str, tm
 
 
 def _headless(gl, rig, mode: str, pose, data, size, capture: str) -> np.ndarray:
-    from viewer.app.state import VIEW_MODES
+    from viewer.core.modes import MODES
     from viewer.core.camera import Camera
     from viewer.gpu.images import render_image
     from viewer.gpu.renderer import DrawStyle
 
     az, el, dist, target, fov = json.loads(str(data[f"{capture}_camera"]))
     lighting, background = json.loads(str(data["style"]))
-    vm = VIEW_MODES[mode]
-    r = rig.with_solver(**dict(vm.overrides)) if vm.rig_mode == "psd" else rig
-    static = r.static_inputs(vm.rig_mode)
+    vm = MODES[mode]
+    r = rig.with_solver(**dict(vm.overrides)) if vm.kind == "psd" else rig
+    static = r.static_inputs(vm.kind)
     weights = None
-    if vm.rig_mode == "blend":  # go_to_example sets the keys view to that example's shape alone
+    if vm.kind == "blend":  # go_to_example sets the keys view to that example's shape alone
         example = next(e for e in rig.pose_space.examples if e.name == POSES[Path(rig.source).stem])
         weights = [1.0 if k == example.target else 0.0 for k in range(len(rig.geometry.targets))]
-    frame = r.frame_inputs(pose, mode=vm.rig_mode, weights=weights)
+    frame = r.frame_inputs(pose, mode=vm.kind, weights=weights)
     image = render_image(gl, static, frame, Camera(az, el, dist, np.asarray(target), fov), size,
                          style=DrawStyle(lighting=lighting, background=tuple(background)))
     return image[:, :, :3].astype(np.int16)

@@ -28,6 +28,11 @@ def assets_dir() -> Path:
     return _data_dir("assets")
 
 
+def rig_display_name(path) -> str:
+    """The name a rig goes by in titles, captions and file names: its file name without the extension."""
+    return Path(str(path)).stem
+
+
 def bundled_rig(name: str) -> Path:
     """Path of a bundled rig: ``"arm"`` or ``"face"``."""
     return assets_dir() / "rigs" / f"{name}.glb"

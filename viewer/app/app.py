@@ -24,7 +24,7 @@ from imgui_bundle import hello_imgui, imgui, immapp
 
 from viewer.app import panels
 from viewer.app.settings import Settings, save_settings
-from viewer.app.state import LIGHTING_PRESETS, VIEW_MODES, ViewerState
+from viewer.app.state import LIGHTING_PRESETS, MODES, ViewerState
 from viewer.errors import PsdError
 
 log = logging.getLogger("psd.viewer")
@@ -302,7 +302,7 @@ class ViewerApp:
         def describe(side):
             p = state.view(side)
             mode = state.mode if side == "main" else state.compare_mode
-            text = VIEW_MODES[mode].label
+            text = MODES[mode].label
             if p is not None and not state.is_current(side):
                 text += "  (previous solve)"
             return text

@@ -12,6 +12,7 @@ import os
 import sys
 
 from viewer.errors import PsdError
+from viewer.paths import rig_display_name
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
@@ -76,14 +77,10 @@ def _glfw_reason(message) -> str:
 def _fallback(rig, args) -> int:
     from viewer.gpu import jobs
 
-    out = args.fallback or os.path.join("out", f"{_rig_name(rig.source)}_sheet.png")
+    out = args.fallback or os.path.join("out", f"{rig_display_name(rig.source)}_sheet.png")
     jobs.render_sheet_file(rig, out)
     print(f"psd view: rendered a contact sheet to {out} instead", flush=True)
     return EXIT_OK
-
-
-def _rig_name(path: str) -> str:
-    return os.path.splitext(os.path.basename(str(path)))[0]
 
 
 def run_view(args, rig_path: str) -> int:

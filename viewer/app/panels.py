@@ -11,7 +11,7 @@ import time
 import numpy as np
 from imgui_bundle import imgui, implot
 
-from viewer.app.state import LIGHTING_PRESETS, VIEW_MODES, ViewerState
+from viewer.app.state import LIGHTING_PRESETS, MODES, ViewerState
 from viewer.core.kernels import KERNEL_NAMES, KERNELS
 
 ERROR_COLOR = imgui.ImVec4(1.0, 0.45, 0.40, 1.0)
@@ -51,7 +51,7 @@ def controls_panel(state: ViewerState) -> None:
         tune_section(state)
     if state.base_rig.scene.animations and imgui.collapsing_header("Animation", imgui.TreeNodeFlags_.default_open):
         animation_section(state)
-    if VIEW_MODES[state.mode].rig_mode == "blend" or (state.split and VIEW_MODES[state.compare_mode].rig_mode == "blend"):
+    if MODES[state.mode].kind == "blend" or (state.split and MODES[state.compare_mode].kind == "blend"):
         if imgui.collapsing_header("Keys (morph weights)"):
             weights_section(state)
     if imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
@@ -192,7 +192,7 @@ def examples_section(state: ViewerState) -> None:
 
 def compare_section(state: ViewerState) -> None:
     modes = state.available_modes()
-    labels = [VIEW_MODES[m].label for m in modes]
+    labels = [MODES[m].label for m in modes]
     changed, i = imgui.combo("mode", modes.index(state.mode), labels)
     if changed:
         state.set_mode(modes[i])
@@ -205,8 +205,8 @@ def compare_section(state: ViewerState) -> None:
         changed, j = imgui.combo("##left", modes.index(state.compare_mode), labels)
         if changed:
             state.set_compare_mode(modes[j])
-        imgui.text_colored(DIM_COLOR, f"left: {VIEW_MODES[state.compare_mode].label}   "
-                                      f"right: {VIEW_MODES[state.mode].label}")
+        imgui.text_colored(DIM_COLOR, f"left: {MODES[state.compare_mode].label}   "
+                                      f"right: {MODES[state.mode].label}")
 
 
 _scratch: dict[str, float] = {}  # slider values while dragging, applied on release (one re-solve per edit)
@@ -225,7 +225,7 @@ def _released_slider(label: str, value: float, lo: float, hi: float, fmt: str, f
 
 def tune_section(state: ViewerState) -> None:
     s = state.solver
-    if VIEW_MODES[state.mode].key == "shepard":
+    if MODES[state.mode].key == "shepard":
         power = _released_slider("power", float(s.power), 0.5, 8.0, "%.2f")
         if power is not None:
             state.set_solver(power=power)

@@ -3,84 +3,36 @@
 Nothing here imports glfw, imgui or moderngl. The window (``viewer.app.app``) reads this state each frame, draws the
 widgets, and calls the methods below when the user moves something; tests call the same methods directly.
 
-Slow work (loading a file, solving the pose space) runs on one worker thread. Its results are installed by
-:meth:`ViewerState.poll` on the main thread, so the window keeps rendering the rig it has meanwhile.
+Slow work (loading a file, solving the pose space) runs on the worker thread (``viewer.app.worker``); solved views are
+kept by ``viewer.app.solves``. Results are installed by :meth:`ViewerState.poll` on the main thread, so the window
+keeps rendering the rig it has meanwhile.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
-import dataclasses
 import logging
 import math
-import threading
-import time
-from collections.abc import Callable
 
 import numpy as np
 
+from viewer.app.solves import Prepared, SolveCache, prepared_key
+from viewer.app.worker import Worker
 from viewer.core.camera import Camera, fit_camera
-from viewer.core.frame import FrameInputs, StaticInputs
+from viewer.core.frame import FrameInputs
 from viewer.core.kernels import KERNEL_NAMES
+from viewer.core.modes import MODES, mode_of_settings
 from viewer.core.rig import Rig
-from viewer.io.rigs import load_rig
 from viewer.core.shading import LIGHTING_PRESETS
 from viewer.errors import PsdError
+from viewer.io.rigs import load_rig
+from viewer.paths import rig_display_name
 
 log = logging.getLogger("psd.viewer")
-
-
-@dataclasses.dataclass(frozen=True)
-class ViewMode:
-    """One entry of the mode selector: a rig mode plus the solver settings it forces."""
-
-    key: str
-    label: str
-    rig_mode: str  # "ssd" | "blend" | "psd"
-    overrides: tuple[tuple[str, object], ...] = ()
-
-
-VIEW_MODES = {
-    "ssd": ViewMode("ssd", "SSD (skinning only)", "ssd"),
-    "psd": ViewMode("psd", "PSD", "psd", (("method", "rbf"), ("weighted", False))),
-    "wpsd": ViewMode("wpsd", "Weighted PSD", "psd", (("method", "rbf"), ("weighted", True))),
-    "shepard": ViewMode("shepard", "Shepard", "psd", (("method", "shepard"),)),
-    "blend": ViewMode("blend", "Shape interpolation (keys)", "blend"),
-}
 
 
 NUDGE_FRACTION = 0.01  # one arrow-key press moves an axis by 1 % of its range (10 % with shift)
 SWEEP_SAMPLES = 65  # points along the activation sweep curve
 MAX_MESSAGES = 200  # log lines kept for the in-window log
-PREPARED_CACHE = 6  # solved (mode, settings) pairs kept, so switching modes back and forth does not re-solve
-
-
-@dataclasses.dataclass
-class Prepared:
-    """A rig solved for one view mode, with its upload-once inputs."""
-
-    key: tuple
-    rig: Rig
-    mode: ViewMode
-    static: StaticInputs
-    seconds: float  # how long preparing took
-
-
-@dataclasses.dataclass
-class Job:
-    """Work running on the worker thread."""
-
-    what: str
-    future: concurrent.futures.Future | None  # set by ViewerState._submit right after the job is made
-    started: float
-    progress: float | None = None  # fraction from Rig.solve(progress=...), None until the first report
-    on_done: Callable | None = None
-
-    @property
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.started
-
-
 class ViewerState:
     """Everything the viewer shows, and every change a user can make.
 
@@ -93,13 +45,10 @@ class ViewerState:
     """
 
     def __init__(self, rig: Rig, path: str):
-        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="psd-solve")
-        self._lock = threading.Lock()
-        self.jobs: list[Job] = []
         self.messages: list[tuple[str, str]] = []  # (level, text), newest last
         self.error: str | None = None  # the latest error, shown in a banner until dismissed
-        self.prepared: dict[tuple, Prepared] = {}
-        self._pending_keys: set[tuple] = set()
+        self.worker = Worker(self.report_error)
+        self.solves = SolveCache(self.worker, self.info, self.warn)
         self.generation = 0  # bumps when a new file is installed (the window re-frames and rebuilds renderers)
         self.frame_count = 0
         # Display
@@ -122,7 +71,8 @@ class ViewerState:
     def _install_rig(self, rig: Rig, path: str) -> None:
         self.base_rig = rig
         self.path = str(path)
-        self.solver = rig.solver  # the Tune panel's settings (method/weighted come from the view mode)
+        # The Tune panel's settings; method and weighted come from the mode (psd / wpsd / shepard).
+        self.solver = rig.solver.replace(method="rbf", weighted=False)
         self.pose: dict[str, float] = rig.pose_space.default_pose() if rig.pose_space else {}
         self.blend_weights: list[float] | None = None  # None: the file's (or the animation's) morph weights
         self.animation: int | None = None
@@ -130,12 +80,13 @@ class ViewerState:
         self.playing = False
         self.speed = 1.0
         modes = self.available_modes()
-        self.mode = "psd" if "psd" in modes else modes[0]
+        preferred = mode_of_settings(rig.solver)  # the file's own method: a weighted rig opens in weighted PSD
+        self.mode = preferred if preferred in modes else ("psd" if "psd" in modes else modes[0])
         self.compare_mode = "ssd" if rig.is_skinned else "blend"
         if self.compare_mode not in modes:
             self.compare_mode = modes[0]
         self.sweep_axis = rig.pose_space.axis_names[0] if rig.pose_space and rig.pose_space.axes else None
-        self.prepared.clear()
+        self.solves.clear()
         self._frame_cache.clear()
         self._sweep_cache = None
         self.camera = self._framing_camera()
@@ -157,13 +108,11 @@ class ViewerState:
             self.info(f"opened {path}: {rig.vertex_count} vertices, "
                       f"{len(rig.example_names)} examples, modes {', '.join(self.available_modes())}")
 
-        self._submit(f"loading {path}", work, done)
+        self.worker.submit(f"loading {path}", work, done)
 
     @property
     def rig_name(self) -> str:
-        import os
-
-        return os.path.splitext(os.path.basename(self.path))[0]
+        return rig_display_name(self.path)
 
     def available_modes(self) -> list[str]:
         """The view modes this rig supports, in menu order."""
@@ -234,7 +183,7 @@ class ViewerState:
 
     # ============================================================== modes and solver
     def set_mode(self, mode: str) -> None:
-        """Choose the view mode (a key of :data:`VIEW_MODES` that :meth:`available_modes` lists)."""
+        """Choose the view mode (a key of :data:`viewer.core.modes.MODES` that :meth:`available_modes` lists)."""
         if mode not in self.available_modes():
             self.report_error(f"mode {mode!r} is not available for {self.rig_name}; "
                               f"expected one of {', '.join(self.available_modes())}")
@@ -269,8 +218,7 @@ class ViewerState:
         try:
             settings = self.solver.replace(**overrides).validate()
         except PsdError as e:
-            e = e.located(pointer="viewer Tune panel")
-            self.report_error(str(e))
+            self.report_error(str(e.located(pointer="viewer Tune panel")))
             return
         if settings == self.solver:
             return
@@ -281,78 +229,29 @@ class ViewerState:
         self._request_analysis()
 
     def _key(self, mode: str) -> tuple:
-        vm = VIEW_MODES[mode]
-        if vm.rig_mode != "psd":
-            return (self.generation, vm.rig_mode)
-        settings = self.solver.replace(**dict(vm.overrides))
-        return (self.generation, "psd", settings)
+        return prepared_key(self.generation, mode, self.solver)
 
     def _request(self, mode: str) -> None:
-        key = self._key(mode)
-        if key in self.prepared or key in self._pending_keys:
-            return
-        vm = VIEW_MODES[mode]
-        base = self.base_rig
-        self._pending_keys.add(key)
-
-        def work(job: Job):
-            t0 = time.perf_counter()
-            rig = base.with_solver(**dataclasses.asdict(key[2])) if vm.rig_mode == "psd" else base
-            if vm.rig_mode == "psd":
-                def progress(fraction: float) -> None:
-                    job.progress = min(max(float(fraction), 0.0), 1.0)
-                rig.solve(progress=progress)
-                if rig.pose_space.examples:
-                    rig.example_activations(rig.pose_space.default_pose())  # builds the cardinal basis here too
-            static = rig.static_inputs(vm.rig_mode)
-            return Prepared(key, rig, vm, static, time.perf_counter() - t0)
-
-        def done(prep: Prepared):
-            self._pending_keys.discard(key)
-            if key[0] != self.generation:
-                return
-            self.prepared[key] = prep
-            while len(self.prepared) > PREPARED_CACHE:
-                self.prepared.pop(next(iter(self.prepared)))
-            if vm.rig_mode == "psd":
-                d = prep.rig.solved.diagnostics
-                cond = f", condition number {d.condition_number:.3g}" if d is not None else ""
-                self.info(f"solved {vm.label} ({prep.rig.solved.settings.describe()}) in {prep.seconds:.2f} s{cond}")
-                for w in prep.rig.solved.warnings:
-                    self.warn(w)
-
-        def failed():
-            self._pending_keys.discard(key)
-
-        label = f"solving {vm.label}" if vm.rig_mode == "psd" else f"preparing {vm.label}"
-        self._submit(label, work, done, failed)
+        self.solves.request(self.base_rig, self.generation, mode, self.solver, lambda: self.generation)
 
     def _request_analysis(self) -> None:
-        if "psd" in self.available_modes() and VIEW_MODES[self.mode].rig_mode != "psd":
+        if "psd" in self.available_modes() and MODES[self.mode].kind != "psd":
             self._request("psd")
+
+    @property
+    def prepared(self) -> dict[tuple, Prepared]:
+        """Every prepared view, by key (tests and the viewport read it)."""
+        return self.solves.prepared
 
     def view(self, side: str = "main") -> Prepared | None:
         """What a side shows: the requested mode if solved, else the last prepared one of that rig (or None)."""
-        mode = self.mode if side == "main" else self.compare_mode
-        key = self._key(mode)
-        if key in self.prepared:
-            return self.prepared[key]
-        same_mode = [p for k, p in self.prepared.items() if k[0] == self.generation and p.mode.key == mode]
-        if same_mode:
-            return same_mode[-1]
-        same_kind = [p for k, p in self.prepared.items()
-                     if k[0] == self.generation and p.mode.rig_mode == VIEW_MODES[mode].rig_mode]
-        return same_kind[-1] if same_kind else None
+        return self.solves.find(self.generation, self.mode if side == "main" else self.compare_mode, self.solver)
 
     def analysis(self) -> Prepared | None:
         """The solved PSD whose activations the plots show (the main mode's, or plain PSD in SSD/keys modes)."""
-        if VIEW_MODES[self.mode].rig_mode == "psd":
+        if MODES[self.mode].kind == "psd":
             return self.view("main")
-        key = self._key("psd")
-        if key in self.prepared:
-            return self.prepared[key]
-        psd = [p for k, p in self.prepared.items() if k[0] == self.generation and p.mode.rig_mode == "psd"]
-        return psd[-1] if psd else None
+        return self.solves.latest_psd(self.generation, self.solver)
 
     def is_current(self, side: str = "main") -> bool:
         """True when the side shows exactly the requested mode and settings (not an older solve)."""
@@ -366,12 +265,12 @@ class ViewerState:
         if p is None:
             return None
         pose = self._request_pose()
-        weights = tuple(self.blend_weights) if (self.blend_weights is not None and p.mode.rig_mode == "blend") else None
+        weights = tuple(self.blend_weights) if (self.blend_weights is not None and p.mode.kind == "blend") else None
         ckey = (p.key, tuple(sorted(pose.items())), weights, self.animation, round(self.time, 6))
         frame = self._frame_cache.get(ckey)
         if frame is None:
             try:
-                frame = p.rig.frame_inputs(pose, mode=p.mode.rig_mode, weights=weights, animation=self.animation,
+                frame = p.rig.frame_inputs(pose, mode=p.mode.kind, weights=weights, animation=self.animation,
                                            time=self.time)
             except PsdError as e:
                 self.report_error(str(e))
@@ -531,55 +430,25 @@ class ViewerState:
         return out
 
     # ============================================================== worker and log
-    def _submit(self, what: str, work: Callable, on_done: Callable | None = None,
-                on_fail: Callable | None = None) -> Job:
-        """Run ``work(job)`` on the worker; the job exists before the work starts, so no progress report is lost."""
-        job = Job(what, None, time.perf_counter(), on_done=(on_done, on_fail))
-        with self._lock:
-            job.future = self._executor.submit(work, job)
-            self.jobs.append(job)
-        return job
+    @property
+    def jobs(self):
+        """The worker's jobs in flight (the spinner reads them)."""
+        return self.worker.jobs
 
     @property
     def busy(self) -> bool:
-        return bool(self.jobs)
+        return self.worker.busy
 
     def poll(self) -> None:
         """Install finished worker results (main thread, once per frame)."""
-        with self._lock:
-            finished = [j for j in self.jobs if j.future.done()]
-            self.jobs = [j for j in self.jobs if not j.future.done()]
-        for job in finished:
-            on_done, on_fail = job.on_done
-            try:
-                result = job.future.result()
-            except PsdError as e:
-                self.report_error(f"{job.what} failed: {e}")
-                if on_fail:
-                    on_fail()
-                continue
-            except Exception as e:  # noqa: BLE001 — a bug in a solver must not take the window down
-                log.exception("%s failed", job.what)
-                self.report_error(f"{job.what} failed: {type(e).__name__}: {e}")
-                if on_fail:
-                    on_fail()
-                continue
-            if on_done:
-                on_done(result)
+        self.worker.poll()
 
     def wait_idle(self, timeout: float = 120.0) -> None:
         """Block until the worker has finished everything queued, then install it (scripts and ``--frames``)."""
-        deadline = time.perf_counter() + timeout
-        while self.jobs and time.perf_counter() < deadline:
-            for job in list(self.jobs):
-                try:
-                    job.future.result(timeout=max(0.0, deadline - time.perf_counter()))
-                except Exception:  # noqa: BLE001 — reported by poll()
-                    pass
-            self.poll()
+        self.worker.wait_idle(timeout)
 
     def close(self) -> None:
-        self._executor.shutdown(wait=False, cancel_futures=True)
+        self.worker.close()
 
     def info(self, text: str) -> None:
         log.info(text)
@@ -600,4 +469,4 @@ class ViewerState:
         del self.messages[:-MAX_MESSAGES]
 
 
-__all__ = ["KERNEL_NAMES", "LIGHTING_PRESETS", "VIEW_MODES", "Prepared", "ViewMode", "ViewerState"]
+__all__ = ["KERNEL_NAMES", "LIGHTING_PRESETS", "MODES", "Prepared", "ViewerState"]
