@@ -29,7 +29,9 @@ os.environ.pop("OPENBLAS_CORETYPE", None)
 
 import numpy as np  # noqa: E402
 
-from viewer.core.deform import bone_texture_data, deform_cpu, pose_space_displacement  # noqa: E402
+from viewer.core.corrective import ALL_VERTICES, pose_space_displacement  # noqa: E402
+from viewer.core.deform import deform_cpu  # noqa: E402
+from viewer.core.skinning import bone_texture_data  # noqa: E402
 from viewer.core.frame import (  # noqa: E402
     ACTIVATION_UNIFORM,
     ACTIVATION_WEIGHTED,
@@ -149,12 +151,11 @@ def main() -> None:
         v, c = static.vertex_count, static.coefficients.shape[1]
         floor = static.coefficients.nbytes / (gbs * 1e9) * 1000
         if frames[0].activation_mode == ACTIVATION_UNIFORM:
-            blend = median_ms(lambda: pose_space_displacement(static.coefficients, frames[0].activations), args.repeats)
+            blend = median_ms(lambda: pose_space_displacement(ALL_VERTICES, frames[0].activations, static.coefficients),
+                              args.repeats)
         else:
-            from viewer.core.wpsd import weighted_activations
-
-            blend = median_ms(lambda: pose_space_displacement(
-                static.coefficients, weighted_activations(static.weighted, frames[0].activations)), args.repeats)
+            blend = median_ms(lambda: pose_space_displacement(ALL_VERTICES, frames[0].activations, static.coefficients,
+                                                              weighted=static.weighted), args.repeats)
         peer = scipy_peer_ms(centers, displacements, sigma, args.repeats) if sigma is not None else float("nan")
         cpu = median_ms(lambda: deform_cpu(static, frames[0]), args.repeats)
         gpu_tf = gpu_draw = float("nan")

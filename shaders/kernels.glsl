@@ -1,5 +1,5 @@
-// Radial basis kernels psi(r; sigma). CPU twins: viewer/core/kernels.py (same names without the prefix, same
-// argument order, same operation order). Kernel ids: viewer.core.frame.KERNEL_IDS.
+// Radial basis kernels psi(r; sigma). CPU twin module: viewer.core.kernels (same names, same argument order, same
+// operation order). Kernel ids: viewer.core.kernels.KERNELS (Kernel.id).
 
 float kernel_gaussian(float r, float sigma) { return exp(-(r * r) / (2.0 * sigma * sigma)); }
 

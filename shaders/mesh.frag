@@ -1,7 +1,8 @@
 #version 330
 // Shading of the deformed mesh (after mesh.vert or passthrough.vert, optionally wireframe.geom).
 // Two-sided: back faces are lit with the flipped normal.
-#include "lighting.glsl"
+// CPU twin module: viewer.core.shading. CPU twin of main(): viewer.core.shading.shade.
+#include "shading.glsl"
 
 in Vertex {
     vec3 world_position;
@@ -44,11 +45,9 @@ void main() {
     } else {
         color = studio_lighting(n, v, albedo, u_key_dir, u_fill_dir, u_rim_dir);
     }
-    color = color / (1.0 + 0.25 * color);  // soft shoulder instead of a hard clip on highlights
+    color = tone_map(color);
 #if WIREFRAME
-    float edge = min(min(g_edge_distance.x, g_edge_distance.y), g_edge_distance.z);
-    float coverage = 1.0 - smoothstep(u_wire_width - 0.5, u_wire_width + 0.5, edge);
-    color = mix(color, srgb_to_linear(u_wire_color.rgb), coverage * u_wire_color.a);
+    color = mix(color, srgb_to_linear(u_wire_color.rgb), wire_coverage(g_edge_distance, u_wire_width) * u_wire_color.a);
 #endif
     f_color = vec4(linear_to_srgb(color), fs_in.color.a);
 }

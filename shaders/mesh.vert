@@ -1,7 +1,10 @@
 #version 330
-// The deforming vertex program. CPU twin of main(): viewer.core.deform.deform_cpu.
+// The deforming vertex program, composed of chunks in the order of operations (CONVENTIONS.md):
+//   rest --> + pose_space_displacement (corrective.glsl, rest space) --> skinning (skinning.glsl) --> projection
+// CPU twin of main(): viewer.core.deform.deform_cpu.
 // The same program, without a fragment stage, is the transform-feedback readback (varyings Vertex.world_*).
-#include "deform.glsl"
+#include "corrective.glsl"
+#include "skinning.glsl"
 
 in vec3 a_position;  // rest position (V, 3)
 in vec3 a_normal;    // rest normal (V, 3)
@@ -25,6 +28,7 @@ in vec4 a_weights3;
 #endif
 #else
 uniform mat4 u_model;
+uniform mat3 u_normal_matrix;  // viewer.core.skinning.normal_matrix(u_model), once per frame
 #endif
 
 uniform mat4 u_view_projection;
@@ -71,7 +75,7 @@ void main() {
     vs_out.world_normal = skin_normals(normal, skin);
 #else
     vs_out.world_position = transform_points(u_model, position);
-    vs_out.world_normal = transform_normals(u_model, normal);
+    vs_out.world_normal = transform_normals(u_normal_matrix, normal);
 #endif
     vs_out.displacement = displacement;
 #if HAS_VERTEX_COLOR

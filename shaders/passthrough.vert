@@ -1,6 +1,7 @@
 #version 330
 // Already-deformed geometry (e.g. from viewer.core.deform.deform_cpu) into the same fragment stage as mesh.vert:
 // the image tests compare the two, and a CPU-deformed frame can be drawn with the same look.
+// CPU twin of main(): none needed, it passes deform_cpu's outputs through unchanged.
 in vec3 a_position;       // world position (V, 3)
 in vec3 a_normal;         // world normal (V, 3)
 in float a_displacement;  // |corrective| in rest space

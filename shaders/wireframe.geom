@@ -1,6 +1,7 @@
 #version 330
 // Single-pass wireframe: each fragment gets its window-space distance to the triangle's three edges
 // (noperspective), and mesh.frag darkens the fragments within a pixel or so of an edge.
+// CPU twin module: viewer.core.wireframe. CPU twin of main(): viewer.core.wireframe.edge_heights.
 layout(triangles) in;
 layout(triangle_strip, max_vertices = 3) out;
 
@@ -22,7 +23,7 @@ out Vertex {
 
 noperspective out vec3 g_edge_distance;
 
-// Window-space position of a clip-space vertex (pixels).
+// Window-space position of a clip-space vertex (pixels). CPU twin: viewer.core.wireframe.to_window.
 vec2 to_window(vec4 clip) { return 0.5 * (clip.xy / clip.w + 1.0) * u_viewport_size; }
 
 void main() {

@@ -126,7 +126,7 @@ def random_static(rng: np.random.Generator, vertices: int, basis: int, *, joints
 
 
 def random_frame(rng: np.random.Generator, static: StaticInputs, *, joints: int = 6) -> FrameInputs:
-    from viewer.core.deform import bone_texture_data
+    from viewer.core.skinning import bone_texture_data
 
     basis = static.coefficients.shape[1]
     return FrameInputs(rng.normal(size=basis).astype(np.float32), ACTIVATION_UNIFORM,

@@ -7,7 +7,7 @@ import numpy as np
 import pyrr
 from scipy.spatial.transform import Rotation
 
-from viewer.core.deform import bone_matrices_from_texture, bone_texture_data
+from viewer.core.skinning import bone_matrix, bone_texture_data
 from viewer.core.transforms import quat_from_axis_angle, quat_rotate, quat_to_matrix, trs_matrix
 
 # float64 arithmetic on values of order 1: a few ulps.
@@ -56,7 +56,7 @@ def test_bone_texture_row_4j_plus_c_is_column_c():
     for j in range(3):
         for c in range(4):
             np.testing.assert_allclose(texels[4 * j + c], bones[j][:, c], atol=FLOAT32)
-    np.testing.assert_allclose(bone_matrices_from_texture(texels), bones, atol=FLOAT32)
+    np.testing.assert_allclose(bone_matrix(np.arange(len(bones)), texels), bones, atol=FLOAT32)
 
 
 def test_quaternion_order_is_xyzw_like_scipy():

@@ -10,8 +10,10 @@ import pytest
 from conftest import random_frame, random_static
 
 from viewer.errors import GLBackendError, PsdError
+from viewer.core import texels
 from viewer.gpu import textures
-from viewer.gpu.context import GLLimits, create_headless_context
+from viewer.gpu.context import create_headless_context
+from viewer.gpu.shader_plan import GLLimits
 from viewer.gpu.renderer import MeshRenderer
 from viewer.gpu.shaders import build_program, load_source
 
@@ -107,14 +109,14 @@ def test_bone_texture_wraps_and_refuses_beyond_the_limit(gl):
 
 
 def test_layout_addresses_every_texel_once():
-    layout = textures.plan_vertex_layout(1000, 7, max_size=64, byte_limit=7 * 16 * 300, max_textures=4)
+    layout = texels.plan_vertex_layout(1000, 7, max_size=64, byte_limit=7 * 16 * 300, max_textures=4)
     assert layout.texture_count == 4 and layout.width == 64
     v, i = np.meshgrid(np.arange(1000), np.arange(7), indexing="ij")
     chunk, x, y = layout.texel_location(v, i)
     assert x.max() < 64 and all(y[chunk == c].max() < layout.texture_size(c)[1] for c in range(4))
     assert len({(int(c), int(a), int(b)) for c, a, b in zip(chunk.ravel(), x.ravel(), y.ravel())}) == 7000
     data = np.arange(1000 * 28, dtype=np.float32).reshape(1000, 28)
-    blocks = textures.pack_vertex_blocks(data, layout)
+    blocks = texels.pack_vertex_blocks(data, layout)
     np.testing.assert_array_equal(blocks[2][y[v == 650], x[v == 650]].ravel(), data[650])
 
 

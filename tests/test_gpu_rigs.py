@@ -21,7 +21,7 @@ from viewer.core.posespace import Axis, Example, PoseSpace
 from viewer.core.mesh_geometry import collect_geometry, derived_normal_deltas
 from viewer.core.rig import Rig
 from viewer.io.rigs import load_rig
-from viewer.core.wpsd import weighted_activations
+from viewer.core.corrective import all_weighted_activations
 from viewer.gpu.readback import deform_gpu_with_normals
 
 pytestmark = pytest.mark.gl
@@ -61,7 +61,7 @@ def cancellation_bound(static, frame, coefficients):
     if coefficients is None or coefficients.shape[1] == 0:
         return np.zeros((static.vertex_count, 1))
     if frame.activation_mode == ACTIVATION_WEIGHTED:
-        activations = weighted_activations(static.weighted, frame.activations)
+        activations = all_weighted_activations(static.weighted, frame.activations)
     else:
         activations = np.broadcast_to(frame.activations, coefficients.shape[:2])
     magnitude = np.einsum("vk,vk->v", np.abs(activations), np.abs(coefficients).max(axis=2))

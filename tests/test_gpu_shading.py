@@ -1,4 +1,4 @@
-"""Rendered pixels equal the CPU twin of the shading model (viewer/core/shading.py ↔ shaders/lighting.glsl)."""
+"""Rendered pixels equal the CPU twin of the shading model (viewer/core/shading.py ↔ shaders/shading.glsl)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ import pytest
 from scipy.interpolate import RBFInterpolator
 
 from viewer.core import rbf
-from viewer.core.deform import pose_space_displacement
+from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.core.kernels import KERNELS
 from viewer.core.rbf import (
     MIN_EXAMPLE_DISTANCE,
@@ -254,6 +254,6 @@ def test_vertex_coefficients_feed_pose_space_displacement(rig):
     solution = solve_rbf(centers, values, kernel="cubic", polynomial=1)
     c = solution.vertex_coefficients()
     assert c.shape == (M // 3, N + D + 1, 3) and c.dtype == np.float32
-    got = pose_space_displacement(c, rbf_activations(solution, queries[0]))
+    got = pose_space_displacement(ALL_VERTICES, rbf_activations(solution, queries[0]), c)[0]
     expected = evaluate_rbf(solution, queries[0]).reshape(-1, 3)
     np.testing.assert_allclose(got, expected, atol=1e-4 * np.abs(expected).max())

@@ -1,7 +1,7 @@
 """A rig's correctives, through the file format and the per-frame path, equal scipy's RBFInterpolator.
 
 The oracle is fitted on the same example poses (with the implicit default example) and the same displacements;
-the rig's per-frame result is ``pose_space_displacement(coefficients, activations)`` in float32, the exact sum
+the rig's per-frame result is ``pose_space_displacement(ALL_VERTICES, activations, coefficients)`` in float32, the exact sum
 the shader evaluates.
 """
 
@@ -12,7 +12,7 @@ import pytest
 from scipy.interpolate import RBFInterpolator
 
 from rig_factory import write_chain_rig
-from viewer.core.deform import pose_space_displacement
+from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.io.rigs import load_rig
 
 # Each case: our kernel, scipy's name, epsilon from sigma, smoothing map (scipy's λ from ours), polynomial degree.
@@ -54,6 +54,7 @@ def test_rig_correctives_equal_scipy(rig, ours, theirs, epsilon, lam, degree, sm
     rng = np.random.default_rng(7)
     for _ in range(12):
         pose = {a.name: float(rng.uniform(a.min, a.max)) for a in ps.axes}
-        got = pose_space_displacement(r.static_inputs("psd").coefficients, r.frame_inputs(pose, mode="psd").activations)
+        got = pose_space_displacement(ALL_VERTICES, r.frame_inputs(pose, mode="psd").activations,
+                                      r.static_inputs("psd").coefficients)[0]
         expected = oracle(ps.normalise(pose)[None])[0].reshape(v, 3)
         np.testing.assert_allclose(got, expected, atol=ATOL_M, err_msg=str(pose))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from viewer.core.deform import bone_texture_data, skin_positions
+from viewer.core.skinning import blend_skin_matrix, bone_texture_data, skin_positions
 from viewer.core.geometry import bbox_diagonal, bounding_box, vertex_normals
 from viewer.core.model import Mesh, Node, Primitive, Scene, Skin
 from viewer.core.skeleton import NodePose, local_matrices, skin_joint_matrices, traversal_order, world_matrices
@@ -130,8 +130,8 @@ def two_bone_scene(bone2_translation) -> Scene:
 
 def skin_one_vertex(scene: Scene, pose: NodePose) -> np.ndarray:
     bones = skin_joint_matrices(scene, 0, world_matrices(scene, local_matrices(scene, pose)))
-    return skin_positions(np.array([[1.0, 0.0, 0.0]], np.float32), np.array([[0, 1]]),
-                          np.array([[0.5, 0.5]], np.float32), bone_texture_data(bones))[0]
+    return skin_positions(np.array([[1.0, 0.0, 0.0]], np.float32), blend_skin_matrix(np.array([[0, 1]]),
+                          np.array([[0.5, 0.5]], np.float32), bone_texture_data(bones)))[0]
 
 
 def test_hand_worked_two_bone_blend_about_the_origin():

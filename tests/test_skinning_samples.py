@@ -17,7 +17,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from viewer.core.animation import sample_animation
-from viewer.core.deform import bone_texture_data, skin_positions
+from viewer.core.skinning import blend_skin_matrix, bone_texture_data, skin_positions
 from viewer.core.skeleton import NodePose, local_matrices, skin_joint_matrices, world_matrices
 from viewer.io.gltf import load_scene
 
@@ -79,7 +79,7 @@ def skin_mesh(scene, node: int, pose: NodePose | None = None) -> tuple[np.ndarra
     world = world_matrices(scene, local_matrices(scene, pose))
     bones = skin_joint_matrices(scene, scene.nodes[node].skin, world)
     prim = scene.meshes[scene.nodes[node].mesh].primitives[0]
-    return bones, skin_positions(prim.positions, prim.joints, prim.weights, bone_texture_data(bones))
+    return bones, skin_positions(prim.positions, blend_skin_matrix(prim.joints, prim.weights, bone_texture_data(bones)))
 
 
 def raw_positions(raw: RawGltf, node: int) -> np.ndarray:

@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 from scipy.interpolate import RBFInterpolator
 
-from viewer.core.deform import deform_cpu, pose_space_displacement
+from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
+from viewer.core.deform import deform_cpu
 from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs, WeightedParams
 from viewer.core.kernels import KERNELS
 from viewer.core.rbf import rbf_activations, solve_rbf
-from viewer.core.wpsd import axis_weights, solve_weighted, weighted_activations
+from viewer.core.corrective import all_weighted_activations
+from viewer.core.wpsd import axis_weights, solve_weighted
 from viewer.errors import PsdError
 
 EPS32 = float(np.finfo(np.float32).eps)
@@ -61,7 +63,7 @@ def test_uniform_weights_equal_plain_psd(kernel, polynomial):
     np.testing.assert_allclose(got, expected, rtol=0, atol=RTOL_COEFFICIENTS * np.abs(expected).max())
     u = np.array([0.3, -0.2, 0.6])
     params = WeightedParams(centers.astype(np.float32), ones, kernel, 0.8, polynomial)
-    a = weighted_activations(params, u)
+    a = all_weighted_activations(params, u)
     assert a.shape == (v, expected.shape[1]) and a.dtype == np.float32
     np.testing.assert_allclose(a, np.broadcast_to(rbf_activations(plain, u), a.shape), rtol=1e-6, atol=1e-6)
 
@@ -79,7 +81,7 @@ def test_each_vertex_matches_scipy_in_weighted_coordinates(kernel, polynomial, s
     params = WeightedParams(centers.astype(np.float32), weights, kernel, 0.6, polynomial)
     queries = np.random.default_rng(9).uniform(-1, 1, (5, 3))
     for u in queries:
-        a = weighted_activations(params, u)
+        a = all_weighted_activations(params, u)
         got = blend64(a, coefficients)
         tolerance = float32_bound(a, coefficients)
         for v in range(len(weights)):
@@ -100,7 +102,7 @@ def test_examples_are_reproduced_at_every_vertex(kernel, polynomial):
     assert not any("singular" in w for w in report)
     params = WeightedParams(centers.astype(np.float32), weights, kernel, 0.7, polynomial)
     for k in range(len(centers)):
-        a = weighted_activations(params, centers[k])
+        a = all_weighted_activations(params, centers[k])
         err = np.abs(blend64(a, coefficients) - disp[k])
         assert np.all(err <= float32_bound(a, coefficients) + 1e-9), k
 
@@ -112,7 +114,7 @@ def test_zero_weight_axis_is_ignored(polynomial):
     coefficients = solve_weighted(centers, disp, weights, kernel="gaussian", sigma=0.7, polynomial=polynomial)
     params = WeightedParams(centers.astype(np.float32), weights, "gaussian", 0.7, polynomial)
     poses = np.array([[0.2, t, -0.4] for t in np.linspace(-1, 1, 9)])
-    d = np.stack([pose_space_displacement(coefficients, weighted_activations(params, u)) for u in poses])
+    d = np.stack([pose_space_displacement(ALL_VERTICES, u, coefficients, weighted=params)[0] for u in poses])
     spread = np.abs(d - d[0]).max(axis=(0, 2))  # per vertex, over the sweep of axis 1
     assert np.all(spread[:10] == 0.0)
     assert np.all(spread[10:] > 1e-3)  # the others do respond (the test can fail)
@@ -131,7 +133,7 @@ def test_coincident_examples_get_the_least_squares_average():
         assert any("1 vertices" in w and "singular" in w for w in report), report
         params = WeightedParams(centers.astype(np.float32), weights, "gaussian", 0.5, polynomial)
         for k in range(5):
-            a = weighted_activations(params, centers[k])
+            a = all_weighted_activations(params, centers[k])
             got = blend64(a, coefficients)
             tolerance = float32_bound(a, coefficients) + 1e-6
             expected0 = (disp[1, 0] + disp[2, 0]) / 2 if k in (1, 2) else disp[k, 0]
@@ -165,7 +167,7 @@ def test_deform_cpu_weighted_path_reproduces_an_example():
     frame = FrameInputs(activations=centers[4].astype(np.float32), activation_mode=ACTIVATION_WEIGHTED,
                         bone_texels=None, model_matrix=np.eye(4, dtype=np.float32))
     positions, _ = deform_cpu(static, frame)
-    a = weighted_activations(static.weighted, centers[4])
+    a = all_weighted_activations(static.weighted, centers[4])
     np.testing.assert_allclose(positions, rest + disp[4], rtol=0,
                                atol=float(float32_bound(a, coefficients).max()) + 1e-5)
 

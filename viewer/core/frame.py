@@ -3,7 +3,7 @@
 ``StaticInputs`` change only when a file is loaded or the solver is re-solved (they are uploaded once);
 ``FrameInputs`` change with the pose (uploaded every frame: bone matrices and activations, a few KB).
 
-``viewer.core.rig.Rig`` produces both; ``viewer.core.rig.deform_cpu`` evaluates them on the CPU (the reference);
+``viewer.core.rig.Rig`` produces both; ``viewer.core.deform.deform_cpu`` evaluates them on the CPU (the reference);
 ``viewer.gpu.renderer`` evaluates them in the vertex shader. Same arrays, same order of operations.
 """
 
@@ -13,13 +13,14 @@ import dataclasses
 
 import numpy as np
 
-# Activation modes, shared with the shader (``uniform int u_activation_mode``).
+# Activation modes. The shader is compiled for one (the WEIGHTED define of viewer.gpu.shader_plan).
 ACTIVATION_UNIFORM = 0  # a_k is the same for every vertex: uploaded as a vec4-packed uniform array
-ACTIVATION_WEIGHTED = 1  # weighted PSD: a_vk evaluated per vertex from axis weights (shader mirrors wpsd.py)
+ACTIVATION_WEIGHTED = 1  # weighted PSD: a_vk evaluated per vertex from axis weights (viewer.core.corrective)
 
 @dataclasses.dataclass
 class WeightedParams:
-    """Everything the per-vertex kernel of weighted PSD needs (see ``viewer.core.wpsd``).
+    """Everything the per-vertex kernel of weighted PSD needs (``viewer.core.wpsd`` solves it,
+    ``viewer.core.corrective.weighted_activations`` evaluates it).
 
     The per-vertex activations are ``[ψ(r_v(u, c_k)) for k < N] + polynomial basis``, with
     ``r_v(u, c)² = Σ_a W[v, a] (u_a − c_a)²``.
@@ -57,5 +58,5 @@ class FrameInputs:
 
     activations: np.ndarray  # (C,) float32 for ACTIVATION_UNIFORM; for weighted PSD the normalised pose (A,)
     activation_mode: int  # ACTIVATION_UNIFORM or ACTIVATION_WEIGHTED
-    bone_texels: np.ndarray | None  # (J * 4, 4) float32, viewer.core.deform.bone_texture_data; None if unskinned
+    bone_texels: np.ndarray | None  # (J * 4, 4) float32, viewer.core.skinning.bone_texture_data; None if unskinned
     model_matrix: np.ndarray  # (4, 4) float32 world matrix for an unskinned mesh (identity when skinned)

@@ -123,7 +123,7 @@ KERNELS: dict[str, Kernel] = {k.name: k for k in (
 KERNEL_NAMES: tuple[str, ...] = tuple(KERNELS)
 
 
-def kernel(name: str) -> Kernel:
+def lookup(name: str) -> Kernel:
     """The table row of ``name``, else :class:`PsdError` listing the valid names (field ``solver.kernel``)."""
     try:
         return KERNELS[name]
@@ -132,12 +132,12 @@ def kernel(name: str) -> Kernel:
                        field=("solver", "kernel")) from None
 
 
-def kernel_value(name: str, r, sigma):
+def kernel_value(kernel: str, r, sigma):
     """ψ_name(r; σ), dispatched by name.  GLSL twin: ``kernel_value`` (which switches on :attr:`Kernel.id`).
 
     Parameters
     ----------
-    name : str, a key of :data:`KERNELS`
+    kernel : str, a key of :data:`KERNELS` (the shader takes its id)
     r : float or (...) float array
     sigma : float
 
@@ -145,4 +145,4 @@ def kernel_value(name: str, r, sigma):
     -------
     same shape as ``r``
     """
-    return kernel(name)(r, sigma)
+    return lookup(kernel)(r, sigma)

@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from viewer.core import deform, modes, posing, rbf, scene_mesh, shepard, skeleton
+from viewer.core.skinning import bone_texture_data
 from viewer.core.frame import ACTIVATION_UNIFORM, ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
 from viewer.core.mesh_geometry import MeshGeometry, collect_geometry
 from viewer.core.model import Scene
@@ -237,10 +238,10 @@ class Rig:
         node_pose, values = self.node_pose(pose, animation=animation, time=time)
         world = skeleton.world_matrices(self.scene, skeleton.local_matrices(self.scene, node_pose), self._traversal)
         if self.palette is not None:
-            texels = deform.bone_texture_data(self.palette.matrices(world))
+            texels = bone_texture_data(self.palette.matrices(world))
             model = np.eye(4, dtype=np.float32)
         elif self.is_skinned:
-            texels = deform.bone_texture_data(skeleton.skin_joint_matrices(self.scene, self.skin_index, world))
+            texels = bone_texture_data(skeleton.skin_joint_matrices(self.scene, self.skin_index, world))
             model = np.eye(4, dtype=np.float32)
         else:
             texels = None

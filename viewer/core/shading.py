@@ -1,4 +1,4 @@
-"""The shading model: CPU twins of ``shaders/lighting.glsl`` and the colour path of ``shaders/mesh.frag``.
+"""The shading model: CPU twins of ``shaders/shading.glsl`` and the colour path of ``shaders/mesh.frag``.
 
 Same names, same argument order, same operations, so a pixel of a rendered frame can be predicted on the CPU
 (``tests/test_gpu_shading.py``). Colours are sRGB at the boundary and lit in linear light (gamma 2.2); vectors are
@@ -15,6 +15,13 @@ _RAMP = np.array([[0.05, 0.05, 0.35], [0.00, 0.45, 0.90], [0.10, 0.80, 0.60], [0
 
 #: The lighting presets, in the order of ``uniform int u_lighting`` in mesh.frag (0 studio, 1 headlight, 2 normals).
 LIGHTING_PRESETS = ("studio", "headlight", "normals")
+
+# The automatic heat-map scale (``heatmap_scale``): this percentile of the moving vertices' |corrective|, so one spike
+# does not turn the rest of the map blue; at least HEATMAP_FLOOR x the rest bounding-box diagonal; over a regular
+# sample of at most HEATMAP_SAMPLE vertices.
+HEATMAP_PERCENTILE = 98.0
+HEATMAP_FLOOR = 1e-3
+HEATMAP_SAMPLE = 4096
 
 KEY_RADIANCE = np.array([1.45, 1.36, 1.24])
 FILL_RADIANCE = np.array([0.26, 0.30, 0.40])
@@ -61,6 +68,49 @@ def heat_ramp(t) -> np.ndarray:
     return _RAMP[i] * (1.0 - f) + _RAMP[i + 1] * f
 
 
+def heatmap_sample(vertex_count: int) -> np.ndarray:
+    """The vertices the automatic heat-map scale looks at: a regular sample of at most :data:`HEATMAP_SAMPLE`."""
+    return np.arange(0, vertex_count, max(1, vertex_count // HEATMAP_SAMPLE))
+
+
+def heatmap_scale(magnitudes, diagonal: float) -> float:
+    """The displacement that maps to the top of the heat ramp: the :data:`HEATMAP_PERCENTILE` percentile of the
+    magnitudes above the floor ``HEATMAP_FLOOR * diagonal``, else the floor.
+
+    Parameters
+    ----------
+    magnitudes : (n,) float, |corrective| of (a sample of) the vertices, rest-space units
+    diagonal : float, the rest bounding-box diagonal
+    """
+    floor = HEATMAP_FLOOR * float(diagonal)
+    m = np.asarray(magnitudes, dtype=np.float64).ravel()
+    moving = m[m > floor]
+    return float(np.percentile(moving, HEATMAP_PERCENTILE)) if len(moving) else floor
+
+
+def tone_map(color) -> np.ndarray:
+    """Soft shoulder instead of a hard clip on highlights.  GLSL twin: ``tone_map`` in shading.glsl."""
+    color = np.asarray(color, np.float64)
+    return color / (1.0 + 0.25 * color)
+
+
+def wire_coverage(edge_distance, width: float) -> np.ndarray:
+    """Coverage of a wireframe line at fragments ``edge_distance`` pixels from the three edges, lines ``width``
+    pixels from the edge at half coverage.  GLSL twin: ``wire_coverage`` in shading.glsl.
+
+    Parameters
+    ----------
+    edge_distance : (..., 3) float
+
+    Returns
+    -------
+    (...) float64 in [0, 1]
+    """
+    edge = np.min(np.asarray(edge_distance, np.float64), axis=-1)
+    t = np.clip((edge - (width - 0.5)) / 1.0, 0.0, 1.0)
+    return 1.0 - t * t * (3.0 - 2.0 * t)  # GLSL smoothstep
+
+
 def directional(n, v, l, radiance, albedo, shininess: float, specular: float) -> np.ndarray:
     """One directional light: wrapped Lambert diffuse plus a normalised Blinn–Phong highlight.
     GLSL twin: ``directional``.
@@ -99,14 +149,9 @@ def headlight_lighting(n, v, albedo) -> np.ndarray:
     return albedo * 0.15 + directional(n, v, v, np.full(3, 1.15), albedo, 32.0, 0.15)
 
 
-def tone_map(color) -> np.ndarray:
-    """Soft shoulder instead of a hard clip on highlights.  GLSL twin: the tone-map line of ``mesh.frag``."""
-    color = np.asarray(color, np.float64)
-    return color / (1.0 + 0.25 * color)
-
-
 def shade(n, v, srgb, *, lighting: str = "studio", key_dir=None, fill_dir=None, rim_dir=None) -> np.ndarray:
     """Final sRGB colour of a fragment, as ``mesh.frag`` computes it (no heat map, no wireframe).
+    GLSL twin: ``main`` of mesh.frag.
 
     Parameters
     ----------

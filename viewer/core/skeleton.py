@@ -12,7 +12,7 @@ from dataclasses import field
 
 import numpy as np
 
-from viewer.core.deform import skin_matrices
+from viewer.core.skinning import skin_matrices
 from viewer.core.model import Scene
 from viewer.core.transforms import trs_matrix
 from viewer.errors import PsdError, json_pointer
@@ -184,7 +184,7 @@ def skin_joint_matrices(scene: Scene, skin_index: int, world: np.ndarray) -> np.
 
     Returns
     -------
-    (J, 4, 4) float64; feed :func:`viewer.core.deform.bone_texture_data` for the GPU / CPU skinning.
+    (J, 4, 4) float64; feed :func:`viewer.core.skinning.bone_texture_data` for the GPU / CPU skinning.
     """
     if not 0 <= skin_index < len(scene.skins):
         raise PsdError(f"skin {skin_index} does not exist, expected 0..{len(scene.skins) - 1}",

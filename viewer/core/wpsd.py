@@ -6,7 +6,8 @@ Each vertex v measures pose distance with its own axis weights ``W[v, a]`` (its 
 
 so vertex v solves an ordinary RBF problem in the weighted coordinates ``y = √W_v ⊙ x``, with the polynomial tail
 ``[1, √W_v1 x_1 .. √W_vA x_A]`` in those coordinates. The ``√W`` factors are folded into the stored linear
-coefficients, so evaluation uses the plain, pose-only basis ``[1, u_1 .. u_A]`` (:func:`weighted_activations`).
+coefficients, so evaluation uses the plain, pose-only basis ``[1, u_1 .. u_A]``
+(``viewer.core.corrective.weighted_activations``, the twin of the shader's per-vertex kernel).
 
 A vertex with zero weight on an axis sees two examples that differ only in that axis as one point: its system is
 singular. Each per-vertex system is solved with an eigendecomposition pseudo-inverse (relative cutoff
@@ -162,7 +163,7 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     Returns
     -------
     (V, N + P, 3) (or (V, N + P, C)) float32 coefficients, vertex-major; the linear ones already carry the √W factors, so
-    ``d_v = Σ_k weighted_activations(...)[v, k] · C[v, k]``.
+    ``d_v = Σ_k a_vk · C[v, k]`` with ``a`` from ``viewer.core.corrective.weighted_activations``.
 
     Raises
     ------
@@ -235,32 +236,3 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     if report is not None:
         report.extend(warnings)
     return out
-
-
-def weighted_activations(params, u) -> np.ndarray:
-    """Per-vertex activations of weighted PSD.  GLSL twin: ``weighted_activations`` (the shader's per-vertex path).
-
-    ``a[v, k] = ψ(r_v(u, c_k))`` for k < N with ``r_v(u, c)² = Σ_a W[v, a] (u_a − c_a)²``, then the polynomial
-    basis ``[1, u_1 .. u_A]`` (only when ``params.polynomial >= 0``; ``[1]`` for degree 0), the same for every vertex.
-
-    Parameters
-    ----------
-    params : viewer.core.frame.WeightedParams
-    u : (A,) float, the normalised pose
-
-    Returns
-    -------
-    (V, N + P) float32
-    """
-    centers = np.asarray(params.centers, dtype=np.float32)
-    w = np.asarray(params.axis_weights, dtype=np.float32)
-    u = np.asarray(u, dtype=np.float32).reshape(-1)
-    d = u[None, :] - centers  # (N, A)
-    r = np.sqrt(w @ (d * d).T)  # (V, N)
-    psi = KERNELS[params.kernel](r, np.float32(params.sigma)).astype(np.float32)
-    if params.polynomial < 0:
-        return psi
-    v = len(w)
-    basis = np.ones((v, 1), dtype=np.float32) if params.polynomial == 0 else \
-        np.broadcast_to(np.concatenate([[np.float32(1)], u]).astype(np.float32), (v, len(u) + 1))
-    return np.concatenate([psi, basis], axis=1)

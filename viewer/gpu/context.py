@@ -5,14 +5,13 @@ Two ways in, both OpenGL 3.3 core or newer:
 - :func:`create_headless_context` — a standalone context through EGL (no display; Mesa llvmpipe on CI).
 - :func:`wrap_current_context` — the context a window (glfw) made current, wrapped by moderngl.
 
-Limits the renderer checks *before* it uploads anything are read once into :class:`GLLimits`. ``ctx.error`` is
-sticky (PERFORMANCE.md trap 5): :func:`clear_errors` drains it before the call one means to check,
+Limits the renderer checks *before* it uploads anything are read into ``viewer.gpu.shader_plan.GLLimits``.
+``ctx.error`` is sticky (docs/performance.md trap 5): :func:`clear_errors` drains it before the call one means to check,
 :func:`check_errors` raises :class:`~viewer.errors.GLBackendError` naming what was being done.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
 
 import moderngl
@@ -92,29 +91,6 @@ def _check_version(ctx: moderngl.Context, where: str) -> None:
         raise GLBackendError(f"OpenGL {version} from {where} is older than the 3.3 the viewer needs; {_INSTALL_HINT}")
 
 
-@dataclasses.dataclass(frozen=True)
-class GLLimits:
-    """The limits of one context that decide texture layouts and uniform array sizes."""
-
-    max_texture_size: int  # GL_MAX_TEXTURE_SIZE: width and height of a 2-D texture (16384 on llvmpipe)
-    max_vertex_texture_units: int  # GL_MAX_VERTEX_TEXTURE_IMAGE_UNITS
-    max_vertex_uniform_vectors: int  # GL_MAX_VERTEX_UNIFORM_VECTORS (vec4 slots)
-    max_samples: int  # GL_MAX_SAMPLES (MSAA)
-    renderer: str
-
-    @classmethod
-    def of(cls, ctx: moderngl.Context) -> GLLimits:
-        info = ctx.info
-        vectors = info.get("GL_MAX_VERTEX_UNIFORM_VECTORS") or info.get("GL_MAX_VERTEX_UNIFORM_COMPONENTS", 1024) // 4
-        return cls(
-            max_texture_size=int(info["GL_MAX_TEXTURE_SIZE"]),
-            max_vertex_texture_units=int(info.get("GL_MAX_VERTEX_TEXTURE_IMAGE_UNITS", 16)),
-            max_vertex_uniform_vectors=int(vectors),
-            max_samples=int(info.get("GL_MAX_SAMPLES", 0)),
-            renderer=str(info.get("GL_RENDERER", "unknown")),
-        )
-
-
 def clear_errors(ctx: moderngl.Context) -> None:
     """Drain the sticky GL error flag(s) so the next :func:`check_errors` sees only what follows."""
     for _ in range(16):  # a driver may queue one flag per error kind
@@ -137,7 +113,7 @@ def parking_framebuffer(ctx: moderngl.Context) -> moderngl.Framebuffer:
     """A 1×1 framebuffer owned by the context (kept in ``ctx.extra["psd_parking_fbo"]``), never released by us.
 
     Two uses: transform feedback on a standalone EGL context writes nothing unless *some* framebuffer is bound
-    (PERFORMANCE.md trap 1); and before releasing a framebuffer that is bound, bind this one instead, because
+    (docs/performance.md trap 1); and before releasing a framebuffer that is bound, bind this one instead, because
     moderngl re-binds ``ctx.fbo`` after creating objects and a deleted name there is ``GL_INVALID_OPERATION``.
     """
     if ctx.extra is None:

@@ -16,7 +16,8 @@ from PIL import Image, ImageDraw, ImageFont
 from viewer.core.camera import Camera
 from viewer.core.shading import heat_ramp
 from viewer.core.frame import FrameInputs, StaticInputs
-from viewer.gpu.context import GLLimits, check_errors, clear_errors, release_framebuffer
+from viewer.gpu.context import check_errors, clear_errors, release_framebuffer
+from viewer.gpu.shader_plan import GLLimits
 from viewer.gpu.renderer import DrawStyle, MeshRenderer, PassthroughRenderer
 from viewer.io.atomic import write_bytes_atomic
 

@@ -1,16 +1,19 @@
 """Draw and read back a pose-space-deformed mesh on the GPU.
 
-:class:`MeshRenderer` uploads a :class:`~viewer.core.frame.StaticInputs` once, takes a
-:class:`~viewer.core.frame.FrameInputs` per pose and runs ``shaders/mesh.vert`` — rest → pose-space corrective
-(rest space) → linear blend skinning → projection, the twin of ``viewer.core.deform.deform_cpu`` — either into
-the bound framebuffer (:meth:`MeshRenderer.draw`) or through transform feedback (:meth:`MeshRenderer.read_positions`,
-the very same vertex program, so what the tests read back is what is drawn).
+:class:`MeshRenderer` uploads a :class:`~viewer.core.frame.StaticInputs` once, following its
+:class:`~viewer.gpu.shader_plan.ShaderPlan` (made, and checked against the context's limits, before anything is
+uploaded), takes a :class:`~viewer.core.frame.FrameInputs` per pose and runs ``shaders/mesh.vert`` — rest →
+pose-space corrective (rest space) → linear blend skinning → projection, the twin of
+``viewer.core.deform.deform_cpu`` — either into the bound framebuffer (:meth:`MeshRenderer.draw`) or through
+transform feedback (:meth:`MeshRenderer.read_positions`, the very same vertex program, so what the tests read back
+is what is drawn). The renderer owns GL objects only: planning is ``viewer.gpu.shader_plan``, layouts are
+``viewer.core.texels``, the heat-map statistic is ``viewer.core.shading.heatmap_scale``.
 
 Normals: the rest normal plus the blended ``normal_coefficients`` when the mesh has them, skinned with the blended
 matrix's upper 3×3. ``normal_coefficients=None`` means "no normal delta": the corrective moves the surface but
-keeps the rest normal (the rig derives per-example normal deltas at solve time where it can).
+keeps the rest normal.
 
-Data paths (limits checked before upload; layouts in ``viewer/gpu/textures.py`` and ``shaders/deform.glsl``):
+Data paths (layouts in ``viewer/core/texels.py`` and ``shaders/texels.glsl``):
 
 - bone matrices: RGBA32F texture, 4 texels per matrix (one per column), ``FrameInputs.bone_texels`` as is;
 - coefficients / normal coefficients ``(V, C, 3)``: vertex-major RGBA32F textures, wrapped and split;
@@ -24,39 +27,25 @@ Data paths (limits checked before upload; layouts in ``viewer/gpu/textures.py`` 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import moderngl
 import numpy as np
 
 from viewer.core.camera import Camera
+from viewer.core.corrective import pose_space_displacement
 from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
-from viewer.core.kernels import KERNELS
-from viewer.core.shading import LIGHTING_PRESETS
-from viewer.errors import GLBackendError, PsdError
-from viewer.gpu.context import GLLimits, check_errors, clear_errors, parking_framebuffer
+from viewer.core.geometry import bbox_diagonal
+from viewer.core.shading import LIGHTING_PRESETS, heatmap_sample, heatmap_scale
+from viewer.core.skinning import normal_matrix
+from viewer.core.texels import TEXTURE_BYTE_LIMIT, coefficient_blocks, pack_vec4
+from viewer.errors import PsdError
+from viewer.gpu.context import check_errors, clear_errors, parking_framebuffer
+from viewer.gpu.shader_plan import BONE_UNIT, GLLimits, plan_shader
 from viewer.gpu.shaders import build_program
-from viewer.gpu.textures import (
-    MAX_SPLIT_TEXTURES,
-    TEXTURE_BYTE_LIMIT,
-    BoneTexture,
-    VertexTextures,
-    activation_groups,
-    coefficient_blocks,
-    pack_vec4,
-)
+from viewer.gpu.textures import BoneTexture, VertexTextures
 
 LIGHTING_IDS = {name: i for i, name in enumerate(LIGHTING_PRESETS)}  # u_lighting in mesh.frag
-MAX_SKIN_SETS = 4  # JOINTS_0..3 / WEIGHTS_0..3: 16 influences per vertex
-UNIFORM_VECTOR_MARGIN = 32  # vec4 slots kept for the matrices and scalars besides the arrays
-HEATMAP_SAMPLE = 4096  # vertices sampled on the CPU to choose an automatic heat-map scale
-HEATMAP_PERCENTILE = 98.0  # automatic heat-map scale: this percentile of the moving vertices' |corrective|
-HEATMAP_FLOOR = 1e-3  # automatic heat-map scale is at least this fraction of the rest bounding-box diagonal
 DEFAULT_COLOR = (0.78, 0.76, 0.74, 1.0)  # sRGB clay
-
-# Texture units: bones, then the coefficient textures, the normal-coefficient textures, the axis weights.
-_BONE_UNIT = 0
-_COEFF_UNIT = 1
 
 
 @dataclasses.dataclass
@@ -64,9 +53,8 @@ class DrawStyle:
     """How :meth:`MeshRenderer.draw` shades.
 
     heatmap : colour by |pose-space corrective| (rest space) instead of the material colour.
-    heatmap_scale : displacement that maps to the top of the ramp (rest-space units); None: automatic, the
-        ``HEATMAP_PERCENTILE`` percentile of |corrective| over the moving vertices of a fixed vertex sample (CPU),
-        at least ``HEATMAP_FLOOR`` × the rest bounding-box diagonal.
+    heatmap_scale : displacement that maps to the top of the ramp (rest-space units); None: automatic
+        (``viewer.core.shading.heatmap_scale`` over a fixed vertex sample, on the CPU).
     wireframe : overlay triangle edges (single pass, geometry shader).
     lighting : ``"studio"`` (key + fill + rim), ``"headlight"`` or ``"normals"`` (normal as colour).
     background : sRGB clear colour, components in [0, 1].
@@ -151,12 +139,6 @@ def _shade(ctx: moderngl.Context, program: moderngl.Program, vao: moderngl.Verte
     ctx.disable(moderngl.DEPTH_TEST)
 
 
-def _rest_diagonal(positions: np.ndarray) -> float:
-    if len(positions) == 0:
-        return 1.0
-    return float(np.linalg.norm(positions.max(axis=0) - positions.min(axis=0))) or 1.0
-
-
 class MeshRenderer:
     """GPU deformation and drawing of one mesh.
 
@@ -167,7 +149,7 @@ class MeshRenderer:
     static : StaticInputs
         Uploaded once.
     byte_limit : int
-        Largest coefficient texture in bytes (default :data:`~viewer.gpu.textures.TEXTURE_BYTE_LIMIT`; tests
+        Largest coefficient texture in bytes (default :data:`~viewer.core.texels.TEXTURE_BYTE_LIMIT`; tests
         lower it to force a split).
 
     Raises
@@ -182,9 +164,13 @@ class MeshRenderer:
         self.static = static
         self.limits = GLLimits.of(ctx)
         self.vertex_count = static.vertex_count
+        self.plan = plan_shader(static, self.limits, byte_limit=byte_limit)  # every limit checked, nothing uploaded
+        self.coefficient_count = self.plan.coefficient_count
+        coefficients = self.plan.texture_set("u_coefficients")
+        self.coefficient_layout = coefficients.layout if coefficients is not None else None
         self._byte_limit = byte_limit
         self._buffers: list[moderngl.Buffer] = []
-        self._textures: list[VertexTextures] = []
+        self._textures: list[tuple[VertexTextures, int]] = []  # (textures, first unit), bound every frame
         self._programs: dict[tuple, moderngl.Program] = {}
         self._vaos: dict[tuple, moderngl.VertexArray] = {}
         self._bones: BoneTexture | None = None
@@ -195,84 +181,15 @@ class MeshRenderer:
         self._version = 0
         self._readback: tuple[int, np.ndarray] | None = None
         self._heat_scale: tuple[int, float] | None = None
-        self._diagonal = _rest_diagonal(np.asarray(static.rest_positions))
-        self._defines = self._plan(static)  # every limit checked here, before anything is uploaded
+        self._diagonal = bbox_diagonal(static.rest_positions) or 1.0
+        self._centers_bytes = b""
         try:
             self._upload(static)
         except BaseException:
             self.release()
             raise
 
-    # ---- planning and upload -----------------------------------------------------------------------------------
-    def _plan(self, static: StaticInputs) -> dict[str, int]:
-        from viewer.gpu.textures import plan_vertex_layout
-
-        v = self.vertex_count
-        coefficients = np.asarray(static.coefficients)
-        if coefficients.ndim != 3 or coefficients.shape[0] != v or coefficients.shape[2] != 3:
-            raise PsdError(f"coefficients have shape {coefficients.shape}, expected ({v}, C, 3)")
-        c = coefficients.shape[1]
-        self.coefficient_count = c
-        groups = activation_groups(c)
-        limits = self.limits
-        d = {k: 0 for k in ("HAS_CORRECTIVE", "HAS_NORMAL_COEFFICIENTS", "COEFF_TEXTURES", "WEIGHTED", "KERNEL",
-                            "EXAMPLE_COUNT", "AXIS_COUNT", "AXIS_WIDTH", "HAS_SKIN", "HAS_VERTEX_COLOR")}
-        d.update(COEFF_STRIDE=1, COEFF_WIDTH=1, COEFF_VPT=1, ACTIVATION_GROUPS=groups, POLYNOMIAL=-1, AXIS_VEC4S=1,
-                 CENTER_VEC4S=1, SKIN_SETS=1)
-        units = 1
-        uniform_vectors = UNIFORM_VECTOR_MARGIN
-        if c:
-            layout = plan_vertex_layout(v, 3 * groups, max_size=limits.max_texture_size, byte_limit=self._byte_limit,
-                                        max_textures=MAX_SPLIT_TEXTURES, what="pose-space coefficients")
-            self.coefficient_layout = layout
-            d.update(HAS_CORRECTIVE=1, COEFF_TEXTURES=layout.texture_count, COEFF_STRIDE=layout.stride,
-                     COEFF_WIDTH=layout.width, COEFF_VPT=layout.vertices_per_texture)
-            units += layout.texture_count
-            if static.normal_coefficients is not None:
-                if np.shape(static.normal_coefficients) != coefficients.shape:
-                    raise PsdError(f"normal_coefficients have shape {np.shape(static.normal_coefficients)}, "
-                                   f"expected {coefficients.shape} like the coefficients")
-                d["HAS_NORMAL_COEFFICIENTS"] = 1
-                units += layout.texture_count
-            if static.weighted is not None:
-                wp = static.weighted
-                n, a = np.shape(wp.centers)
-                expected = n + (1 if wp.polynomial >= 0 else 0) + (a if wp.polynomial == 1 else 0)
-                if expected != c:
-                    raise PsdError(f"weighted PSD with {n} examples, {a} axes and polynomial {wp.polynomial} has "
-                                   f"{expected} basis functions, but the coefficients have {c}")
-                if np.shape(wp.axis_weights) != (v, a):
-                    raise PsdError(f"axis_weights have shape {np.shape(wp.axis_weights)}, expected ({v}, {a})")
-                if wp.kernel not in KERNELS:
-                    raise PsdError(f"unknown kernel {wp.kernel!r}, expected one of {', '.join(KERNELS)}")
-                av = activation_groups(a)
-                axis_layout = plan_vertex_layout(v, av, max_size=limits.max_texture_size, byte_limit=self._byte_limit,
-                                                 max_textures=1, what="weighted-PSD axis weights")
-                d.update(WEIGHTED=1, KERNEL=KERNELS[wp.kernel].id, POLYNOMIAL=int(wp.polynomial), EXAMPLE_COUNT=n,
-                         AXIS_COUNT=a, AXIS_VEC4S=av, CENTER_VEC4S=max(1, n * av), AXIS_WIDTH=axis_layout.width)
-                units += 1
-                uniform_vectors += av + n * av
-            else:
-                uniform_vectors += groups
-        if uniform_vectors > limits.max_vertex_uniform_vectors:
-            raise GLBackendError(
-                f"the vertex shader needs {uniform_vectors} uniform vec4 slots for {c} basis functions, the context "
-                f"allows {limits.max_vertex_uniform_vectors} (GL_MAX_VERTEX_UNIFORM_VECTORS)")
-        if units > limits.max_vertex_texture_units:
-            raise GLBackendError(f"the vertex shader needs {units} textures, the context allows "
-                                 f"{limits.max_vertex_texture_units} (GL_MAX_VERTEX_TEXTURE_IMAGE_UNITS)")
-        if static.joints is not None:
-            k = np.shape(static.joints)[1]
-            sets = max(1, math.ceil(k / 4))
-            if sets > MAX_SKIN_SETS or np.shape(static.weights) != np.shape(static.joints):
-                raise PsdError(f"skinning with joints {np.shape(static.joints)} and weights {np.shape(static.weights)}:"
-                               f" expected equal shapes (V, K) with K <= {4 * MAX_SKIN_SETS}")
-            d["SKIN_SETS"] = sets
-            self._max_joint = int(np.max(static.joints)) if static.joints.size else -1
-        if static.base_color is not None:
-            d["HAS_VERTEX_COLOR"] = 1
-        return d
-
+    # ---- upload ------------------------------------------------------------------------------------------------
     def _buffer(self, array: np.ndarray) -> moderngl.Buffer:
         buffer = self.ctx.buffer(np.ascontiguousarray(array).tobytes() or b"\0" * 4)
         self._buffers.append(buffer)
@@ -281,7 +198,8 @@ class MeshRenderer:
     def _upload(self, static: StaticInputs) -> None:
         ctx = self.ctx
         clear_errors(ctx)
-        d = self._defines
+        plan = self.plan
+        d = plan.defines
         self._content = [(self._buffer(np.asarray(static.rest_positions, dtype=np.float32)), "3f", "a_position"),
                          (self._buffer(np.asarray(static.rest_normals, dtype=np.float32)), "3f", "a_normal")]
         if d["HAS_VERTEX_COLOR"]:
@@ -289,67 +207,55 @@ class MeshRenderer:
         self._skin_content = []
         if static.joints is not None:
             v, k = np.shape(static.joints)
-            kp = 4 * d["SKIN_SETS"]
+            kp = 4 * plan.skin_sets
             joints = np.zeros((v, kp), dtype=np.uint32)
             weights = np.zeros((v, kp), dtype=np.float32)
             joints[:, :k] = static.joints
             weights[:, :k] = static.weights
-            for s in range(d["SKIN_SETS"]):
+            for s in range(plan.skin_sets):
                 self._skin_content.append((self._buffer(joints[:, 4 * s:4 * s + 4]), "4u4", f"a_joints{s}"))
                 self._skin_content.append((self._buffer(weights[:, 4 * s:4 * s + 4]), "4f", f"a_weights{s}"))
         indices = np.asarray(static.indices, dtype=np.uint32).reshape(-1)
         self._index_count = len(indices)
         self._index_buffer = self._buffer(indices)
         check_errors(ctx, "uploading the vertex buffers")
-        self._samplers = {}
-        unit = _COEFF_UNIT
-        if d["HAS_CORRECTIVE"]:
-            coeff = VertexTextures(ctx, coefficient_blocks(np.asarray(static.coefficients, dtype=np.float32)),
-                                   limits=self.limits, byte_limit=self._byte_limit, what="pose-space coefficients")
-            self._textures.append(coeff)
-            self._coeff_textures = (coeff, unit)
-            for i in range(len(coeff.textures)):
-                self._samplers[f"u_coefficients{i}"] = unit + i
-            unit += len(coeff.textures)
-            if d["HAS_NORMAL_COEFFICIENTS"]:
-                normal = VertexTextures(ctx, coefficient_blocks(np.asarray(static.normal_coefficients, dtype=np.float32)),
-                                        limits=self.limits, byte_limit=self._byte_limit, what="normal coefficients")
-                self._textures.append(normal)
-                for i in range(len(normal.textures)):
-                    self._samplers[f"u_normal_coefficients{i}"] = unit + i
-                normal_unit = unit
-                unit += len(normal.textures)
-                self._normal_textures = (normal, normal_unit)
-            if d["WEIGHTED"]:
-                wp = static.weighted
-                av = d["AXIS_VEC4S"]
-                padded = np.zeros((self.vertex_count, 4 * av), dtype=np.float32)
-                padded[:, : d["AXIS_COUNT"]] = wp.axis_weights
-                axis = VertexTextures(ctx, padded, limits=self.limits, byte_limit=self._byte_limit, max_textures=1,
-                                      what="weighted-PSD axis weights")
-                self._textures.append(axis)
-                self._samplers["u_axis_weights"] = unit
-                self._axis_textures = (axis, unit)
-                centers = np.zeros((max(1, d["EXAMPLE_COUNT"]), 4 * av), dtype=np.float32)
-                centers[: d["EXAMPLE_COUNT"], : d["AXIS_COUNT"]] = wp.centers
-                self._centers_bytes = centers.tobytes()
-        self._samplers["u_bones"] = _BONE_UNIT
+        data = {"u_coefficients": lambda: coefficient_blocks(np.asarray(static.coefficients, dtype=np.float32)),
+                "u_normal_coefficients": lambda: coefficient_blocks(np.asarray(static.normal_coefficients,
+                                                                               dtype=np.float32)),
+                "u_axis_weights": self._axis_weight_blocks}
+        what = {"u_coefficients": "pose-space coefficients", "u_normal_coefficients": "normal coefficients",
+                "u_axis_weights": "weighted-PSD axis weights"}
+        for tset in plan.texture_sets:
+            textures = VertexTextures(ctx, data[tset.name](), limits=self.limits, byte_limit=self._byte_limit,
+                                      max_textures=tset.layout.texture_count, what=what[tset.name])
+            self._textures.append((textures, tset.first_unit))
+        if plan.weighted:
+            av = d["AXIS_VEC4S"]
+            centers = np.zeros((max(1, d["EXAMPLE_COUNT"]), 4 * av), dtype=np.float32)
+            centers[: d["EXAMPLE_COUNT"], : d["AXIS_COUNT"]] = static.weighted.centers
+            self._centers_bytes = centers.tobytes()
+
+    def _axis_weight_blocks(self) -> np.ndarray:
+        d = self.plan.defines
+        padded = np.zeros((self.vertex_count, 4 * d["AXIS_VEC4S"]), dtype=np.float32)
+        padded[:, : d["AXIS_COUNT"]] = self.static.weighted.axis_weights
+        return padded
 
     # ---- programs ----------------------------------------------------------------------------------------------
     def _program(self, kind: str) -> tuple[moderngl.Program, moderngl.VertexArray]:
         """``kind``: "draw", "wire" or "feedback"; compiled on first use for the current skinning state."""
         key = (kind, self._skinned)
         if key not in self._programs:
-            defines = dict(self._defines, HAS_SKIN=int(self._skinned), WIREFRAME=int(kind == "wire"))
+            defines = dict(self.plan.defines, HAS_SKIN=int(self._skinned), WIREFRAME=int(kind == "wire"))
             if kind == "feedback":
                 program = build_program(self.ctx, "mesh.vert", defines=defines,
                                         varyings=("Vertex.world_position", "Vertex.world_normal"))
             else:
                 program = build_program(self.ctx, "mesh.vert", "mesh.frag", defines=defines,
                                         geometry="wireframe.geom" if kind == "wire" else None)
-            for name, unit in self._samplers.items():
+            for name, unit in self.plan.samplers.items():
                 _set(program, name, unit)
-            if self._defines["WEIGHTED"]:
+            if self.plan.weighted:
                 _set(program, "u_centers", self._centers_bytes)
                 _set(program, "u_sigma", float(self.static.weighted.sigma))
             content = self._content + (self._skin_content if self._skinned else [])
@@ -367,24 +273,23 @@ class MeshRenderer:
         frame = self._frame
         if frame is None:
             raise PsdError("MeshRenderer.update(frame) must be called before draw or readback")
-        d = self._defines
+        d = self.plan.defines
         if d["HAS_CORRECTIVE"]:
             _set(program, "u_pose" if d["WEIGHTED"] else "u_activations", self._frame_bytes)
-        for attr in ("_coeff_textures", "_normal_textures", "_axis_textures"):
-            if hasattr(self, attr):
-                textures, unit = getattr(self, attr)
-                textures.use(unit)
+        for textures, unit in self._textures:
+            textures.use(unit)
         if self._skinned:
-            self._bones.use(_BONE_UNIT)
+            self._bones.use(BONE_UNIT)
             _set(program, "u_bone_width", self._bones.width)
         else:
             _set(program, "u_model", _matrix_bytes(frame.model_matrix))
+            _set(program, "u_normal_matrix", np.ascontiguousarray(normal_matrix(frame.model_matrix).T).tobytes())
         _set(program, "u_base_color", DEFAULT_COLOR)
 
     # ---- per frame ---------------------------------------------------------------------------------------------
     def update(self, frame: FrameInputs) -> None:
         """Take a new pose: activations (or the WPSD pose) and bone matrices. Cheap: a few KB of uploads."""
-        d = self._defines
+        d = self.plan.defines
         activations = np.asarray(frame.activations, dtype=np.float32).ravel()
         if d["HAS_CORRECTIVE"]:
             if d["WEIGHTED"]:
@@ -400,8 +305,9 @@ class MeshRenderer:
         self._skinned = self.static.joints is not None and frame.bone_texels is not None
         if self._skinned:
             texels = np.asarray(frame.bone_texels, dtype=np.float32).reshape(-1, 4)
-            if self._max_joint >= len(texels) // 4:
-                raise PsdError(f"vertices use joint {self._max_joint} but the frame has {len(texels) // 4} bone matrices")
+            if self.plan.max_joint >= len(texels) // 4:
+                raise PsdError(f"vertices use joint {self.plan.max_joint} but the frame has {len(texels) // 4} "
+                               "bone matrices")
             if self._bones is None or self._bones.texel_count != len(texels):
                 if self._bones is not None:
                     self._bones.release()
@@ -435,28 +341,17 @@ class MeshRenderer:
         _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, self._index_count > 0)
 
     def auto_heatmap_scale(self) -> float:
-        """The automatic heat-map scale of the current frame (see :class:`DrawStyle`)."""
+        """The automatic heat-map scale of the current frame (``viewer.core.shading.heatmap_scale``)."""
         if self._heat_scale is not None and self._heat_scale[0] == self._version:
             return self._heat_scale[1]
-        from viewer.core.deform import pose_space_displacement
-
-        floor = HEATMAP_FLOOR * self._diagonal
-        value = floor
+        magnitude = np.zeros(0)
         if self.coefficient_count and self._frame is not None:
-            step = max(1, self.vertex_count // HEATMAP_SAMPLE)
-            sample = np.arange(0, self.vertex_count, step)
-            coefficients = np.asarray(self.static.coefficients)[sample]
-            activations = np.asarray(self._frame.activations, dtype=np.float32)
-            if self._defines["WEIGHTED"]:
-                from viewer.core.wpsd import weighted_activations
-
-                params = dataclasses.replace(self.static.weighted,
-                                             axis_weights=np.asarray(self.static.weighted.axis_weights)[sample])
-                activations = weighted_activations(params, activations)
-            magnitude = np.linalg.norm(pose_space_displacement(coefficients, activations), axis=1)
-            moving = magnitude[magnitude > floor]
-            if len(moving):  # a percentile, so one spike does not turn the rest of the map blue
-                value = float(np.percentile(moving, HEATMAP_PERCENTILE))
+            sample = heatmap_sample(self.vertex_count)
+            weighted = self.static.weighted if self.plan.weighted else None
+            delta, _ = pose_space_displacement(sample, self._frame.activations, self.static.coefficients,
+                                               weighted=weighted)
+            magnitude = np.linalg.norm(delta, axis=1)
+        value = heatmap_scale(magnitude, self._diagonal)
         self._heat_scale = (self._version, value)
         return value
 
@@ -473,7 +368,7 @@ class MeshRenderer:
         if self._feedback_buffer is None:
             self._feedback_buffer = ctx.buffer(reserve=v * 24)
         if ctx.fbo is None:
-            parking_framebuffer(ctx).use()  # PERFORMANCE.md trap 1: no framebuffer bound, no feedback written
+            parking_framebuffer(ctx).use()  # docs/performance.md trap 1: no framebuffer bound, no feedback written
         vao.transform(self._feedback_buffer, mode=moderngl.POINTS, vertices=v)
         data = np.frombuffer(self._feedback_buffer.read(), dtype=np.float32).reshape(v, 6)
         check_errors(ctx, "transform feedback readback")
@@ -494,7 +389,7 @@ class MeshRenderer:
             vao.release()
         for program in self._programs.values():
             program.release()
-        for textures in self._textures:
+        for textures, _unit in self._textures:
             textures.release()
         for buffer in self._buffers:
             buffer.release()
@@ -525,7 +420,7 @@ class PassthroughRenderer:
         clear_errors(ctx)
         self._index_buffer = ctx.buffer(self._indices.tobytes() or b"\0" * 4)
         check_errors(ctx, "uploading the index buffer")
-        self._displacement_max = 0.0
+        self._heat_scale = 0.0
         self._diagonal = 1.0
 
     def update(self, positions: np.ndarray, normals: np.ndarray, displacement: np.ndarray | None = None) -> None:
@@ -544,8 +439,8 @@ class PassthroughRenderer:
         if self._base_color is not None:
             self._buffers.append(self.ctx.buffer(self._base_color.tobytes()))
         check_errors(self.ctx, "uploading the deformed vertex buffers")
-        self._displacement_max = float(displacement.max()) if len(displacement) else 0.0
-        self._diagonal = _rest_diagonal(positions)
+        self._diagonal = bbox_diagonal(positions) or 1.0
+        self._heat_scale = heatmap_scale(displacement[heatmap_sample(len(displacement))], self._diagonal)
 
     def _program(self, wire: bool) -> tuple[moderngl.Program, moderngl.VertexArray]:
         if wire not in self._programs:
@@ -569,8 +464,7 @@ class PassthroughRenderer:
         style = style or DrawStyle()
         program, vao = self._program(style.wireframe)
         _set(program, "u_base_color", DEFAULT_COLOR)
-        scale = style.heatmap_scale if style.heatmap_scale is not None else max(
-            self._displacement_max, HEATMAP_FLOOR * self._diagonal)
+        scale = style.heatmap_scale if style.heatmap_scale is not None else self._heat_scale
         _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, len(self._indices) > 0)
 
     def release(self) -> None:

@@ -1,10 +1,21 @@
 // Shading shared by the mesh fragment stage. Colours are given in sRGB and lit in linear light.
-// CPU twins (same names, same order of operations): viewer/core/shading.py; tests/test_gpu_shading.py compares
+// CPU twin module: viewer.core.shading.
+// Same names, same order of operations; tests/test_gpu_shading.py compares
 // rendered pixels with them.
 
 vec3 srgb_to_linear(vec3 c) { return pow(max(c, vec3(0.0)), vec3(2.2)); }
 
 vec3 linear_to_srgb(vec3 c) { return pow(clamp(c, 0.0, 1.0), vec3(1.0 / 2.2)); }
+
+// Soft shoulder instead of a hard clip on highlights. CPU twin: viewer.core.shading.tone_map.
+vec3 tone_map(vec3 color) { return color / (1.0 + 0.25 * color); }
+
+// Coverage of a wireframe line at a fragment `edge_distance` pixels (per edge) from the triangle's edges, lines
+// `width` pixels from the edge at half coverage. CPU twin: viewer.core.shading.wire_coverage.
+float wire_coverage(vec3 edge_distance, float width) {
+    float edge = min(min(edge_distance.x, edge_distance.y), edge_distance.z);
+    return 1.0 - smoothstep(width - 0.5, width + 0.5, edge);
+}
 
 // Displacement heat map: dark blue (0) -> blue -> teal -> yellow -> red (1), piecewise linear in sRGB.
 vec3 heat_ramp(float t) {

@@ -1,0 +1,161 @@
+"""The pose-space corrective in rest space: the CPU twins of ``shaders/corrective.glsl``.
+
+Pose-space displacement has one form for every method (RBF, weighted RBF, Shepard, plain shape interpolation)::
+
+    d_v = Σ_k  a_k · C[v, k]          C : (V, K, 3) coefficients, vertex-major
+                                        a : (K,) activations (pose-only methods) or (V, K) (weighted PSD)
+
+- RBF PSD: ``C`` = solved RBF weights (and polynomial-tail coefficients); ``a`` = kernel values ψ(‖x − x_k‖) and the
+  polynomial basis ``[1, u_1, ..., u_A]``, computed once per frame on the CPU.
+- Shepard: ``C`` = the example displacements; ``a`` = normalised inverse-distance weights.
+- Shape interpolation: ``C`` = morph target deltas; ``a`` = the user's weights.
+- Weighted PSD: ``a`` differs per vertex (:func:`weighted_activations`), computed in the shader from the pose.
+
+Each function takes its GLSL twin's arguments first, in the same order, then what the GLSL reads from uniforms and
+textures; ``out`` parameters are returned.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from viewer.core.kernels import KERNELS
+from viewer.core.texels import activation_groups
+
+#: ``vertex`` argument meaning every vertex (numpy's ``[:]``).
+ALL_VERTICES = slice(None)
+
+
+def _basis_count(params) -> int:
+    n, a = np.shape(params.centers)
+    return n + (1 if params.polynomial >= 0 else 0) + (a if params.polynomial == 1 else 0)
+
+
+def weighted_activation(axis_weights, k: int, params, u) -> np.ndarray:
+    """Basis function ``k`` of weighted PSD at vertices with these axis weights.  GLSL twin: ``weighted_activation``.
+
+    ``ψ(r_v)`` with ``r_v² = Σ_a W[v, a] (u_a − c_ka)²`` for ``k < N``; then the polynomial basis ``1``, ``u_1 ..
+    u_A`` (only for ``params.polynomial`` ≥ 0 and 1); 0 past the last basis function (the shader's padding).
+
+    Parameters
+    ----------
+    axis_weights : (V, A) float32
+    k : int
+    params : viewer.core.frame.WeightedParams (the shader's ``u_centers``, ``u_sigma``, KERNEL, POLYNOMIAL)
+    u : (A,) float, the normalised pose (``u_pose``)
+
+    Returns
+    -------
+    (V,) float32
+    """
+    w = np.asarray(axis_weights, dtype=np.float32)
+    u = np.asarray(u, dtype=np.float32).reshape(-1)
+    centers = np.asarray(params.centers, dtype=np.float32)
+    n, a_dims = centers.shape
+    if k < n:
+        d = u - centers[k]
+        return KERNELS[params.kernel](np.sqrt(w @ (d * d)), np.float32(params.sigma)).astype(np.float32)
+    if params.polynomial >= 0 and k == n:
+        return np.ones(len(w), np.float32)
+    a = k - n - 1
+    if params.polynomial == 1 and 0 <= a < a_dims:
+        return np.full(len(w), u[a], np.float32)
+    return np.zeros(len(w), np.float32)
+
+
+def weighted_activations(axis_weights, group: int, params, u) -> np.ndarray:
+    """Basis functions ``4 group .. 4 group + 3`` at each vertex.  GLSL twin: ``weighted_activations``.
+
+    The kernel values of a group are computed together (one ``(V, A) @ (A, 4)`` product), the same sums as
+    :func:`weighted_activation`.
+
+    Returns
+    -------
+    (V, 4) float32
+    """
+    w = np.asarray(axis_weights, dtype=np.float32)
+    u = np.asarray(u, dtype=np.float32).reshape(-1)
+    centers = np.asarray(params.centers, dtype=np.float32)
+    n = len(centers)
+    ks = range(4 * group, 4 * group + 4)
+    out = np.empty((len(w), 4), np.float32)
+    kernel_ks = [k for k in ks if k < n]
+    if kernel_ks:
+        d = u[None, :] - centers[kernel_ks]  # (k, A)
+        r = np.sqrt(w @ (d * d).T)  # (V, k)
+        out[:, :len(kernel_ks)] = KERNELS[params.kernel](r, np.float32(params.sigma))
+    for i, k in enumerate(ks):
+        if k >= n:  # polynomial basis and padding
+            out[:, i] = weighted_activation(w, k, params, u)
+    return out
+
+
+def blend_group(a, t0, t1, t2) -> np.ndarray:
+    """``Σ_j a_j C_j`` over 4 coefficients packed in 3 texels.  GLSL twin: ``blend_group`` in corrective.glsl.
+
+    Parameters
+    ----------
+    a : (..., 4) activations
+    t0, t1, t2 : (..., 4) the texels holding the 12 floats of 4 coefficients ``C_0 .. C_3``
+
+    Returns
+    -------
+    (..., 3) float32
+    """
+    a, t0, t1, t2 = (np.asarray(x, dtype=np.float32) for x in (a, t0, t1, t2))
+    c1 = np.concatenate([t0[..., 3:], t1[..., :2]], axis=-1)
+    c2 = np.concatenate([t1[..., 2:], t2[..., :1]], axis=-1)
+    return (a[..., 0:1] * t0[..., :3] + a[..., 1:2] * c1 + a[..., 2:3] * c2 + a[..., 3:4] * t2[..., 1:]).astype(
+        np.float32)
+
+
+def _blend(coefficients: np.ndarray, activations: np.ndarray) -> np.ndarray:
+    """``Σ_k a_k C[v, k]`` for pose-only activations: one GEMM over the vertex-major block without copying it,
+    ``(V, 3K) @ (3K, 3)`` with the right factor ``a ⊗ I₃`` (the memory-bandwidth floor, docs/performance.md)."""
+    v, k, _ = coefficients.shape
+    expanded = np.kron(activations[:, None], np.eye(3, dtype=np.float32))
+    return np.asarray(coefficients.reshape(v, 3 * k) @ expanded, dtype=np.float32)
+
+
+def pose_space_displacement(vertex, activations, coefficients, normal_coefficients=None, weighted=None):
+    """``d_v = Σ_k a_k C[v, k]`` and the normal deltas with the same activations.
+    GLSL twin: ``pose_space_displacement`` in corrective.glsl.
+
+    Parameters
+    ----------
+    vertex : int array or slice, the vertices (:data:`ALL_VERTICES` for all)
+    activations : (C,) float, the frame's activations (``u_activations``); for weighted PSD the normalised pose
+        ``u`` (``u_pose``)
+    coefficients : (V, C, 3) float32
+    normal_coefficients : (V, C, 3) float32, optional
+    weighted : viewer.core.frame.WeightedParams, optional; given for weighted PSD (``WEIGHTED``)
+
+    Returns
+    -------
+    position_delta : (n, 3) float32
+    normal_delta : (n, 3) float32, or None without normal coefficients
+    """
+    coefficients = np.asarray(coefficients)[vertex]
+    ncoeff = None if normal_coefficients is None else np.asarray(normal_coefficients)[vertex]
+    c = coefficients.shape[1]
+    if weighted is None:
+        a = np.asarray(activations, dtype=np.float32)
+        return _blend(coefficients, a), (None if ncoeff is None else _blend(ncoeff, a))
+    axis_weights = np.asarray(weighted.axis_weights)[vertex]
+    position = np.zeros((len(coefficients), 3), np.float32)
+    normal = None if ncoeff is None else np.zeros((len(coefficients), 3), np.float32)
+    for g in range(activation_groups(c)):  # the shader's loop over vec4 groups of basis functions
+        a = weighted_activations(axis_weights, g, weighted, activations)[:, :max(0, min(4, c - 4 * g))]
+        position += np.einsum("vk,vkc->vc", a, coefficients[:, 4 * g:4 * g + 4])
+        if normal is not None:
+            normal += np.einsum("vk,vkc->vc", a, ncoeff[:, 4 * g:4 * g + 4])
+    return position, normal
+
+
+def all_weighted_activations(params, u) -> np.ndarray:
+    """Every basis function of weighted PSD at every vertex, ``(V, C) float32`` (the groups of
+    :func:`weighted_activations` side by side, the padding dropped): for plots and the heat-map scale."""
+    c = _basis_count(params)
+    w = np.asarray(params.axis_weights, dtype=np.float32)
+    groups = [weighted_activations(w, g, params, u) for g in range(activation_groups(c))]
+    return np.concatenate(groups, axis=1)[:, :c] if groups else np.zeros((len(w), 0), np.float32)

@@ -1,0 +1,138 @@
+"""Linear blend skinning and rigid node transforms: the CPU twins of ``shaders/skinning.glsl``.
+
+Conventions (CONVENTIONS.md): a bone matrix is ``S_j = World(joint_j) @ IBM_j`` for column vectors, uploaded as 4
+RGBA32F texels, one per column (:func:`bone_texture_data`); the same float array fills the texture and feeds the
+CPU twin (:func:`bone_matrix`). The skinning matrix of a vertex is blended once (:func:`blend_skin_matrix`) and
+used for its position and its normal, on the CPU as in the shader.
+
+Each function takes its GLSL twin's arguments first, in the same order, then what the GLSL reads from uniforms and
+textures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def safe_normalize(v) -> np.ndarray:
+    """Unit rows; zero rows stay zero.  GLSL twin: ``safe_normalize`` in skinning.glsl."""
+    v = np.asarray(v, dtype=np.float32)
+    length = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(length > 0, v / np.where(length > 0, length, 1), 0).astype(np.float32)
+
+
+def skin_matrices(joint_world: np.ndarray, inverse_bind: np.ndarray) -> np.ndarray:
+    """Bone matrices ``S_j = World(joint_j) @ IBM_j``.
+
+    Parameters
+    ----------
+    joint_world : (J, 4, 4) float64
+    inverse_bind : (J, 4, 4) float64
+
+    Returns
+    -------
+    (J, 4, 4) float64
+    """
+    return np.matmul(joint_world, inverse_bind)
+
+
+def bone_texture_data(bone_matrices: np.ndarray) -> np.ndarray:
+    """The float array that fills the bone texture and that :func:`bone_matrix` reads back.
+
+    One matrix is 4 RGBA texels, one per **column** (CONVENTIONS.md).
+
+    Parameters
+    ----------
+    bone_matrices : (J, 4, 4)
+
+    Returns
+    -------
+    (J * 4, 4) float32 — row ``4 j + c`` is column ``c`` of matrix ``j``.
+    """
+    return np.ascontiguousarray(np.asarray(bone_matrices, dtype=np.float32).transpose(0, 2, 1)).reshape(-1, 4)
+
+
+def bone_matrix(joint, texels: np.ndarray) -> np.ndarray:
+    """Bone matrix ``joint`` from its four column texels.  GLSL twin: ``bone_matrix`` in skinning.glsl.
+
+    Parameters
+    ----------
+    joint : int or (...) int array
+    texels : (J * 4, 4) float32 from :func:`bone_texture_data` (the ``u_bones`` texture)
+
+    Returns
+    -------
+    (..., 4, 4) float32
+    """
+    bones = np.asarray(texels, dtype=np.float32).reshape(-1, 4, 4)
+    return np.swapaxes(bones[np.asarray(joint)], -1, -2)
+
+
+def blend_skin_matrix(joints, weights, texels: np.ndarray) -> np.ndarray:
+    """Per-vertex skinning matrix ``Σ_i w_i S_{j_i}`` over every influence, once per vertex.
+    GLSL twin: ``blend_skin_matrix`` in skinning.glsl.
+
+    Parameters
+    ----------
+    joints : (V, K) integer indices into the bone matrices
+    weights : (V, K) float32
+    texels : (J * 4, 4) float32 from :func:`bone_texture_data`
+
+    Returns
+    -------
+    (V, 4, 4) float32
+    """
+    bones = bone_matrix(np.arange(len(np.asarray(texels)) // 4), texels).reshape(-1, 16)
+    joints = np.asarray(joints)
+    weights = np.asarray(weights, dtype=np.float32)
+    out = np.zeros((len(joints), 16), dtype=np.float32)
+    for i in range(joints.shape[1]):
+        out += weights[:, i, None] * bones[joints[:, i]]
+    return out.reshape(-1, 4, 4)
+
+
+def skin_positions(positions, skin) -> np.ndarray:
+    """Points by their blended skinning matrices, ``p' = M · [p, 1]``.  GLSL twin: ``skin_positions``.
+
+    Parameters
+    ----------
+    positions : (V, 3) float32, rest positions (with the corrective already added)
+    skin : (V, 4, 4) float32 from :func:`blend_skin_matrix`
+
+    Returns
+    -------
+    (V, 3) float32
+    """
+    p = np.asarray(positions, dtype=np.float32)
+    m = np.asarray(skin, dtype=np.float32)
+    return (np.einsum("vij,vj->vi", m[:, :3, :3], p) + m[:, :3, 3]).astype(np.float32)
+
+
+def skin_normals(normals, skin) -> np.ndarray:
+    """Normals by the blended matrix's upper 3×3, then normalised (exact for rigid and uniformly scaled bones, as
+    three.js does).  GLSL twin: ``skin_normals`` in skinning.glsl.
+
+    Returns
+    -------
+    (V, 3) float32, unit length (zero vectors stay zero)
+    """
+    m = np.asarray(skin, dtype=np.float32)
+    return safe_normalize(np.einsum("vij,vj->vi", m[:, :3, :3], np.asarray(normals, dtype=np.float32)))
+
+
+def normal_matrix(model) -> np.ndarray:
+    """The inverse transpose of a ``(4, 4)`` matrix's upper 3×3, ``(3, 3) float32``: computed once per frame for an
+    unskinned node (the shader's ``u_normal_matrix``), instead of per vertex."""
+    return np.linalg.inv(np.asarray(model, dtype=np.float64)[:3, :3]).T.astype(np.float32)
+
+
+def transform_points(model, positions) -> np.ndarray:
+    """Points by one ``(4, 4)`` matrix (an unskinned mesh node's world matrix).  GLSL twin: ``transform_points``."""
+    m = np.asarray(model, dtype=np.float64)
+    return (np.asarray(positions, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+
+
+def transform_normals(normal_matrix, normals) -> np.ndarray:
+    """Normals by a normal matrix (:func:`normal_matrix`), then normalised.  GLSL twin: ``transform_normals``."""
+    m = np.asarray(normal_matrix, dtype=np.float64)
+    return safe_normalize(np.asarray(normals, dtype=np.float64) @ m.T)

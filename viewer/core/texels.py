@@ -1,0 +1,197 @@
+"""Per-vertex data in textures: the layout, and the CPU twins of ``shaders/texels.glsl``.
+
+Layout of per-vertex data (coefficients, normal coefficients, weighted-PSD axis weights), planned here, uploaded by
+``viewer.gpu.textures`` and read by the shader with the same addressing:
+
+- Every vertex owns a block of ``stride`` RGBA32F texels holding its floats contiguously, zero-padded
+  (vertex-major: all coefficients of one vertex together, docs/performance.md; RGBA beat RGB by ~8 %).
+- Coefficients ``(V, C, 3)``: ``C`` is padded to ``G * 4`` with zero coefficients, so a vertex's ``12 G``
+  floats are ``stride = 3 G`` texels and 4 coefficients (12 floats = 3 texels) are blended with one vec4 of
+  activations.
+- Blocks are laid end to end in texel order and the texel stream wraps into rows of ``width`` texels
+  (``width`` ≤ ``GL_MAX_TEXTURE_SIZE``, docs/performance.md trap 3): texel ``t`` is at ``(t % width, t // width)``.
+- When the stream would exceed ``byte_limit`` (default :data:`TEXTURE_BYTE_LIMIT`, trap 2) or ``max_size`` rows,
+  it is split at vertex boundaries into several textures of ``vertices_per_texture`` vertices each: vertex ``v``
+  lives in texture ``v // vertices_per_texture`` at local block ``v % vertices_per_texture``.
+
+Pure numpy: the plan is made and checked against the context's limits before anything is uploaded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from viewer.errors import GLBackendError
+
+# Largest single texture we create. llvmpipe refused textures above ~1.5 GiB without raising (docs/performance.md
+# trap 2); 1 GiB stays clear of that and of drivers that cap single allocations near 2 GiB.
+TEXTURE_BYTE_LIMIT = 1 << 30
+# Samplers per per-vertex data set that shaders/texels.glsl declares (u_coefficients0..3).
+MAX_SPLIT_TEXTURES = 4
+TEXEL_BYTES = 16  # RGBA32F
+
+
+def wrap_texel(texel, width: int):
+    """Texel index → ``(x, y)`` in a texture of rows ``width`` wide.  GLSL twin: ``wrap_texel`` in texels.glsl.
+
+    Parameters
+    ----------
+    texel : int or (...) int array
+    width : int
+
+    Returns
+    -------
+    (x, y) ints or int arrays
+    """
+    texel = np.asarray(texel)
+    return texel % width, texel // width
+
+
+def coefficient_texel(chunk, texel, textures: Sequence[np.ndarray], width: int) -> np.ndarray:
+    """Texel ``texel`` of coefficient texture ``chunk``.  GLSL twin: ``coefficient_texel`` in texels.glsl.
+
+    Parameters
+    ----------
+    chunk, texel : int or (...) int arrays (broadcast)
+    textures : the ``(height, width, 4) float32`` textures of :func:`pack_vertex_blocks`
+    width : int, the row width of the layout (``COEFF_WIDTH``)
+
+    Returns
+    -------
+    (..., 4) float32
+    """
+    chunk, texel = np.broadcast_arrays(np.asarray(chunk), np.asarray(texel))
+    x, y = wrap_texel(texel, width)
+    out = np.empty(chunk.shape + (4,), np.float32)
+    for c in np.unique(chunk):
+        where = chunk == c
+        out[where] = textures[int(c)][y[where], x[where]]
+    return out
+
+
+def normal_coefficient_texel(chunk, texel, textures: Sequence[np.ndarray], width: int) -> np.ndarray:
+    """The same addressing in the normal-coefficient textures.  GLSL twin: ``normal_coefficient_texel``."""
+    return coefficient_texel(chunk, texel, textures, width)
+
+
+def load_axis_weights(vertex, texture: np.ndarray, width: int, vec4s: int) -> np.ndarray:
+    """A vertex's axis weights, ``vec4s`` texels.  GLSL twin: ``load_axis_weights`` in texels.glsl.
+
+    Parameters
+    ----------
+    vertex : int or (...) int array
+    texture : (height, width, 4) float32, the axis-weight texture
+    width : int (``AXIS_WIDTH``)
+    vec4s : int (``AXIS_VEC4S``)
+
+    Returns
+    -------
+    (..., vec4s, 4) float32
+    """
+    t = np.asarray(vertex)[..., None] * vec4s + np.arange(vec4s)
+    x, y = wrap_texel(t, width)
+    return texture[y, x]
+
+
+@dataclasses.dataclass(frozen=True)
+class VertexTextureLayout:
+    """Where each vertex's block lives (see the module docstring)."""
+
+    vertex_count: int
+    stride: int  # texels per vertex
+    width: int  # texels per row, shared by every texture of the set
+    vertices_per_texture: int
+    texture_count: int
+
+    def texture_vertices(self, index: int) -> tuple[int, int]:
+        """``[first, end)`` vertex range held by texture ``index``."""
+        first = index * self.vertices_per_texture
+        return first, min(first + self.vertices_per_texture, self.vertex_count)
+
+    def texture_size(self, index: int) -> tuple[int, int]:
+        """``(width, height)`` of texture ``index``."""
+        first, end = self.texture_vertices(index)
+        return self.width, max(1, math.ceil((end - first) * self.stride / self.width))
+
+    def texel_location(self, vertex, texel):
+        """``(texture, x, y)`` of texel ``texel`` of ``vertex``'s block (the shader's addressing)."""
+        vertex = np.asarray(vertex)
+        chunk = vertex // self.vertices_per_texture
+        x, y = wrap_texel((vertex - chunk * self.vertices_per_texture) * self.stride + np.asarray(texel), self.width)
+        return chunk, x, y
+
+
+def plan_vertex_layout(vertex_count: int, stride: int, *, max_size: int, byte_limit: int = TEXTURE_BYTE_LIMIT,
+                       max_textures: int = MAX_SPLIT_TEXTURES, what: str = "per-vertex data") -> VertexTextureLayout:
+    """Choose the row width and the split of ``vertex_count`` blocks of ``stride`` texels.
+
+    Raises
+    ------
+    GLBackendError
+        When one vertex's block does not fit a texture, or more than ``max_textures`` textures would be needed.
+    """
+    if vertex_count < 0 or stride < 1 or max_size < 1:
+        raise ValueError(f"bad layout request: {vertex_count} vertices, stride {stride}, max size {max_size}")
+    fit_bytes = byte_limit // (stride * TEXEL_BYTES)
+    fit_rows = (max_size * max_size) // stride
+    vertices_per_texture = min(fit_bytes, fit_rows)
+    if vertices_per_texture < 1:
+        raise GLBackendError(
+            f"{what}: one vertex needs {stride} texels ({stride * TEXEL_BYTES} bytes), more than one texture "
+            f"may hold (limit {byte_limit} bytes, {max_size}x{max_size} texels)"
+        )
+    vertices_per_texture = min(vertices_per_texture, max(vertex_count, 1))
+    texture_count = max(1, math.ceil(vertex_count / vertices_per_texture))
+    if texture_count > max_textures:
+        total = vertex_count * stride * TEXEL_BYTES
+        raise GLBackendError(
+            f"{what}: {vertex_count} vertices x {stride} texels = {total} bytes needs {texture_count} textures of at "
+            f"most {byte_limit} bytes, but the shader takes {max_textures}; reduce the mesh or the example count"
+        )
+    width = min(max_size, vertices_per_texture * stride)
+    return VertexTextureLayout(vertex_count, stride, width, vertices_per_texture, texture_count)
+
+
+def pack_vertex_blocks(data: np.ndarray, layout: VertexTextureLayout) -> list[np.ndarray]:
+    """Arrange ``(V, stride * 4)`` floats into the textures of ``layout``.
+
+    Returns
+    -------
+    list of (height, width, 4) float32 arrays, one per texture
+    """
+    data = np.ascontiguousarray(data, dtype=np.float32).reshape(layout.vertex_count, layout.stride * 4)
+    out = []
+    for i in range(layout.texture_count):
+        first, end = layout.texture_vertices(i)
+        w, h = layout.texture_size(i)
+        block = np.zeros((h * w, 4), dtype=np.float32)
+        block[: (end - first) * layout.stride] = data[first:end].reshape(-1, 4)
+        out.append(block.reshape(h, w, 4))
+    return out
+
+
+def coefficient_blocks(coefficients: np.ndarray) -> np.ndarray:
+    """``(V, C, 3)`` coefficients → ``(V, 12 G)`` floats with ``G = ceil(C / 4)`` (zero coefficients appended)."""
+    v, c, _ = coefficients.shape
+    groups = activation_groups(c)
+    out = np.zeros((v, groups * 4, 3), dtype=np.float32)
+    out[:, :c] = coefficients
+    return out.reshape(v, groups * 12)
+
+
+def activation_groups(count: int) -> int:
+    """Number of vec4s that hold ``count`` activations."""
+    return max(1, math.ceil(count / 4))
+
+
+def pack_vec4(values: np.ndarray, groups: int | None = None) -> bytes:
+    """Zero-pad a 1-D float array to ``4 * groups`` and return its bytes for a ``uniform vec4 x[groups]``."""
+    values = np.asarray(values, dtype=np.float32).ravel()
+    groups = activation_groups(len(values)) if groups is None else groups
+    out = np.zeros(groups * 4, dtype=np.float32)
+    out[: len(values)] = values
+    return out.tobytes()
