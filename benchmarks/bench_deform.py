@@ -162,7 +162,7 @@ def main() -> None:
         if ctx is not None:
             from viewer.core.camera import Camera
             from viewer.core.geometry import bounding_box
-            from viewer.gpu.images import Offscreen
+            from viewer.gpu.offscreen import Offscreen
             from viewer.gpu.renderer import DrawStyle, MeshRenderer
 
             renderer = MeshRenderer(ctx, static)

@@ -16,7 +16,8 @@ from viewer.core.camera import Camera
 from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.io.rigs import load_rig
 from viewer.core.shading import heat_ramp
-from viewer.gpu.images import load_png, render_image, render_positions_image, save_png
+from viewer.gpu.offscreen import render_image, render_positions_image
+from viewer.io.images import load_png, save_png
 from viewer.gpu.renderer import DrawStyle
 
 pytestmark = pytest.mark.gl

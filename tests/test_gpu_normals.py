@@ -15,7 +15,7 @@ from viewer import paths
 from viewer.core.camera import Camera
 from viewer.core.geometry import vertex_normals
 from viewer.io.rigs import load_rig
-from viewer.gpu.images import render_positions_image
+from viewer.gpu.offscreen import render_positions_image
 from viewer.gpu.renderer import MeshRenderer
 
 pytestmark = pytest.mark.gl

@@ -12,7 +12,8 @@ from viewer.cli import main
 from viewer.core.camera import TIGHT_FRAMING_MARGIN, frame_points
 from viewer.io.rigs import load_rig
 from viewer.gpu import jobs
-from viewer.gpu.images import LABEL_HEIGHT, PANEL_GAP, load_png
+from viewer.compose import LABEL_HEIGHT, PANEL_GAP
+from viewer.io.images import load_png
 
 pytestmark = pytest.mark.gl
 
@@ -129,13 +130,13 @@ def test_frame_points_is_tight_and_contains_every_point():
 
 @pytest.mark.parametrize("argv, needle", [
     (["arm", "--size", "12x"], "--size '12x' is not WIDTHxHEIGHT"),
-    (["arm", "--size", "10x10"], "16..8192"),
+    (["arm", "--size", "10x10"], "between 16x16 and 8192x8192"),
     (["arm", "--size", "wide"], "WIDTHxHEIGHT"),
     (["arm", "--camera", "1,2"], "AZIMUTH,ELEVATION,DISTANCE"),
     (["arm", "--camera", "0,0,-1"], "distance > 0"),
     (["arm", "--camera", "0,nan,1"], "finite"),
     (["arm", "--compare", "psd"], "invalid choice"),
-    (["arm", "--sheet", "--size", "3x3"], "16..8192"),
+    (["arm", "--sheet", "--size", "3x3"], "between 16x16 and 8192x8192"),
     ([str(MORPH_ONLY), "--sheet"], "--sheet needs a rig with examples"),
     (["arm", "--pose", "knee=3"], "knee"),
 ])
@@ -145,3 +146,18 @@ def test_bad_render_input_is_one_line_and_status_2(capsys, tmp_path, argv, needl
     lines = err.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], err
     assert not out.exists()
+
+
+def test_an_explicit_sheet_size_is_the_panel_size_even_when_it_is_the_frame_default(monkeypatch, capsys, tmp_path):
+    """--sheet --size 960x720 means 960x720 panels (it used to fall back to 300x300 because it equals the frame
+    default); without --size the panels are 300x300."""
+    cells = []
+
+    def fake_sheet(rig, *, cell, style, camera_arg):
+        cells.append(cell)
+        return np.zeros((16, 16, 4), np.uint8)
+
+    monkeypatch.setattr(jobs, "render_sheet", fake_sheet)
+    assert render(capsys, tmp_path, "arm", "--sheet", "--size", "960x720")[0] == 0
+    assert render(capsys, tmp_path, "arm", "--sheet")[0] == 0
+    assert cells == [(960, 720), jobs.SHEET_CELL]

@@ -7,7 +7,7 @@ import pytest
 
 from viewer.core import shading
 from viewer.core.camera import Camera
-from viewer.gpu.images import render_positions_image
+from viewer.gpu.offscreen import render_positions_image
 from viewer.gpu.renderer import DrawStyle, light_directions
 
 SIZE = (65, 65)  # odd: the centre pixel's centre is the image centre

@@ -103,7 +103,7 @@ def _assert_images_match(actual: np.ndarray, expected: np.ndarray, what: str, tm
     bad = np.any(np.abs(actual - expected) > CHANNEL_TOLERANCE, axis=-1)
     fraction = float(bad.mean())
     if fraction > FAILING_PIXEL_BUDGET:
-        from viewer.gpu.images import save_png
+        from viewer.io.images import save_png
 
         save_png(tmp_path / f"{what}_actual.png", actual.astype(np.uint8))
         save_png(tmp_path / f"{what}_expected.png", expected.astype(np.uint8))
@@ -116,7 +116,7 @@ def _assert_images_match(actual: np.ndarray, expected: np.ndarray, what: str, tm
 def _headless(gl, rig, mode: str, pose, data, size, capture: str) -> np.ndarray:
     from viewer.core.modes import MODES
     from viewer.core.camera import Camera
-    from viewer.gpu.images import render_image
+    from viewer.gpu.offscreen import render_image
     from viewer.gpu.renderer import DrawStyle
 
     az, el, dist, target, fov = json.loads(str(data[f"{capture}_camera"]))
@@ -194,7 +194,7 @@ def test_psd_view_screenshot_and_settings(tmp_path, monkeypatch):
                            "--size", "900x640"], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=SUBPROCESS_TIMEOUT)
     assert done.returncode == 0, done.stderr
-    from viewer.gpu.images import load_png
+    from viewer.io.images import load_png
 
     image = load_png(out)
     assert image.shape[:2] == (640, 900)  # the whole window, panels included

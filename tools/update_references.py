@@ -65,7 +65,7 @@ def _bounds(rig_name: str):
 
 def render_scene(ctx, name: str):
     """The ``(H, W, 4) uint8`` image of scene ``name``."""
-    from viewer.gpu.images import render_image
+    from viewer.gpu.offscreen import render_image
     from viewer.gpu.renderer import DrawStyle
 
     scene = scenes()[name]
@@ -82,7 +82,7 @@ def render_scene(ctx, name: str):
 
 def main(argv: list[str]) -> int:
     from viewer.gpu.context import create_headless_context
-    from viewer.gpu.images import save_png
+    from viewer.io.images import save_png
 
     names = argv or list(scenes())
     unknown = [n for n in names if n not in scenes()]

@@ -72,7 +72,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("rig", metavar="RIG", help=RIG_HELP)
     _add_pose_options(p)
     p.add_argument("--out", required=True, metavar="FRAME.png", help="PNG to write (atomically)")
-    p.add_argument("--size", default="960x720", metavar="WxH",
+    p.add_argument("--size", default=None, metavar="WxH",
                    help="image size (default 960x720); with --sheet, each panel's size (default 300x300)")
     p.add_argument("--camera", metavar="AZIMUTH,ELEVATION,DISTANCE", help="degrees, degrees, metres")
     p.add_argument("--compare", choices=("ssd", "blend"), help="render the same pose side by side in this mode")
@@ -84,7 +84,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("rig", metavar="RIG", nargs="?", help=RIG_HELP + " (default: the last file opened, else arm)")
     p.add_argument("--frames", type=int, metavar="N", help="run N frames, then exit")
     p.add_argument("--screenshot", metavar="OUT.png", help="save the window after the last frame")
-    p.add_argument("--size", default="1280x800", metavar="WxH", help="window size (default: the last one used)")
+    p.add_argument("--size", default=None, metavar="WxH",
+                   help="window size (default: the last one used, at first 1280x800)")
     p.add_argument("--fallback", metavar="SHEET.png", default=None,
                    help="where there is no display, render a contact sheet here instead (default out/<rig>_sheet.png)")
     return parser
@@ -219,9 +220,18 @@ def cmd_pose(args) -> int:
 
 def cmd_render(args) -> int:
     from viewer.gpu import jobs
+    from viewer.gpu.renderer import DrawStyle
+    from viewer.options import parse_size
 
     rig = load_rig_from_args(args, whole_scene=True)
-    return jobs.render_command(rig, args, pose_request(rig, args) if not args.sheet else None)
+    size = parse_size(args.size) if args.size is not None else None
+    style = DrawStyle(heatmap=args.heatmap, wireframe=args.wireframe)
+    if args.sheet:
+        print(jobs.render_sheet_command(rig, out=args.out, cell=size, camera=args.camera, style=style))
+    else:
+        print(jobs.render_command(rig, pose_request(rig, args), out=args.out, size=size, compare=args.compare,
+                                  camera=args.camera, style=style))
+    return EXIT_OK
 
 
 def cmd_view(args) -> int:

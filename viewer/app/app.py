@@ -379,7 +379,7 @@ class ViewerApp:
         self._capture_tags.clear()
         for path in self.state.screenshot_requests:
             try:
-                from viewer.gpu.images import save_png
+                from viewer.io.images import save_png
 
                 save_png(path, image)
                 self.state.info(f"saved the window to {path} ({w}x{h})")

@@ -11,29 +11,22 @@ import logging
 import os
 import sys
 
+from viewer import options
 from viewer.errors import PsdError
 from viewer.paths import rig_display_name
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
-DEFAULT_SIZE = "1280x800"  # viewer/cli.py's --size default: when it is unchanged the remembered size wins
+DEFAULT_SIZE = "1280x800"  # the window's size the first time; later the remembered one, unless --size is given
 
 log = logging.getLogger("psd.viewer")
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    """``"1280x800"`` → ``(1280, 800)``; PsdError naming the option otherwise."""
+    """The window size: ``"1280x800"`` → ``(1280, 800)`` within the window limits (``viewer.options.parse_size``)."""
     from viewer.app.settings import MAX_WINDOW, MIN_WINDOW
 
-    w, sep, h = str(text).lower().partition("x")
-    try:
-        size = (int(w), int(h)) if sep else None
-    except ValueError:
-        size = None
-    if size is None or not (MIN_WINDOW[0] <= size[0] <= MAX_WINDOW[0] and MIN_WINDOW[1] <= size[1] <= MAX_WINDOW[1]):
-        raise PsdError(f"--size {text!r}: expected WIDTHxHEIGHT between {MIN_WINDOW[0]}x{MIN_WINDOW[1]} and "
-                       f"{MAX_WINDOW[0]}x{MAX_WINDOW[1]}, e.g. {DEFAULT_SIZE}")
-    return size
+    return options.parse_size(text, minimum=MIN_WINDOW, maximum=MAX_WINDOW, example=DEFAULT_SIZE)
 
 
 def display_problem() -> str | None:
@@ -98,9 +91,7 @@ def run_view(args, rig_path: str) -> int:
         if getattr(args, "rig", None) is None and settings.last_file and os.path.isfile(settings.last_file):
             rig_path = settings.last_file
             print(f"psd view: reopening {rig_path}", flush=True)
-        size = parse_size(args.size)
-        if args.size == DEFAULT_SIZE:
-            size = settings.window_size
+        size = parse_size(args.size) if args.size is not None else settings.window_size
         if args.frames is not None and args.frames < 1:
             raise PsdError(f"--frames {args.frames}: expected a positive number of frames")
         rig = load_rig(rig_path, whole_scene=True)

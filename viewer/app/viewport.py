@@ -1,7 +1,7 @@
 """The 3-D viewport: renders the state's rig views with the GPU renderer into an offscreen texture.
 
 The mesh is drawn by :class:`viewer.gpu.renderer.MeshRenderer` (one per solved view, rebuilt when a solve lands)
-into a multisampled framebuffer the size of the viewport window (the same :data:`viewer.gpu.images.MSAA_SAMPLES`
+into a multisampled framebuffer the size of the viewport window (the same :data:`viewer.gpu.offscreen.MSAA_SAMPLES`
 as headless renders), resolved into a texture that ImGui shows as an image. A split view draws the compare mode
 into the left half and the main mode into the right half with one camera.
 """
@@ -13,14 +13,14 @@ import logging
 import moderngl
 
 from viewer.errors import PsdError
-from viewer.gpu.images import Offscreen
+from viewer.gpu.offscreen import Offscreen
 from viewer.gpu.renderer import DrawStyle, MeshRenderer
 
 log = logging.getLogger("psd.viewer")
 
 
 class Viewport:
-    """Renderers for the state's views, drawn into an :class:`~viewer.gpu.images.Offscreen` that resolves into a
+    """Renderers for the state's views, drawn into an :class:`~viewer.gpu.offscreen.Offscreen` that resolves into a
     texture."""
 
     def __init__(self, ctx: moderngl.Context):

@@ -38,7 +38,7 @@ MODES: dict[str, Mode] = {m.key: m for m in (
     Mode("psd", "PSD", "PSD", "psd"),
     Mode("wpsd", "Weighted PSD", "WPSD", "psd", (("method", "rbf"), ("weighted", True))),
     Mode("shepard", "Shepard", "Shepard", "psd", (("method", "shepard"),)),
-    Mode("blend", "Shape interpolation (keys)", "keys", "blend"),
+    Mode("blend", "Shape interpolation (keys)", "blend", "blend"),
 )}
 
 

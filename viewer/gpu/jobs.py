@@ -11,49 +11,31 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
+from viewer.compose import contact_sheet, heat_legend, label_image, side_by_side
 from viewer.core.camera import Camera, frame_points
 from viewer.core.geometry import bounding_box
+from viewer.core.modes import caption
 from viewer.errors import PsdError
 from viewer.gpu.context import create_headless_context
-from viewer.gpu.images import contact_sheet, heat_legend, label_image, render_with, save_png, side_by_side
+from viewer.gpu.offscreen import render_with
 from viewer.gpu.renderer import DrawStyle, MeshRenderer
+from viewer.io.images import save_png
+from viewer.options import parse_camera
 
+FRAME_SIZE = (960, 720)  # default size of a psd render frame (pixels)
 SHEET_CELL = (300, 300)  # default panel size of a contact sheet (pixels)
 SHEET_MAX_COLUMNS = 5  # a sheet wraps into bands of at most this many poses (each band: SSD/keys above PSD)
 SHEET_BAND_GAP = 14  # pixels between bands, so a band's two rows read as one pair
 FRAMING_SAMPLE = 20000  # vertices per pose used to choose the framing (a regular subsample)
-MODE_LABELS = {"ssd": "SSD", "psd": "PSD", "blend": "blend"}
 SHEET_BACKGROUND = (24, 25, 28, 255)
 SHEET_BAND_SEPARATOR = (48, 50, 56, 255)
-
-
-def parse_size(text: str, *, option: str = "--size") -> tuple[int, int]:
-    """``"960x720"`` → ``(960, 720)``; limits keep a typo from allocating gigabytes."""
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise PsdError(f"{option} {text!r} is not WIDTHxHEIGHT, e.g. 960x720") from None
-    if not (16 <= w <= 8192 and 16 <= h <= 8192):
-        raise PsdError(f"{option} {text!r}: width and height must be 16..8192 pixels")
-    return w, h
-
-
-def parse_camera(text: str, lo: np.ndarray, hi: np.ndarray) -> Camera:
-    """``"AZIMUTH,ELEVATION,DISTANCE"`` (degrees, degrees, scene units) around the centre of ``lo..hi``."""
-    try:
-        az, el, dist = (float(x) for x in text.split(","))
-    except ValueError:
-        raise PsdError(f"--camera {text!r} is not AZIMUTH,ELEVATION,DISTANCE, e.g. 20,12,1.5") from None
-    if not all(np.isfinite([az, el, dist])) or dist <= 0:
-        raise PsdError(f"--camera {text!r}: expected finite angles and a distance > 0")
-    return Camera(az, el, dist, (np.asarray(lo) + np.asarray(hi)) / 2)
 
 
 def pose_label(rig, values: Mapping[str, float] | None, mode: str, *, animation: int | None = None,
                time: float = 0.0) -> str:
     """``"PSD  elbow=90 twist=0"``: the mode and the axis values, as a rigger reads them; with an animation its name
     and time, and the axis values read back from it (``Rig.node_pose``)."""
-    text = MODE_LABELS.get(mode, mode)
+    text = caption(mode, rig.solver if rig.pose_space is not None else None)
     if animation is not None:
         name = rig.scene.animations[animation].name or f"animation {animation}"
         text += f"  {name} t={time:.3g}s"
@@ -120,10 +102,6 @@ def _camera(camera_arg: str | None, points: np.ndarray, aspect: float) -> Camera
     return frame_points(points, aspect=aspect)
 
 
-def _style(args) -> DrawStyle:
-    return DrawStyle(heatmap=bool(getattr(args, "heatmap", False)), wireframe=bool(getattr(args, "wireframe", False)))
-
-
 def _with_legend(image: np.ndarray, job: _Job, mode: str) -> np.ndarray:
     """Heat-map images carry their colour scale (metres of rest-space displacement)."""
     if not job.style.heatmap or mode == "ssd":
@@ -137,33 +115,42 @@ def _with_legend(image: np.ndarray, job: _Job, mode: str) -> np.ndarray:
     return out
 
 
-def render_command(rig, args, request: Mapping | None) -> int:
-    """``psd render``: a frame, a ``--compare`` pair, or a ``--sheet``."""
-    style = _style(args)
-    if args.sheet:
-        cell = parse_size(args.size) if args.size != "960x720" else SHEET_CELL
-        image = render_sheet(rig, cell=cell, style=style, camera_arg=args.camera)
-        save_png(args.out, image)
-        print(f"wrote {args.out}: contact sheet {image.shape[1]}x{image.shape[0]}")
-        return 0
-    size = parse_size(args.size)
+def render_command(rig, request: Mapping, *, out, size: tuple[int, int] | None = None, compare: str | None = None,
+                   camera: str | None = None, style: DrawStyle | None = None) -> str:
+    """``psd render``: one frame of ``request`` (``Rig.frame_inputs`` keywords plus ``mode``), or a ``compare``
+    pair with that mode on the left, written to ``out``. Returns what was written, for the user.
+
+    Parameters
+    ----------
+    size : (width, height) of a frame, :data:`FRAME_SIZE` when None; a pair splits the width
+    camera : ``"AZIMUTH,ELEVATION,DISTANCE"`` or None (a tight framing of every panel's vertices)
+    """
+    style = style or DrawStyle()
+    size = size or FRAME_SIZE
     requests = [dict(request)]
-    if args.compare:
-        other = dict(request, mode=rig.check_mode(args.compare))
-        if args.compare == "blend" and other.get("weights") is None and rig.pose_space is not None:
+    if compare:
+        other = dict(request, mode=rig.check_mode(compare))
+        if compare == "blend" and other.get("weights") is None and rig.pose_space is not None:
             other["weights"] = None  # the file's own morph weights: plain shape interpolation as authored
         requests = [other, dict(request)]
     panel_size = size if len(requests) == 1 else (size[0] // 2, size[1])
-    camera = _camera(getattr(args, "camera", None), _deformed_points(rig, requests), panel_size[0] / panel_size[1])
+    view = _camera(camera, _deformed_points(rig, requests), panel_size[0] / panel_size[1])
     with _job(rig, style) as job:
-        panels = [_with_legend(job.panel(r, camera, panel_size), job, r["mode"]) for r in requests]
+        panels = [_with_legend(job.panel(r, view, panel_size), job, r["mode"]) for r in requests]
     if len(panels) == 1:
         image = label_image(panels[0], _request_label(rig, request))
     else:
         image = side_by_side(panels, [_request_label(rig, r) for r in requests])
-    save_png(args.out, image)
-    print(f"wrote {args.out}: {image.shape[1]}x{image.shape[0]}")
-    return 0
+    save_png(out, image)
+    return f"wrote {out}: {image.shape[1]}x{image.shape[0]}"
+
+
+def render_sheet_command(rig, *, out, cell: tuple[int, int] | None = None, camera: str | None = None,
+                         style: DrawStyle | None = None) -> str:
+    """``psd render --sheet``: the contact sheet, each panel ``cell`` (:data:`SHEET_CELL` when None)."""
+    image = render_sheet(rig, cell=cell or SHEET_CELL, style=style, camera_arg=camera)
+    save_png(out, image)
+    return f"wrote {out}: contact sheet {image.shape[1]}x{image.shape[0]}"
 
 
 def sheet_poses(rig) -> list[tuple[dict[str, float], int | None, tuple[int | None, int] | None]]:

@@ -1,32 +1,25 @@
-"""Offscreen images: render a frame to pixels, compose labelled panels and contact sheets, save PNGs atomically.
+"""Offscreen rendering: a frame to pixels, headless or inside the viewer.
 
 Images are ``(H, W, 4) uint8`` RGBA arrays, **top row first** (GL reads bottom-up; :class:`Offscreen` flips).
+Composing them (captions, panels, sheets) is ``viewer.compose``; writing them is ``viewer.io.images``.
 """
 
 from __future__ import annotations
 
-import io
-import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import moderngl
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
 
 from viewer.core.camera import Camera
-from viewer.core.shading import heat_ramp
 from viewer.core.frame import FrameInputs, StaticInputs
 from viewer.gpu.context import check_errors, clear_errors, release_framebuffer
 from viewer.gpu.shader_plan import GLLimits
 from viewer.gpu.renderer import DrawStyle, MeshRenderer, PassthroughRenderer
-from viewer.io.atomic import write_bytes_atomic
 
 MSAA_SAMPLES = 4  # used when the context supports it (llvmpipe does, deterministically)
-LABEL_HEIGHT = 22  # pixels of the caption strip above each panel
-PANEL_GAP = 4  # pixels between panels
 
 
-# ---- offscreen rendering --------------------------------------------------------------------------------------
 class Offscreen:
     """A colour + depth framebuffer of ``size = (width, height)``, multisampled when the context allows.
 
@@ -136,83 +129,3 @@ def render_positions_image(ctx: moderngl.Context, positions: np.ndarray, normals
         return render_with(ctx, lambda vp: renderer.draw(camera, vp, style=style), size, samples=samples)
     finally:
         renderer.release()
-
-
-# ---- composition ----------------------------------------------------------------------------------------------
-def _font(size: int = 14):
-    try:
-        return ImageFont.load_default(size=size)
-    except TypeError:  # Pillow < 10.1: bitmap font, no size
-        return ImageFont.load_default()
-
-
-def label_image(image: np.ndarray, text: str, *, height: int = LABEL_HEIGHT,
-                background=(24, 25, 28, 255), color=(230, 230, 230, 255)) -> np.ndarray:
-    """Put a caption strip of ``height`` pixels above ``image``."""
-    h, w = image.shape[:2]
-    canvas = Image.new("RGBA", (w, h + height), tuple(background))
-    canvas.paste(Image.fromarray(np.ascontiguousarray(image), "RGBA"), (0, height))
-    ImageDraw.Draw(canvas).text((6, height // 2), text, fill=tuple(color), font=_font(), anchor="lm")
-    return np.asarray(canvas)
-
-
-def contact_sheet(images: Sequence[np.ndarray], labels: Sequence[str] | None = None, *, columns: int | None = None,
-                  gap: int = PANEL_GAP, background=(24, 25, 28, 255)) -> np.ndarray:
-    """Arrange images (each optionally captioned) in a grid of ``columns`` (default: all in one row).
-
-    Cells are as large as the largest image; smaller ones sit at the cell's top left.
-    """
-    if not images:
-        raise ValueError("contact_sheet needs at least one image")
-    if labels is not None:
-        if len(labels) != len(images):
-            raise ValueError(f"{len(labels)} labels for {len(images)} images")
-        images = [label_image(im, text) for im, text in zip(images, labels)]
-    columns = len(images) if columns is None else max(1, int(columns))
-    rows = -(-len(images) // columns)
-    cell_h = max(im.shape[0] for im in images)
-    cell_w = max(im.shape[1] for im in images)
-    sheet = np.empty((rows * cell_h + (rows + 1) * gap, columns * cell_w + (columns + 1) * gap, 4), dtype=np.uint8)
-    sheet[:] = background
-    for i, im in enumerate(images):
-        r, c = divmod(i, columns)
-        y, x = gap + r * (cell_h + gap), gap + c * (cell_w + gap)
-        sheet[y:y + im.shape[0], x:x + im.shape[1]] = im
-    return sheet
-
-
-def side_by_side(images: Sequence[np.ndarray], labels: Sequence[str] | None = None, **kwargs) -> np.ndarray:
-    """Panels in one row (a :func:`contact_sheet` with one row)."""
-    return contact_sheet(images, labels, columns=len(images), **kwargs)
-
-
-def heat_legend(width: int, height: int, scale: float, *, unit: str = "") -> np.ndarray:
-    """A horizontal colour bar of the heat ramp from 0 to ``scale``, with end labels."""
-    bar_h = max(4, height - 18)
-    ramp = (heat_ramp(np.linspace(0.0, 1.0, width)) * 255 + 0.5).astype(np.uint8)
-    canvas = Image.new("RGBA", (width, height), (24, 25, 28, 255))
-    canvas.paste(Image.fromarray(np.repeat(ramp[None], bar_h, axis=0), "RGB"), (0, 0))
-    draw = ImageDraw.Draw(canvas)
-    font = _font(12)
-    draw.text((2, bar_h + 2), "0", fill=(230, 230, 230, 255), font=font)
-    draw.text((width - 2, bar_h + 2), f"{scale:.3g}{unit}", fill=(230, 230, 230, 255), font=font, anchor="ra")
-    return np.asarray(canvas)
-
-
-def encode_png(image: np.ndarray) -> bytes:
-    """PNG bytes of an ``(H, W, 4)`` or ``(H, W, 3)`` uint8 image."""
-    image = np.ascontiguousarray(image, dtype=np.uint8)
-    buffer = io.BytesIO()
-    Image.fromarray(image, "RGBA" if image.shape[2] == 4 else "RGB").save(buffer, format="PNG")
-    return buffer.getvalue()
-
-
-def save_png(path: str | os.PathLike, image: np.ndarray) -> None:
-    """Write ``image`` as a PNG atomically (the old file survives an interrupted write)."""
-    write_bytes_atomic(path, encode_png(image))
-
-
-def load_png(path: str | os.PathLike) -> np.ndarray:
-    """Read a PNG as ``(H, W, 4) uint8``."""
-    with Image.open(path) as im:
-        return np.asarray(im.convert("RGBA"))
