@@ -24,7 +24,7 @@ import scipy.linalg
 import scipy.optimize
 
 from viewer.core.kernels import KERNELS
-from viewer.core.posespace import POLYNOMIAL_DEGREES, SolverSettings
+from viewer.core.posespace import SolverSettings
 from viewer.errors import PsdError
 
 # Two examples closer than this (normalised pose units) make Ψ numerically singular: refused unless smoothing > 0.

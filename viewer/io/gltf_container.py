@@ -1,0 +1,297 @@
+"""The glTF container layer: the file's bytes, the GLB chunks, the JSON document and the buffers it names.
+
+Everything here is bounded before it is read: file sizes against :class:`Limits`, GLB chunk lengths against the
+bytes present, buffer URIs resolved safely inside the asset's folder (:func:`resolve_uri`). Scene assembly (meshes,
+nodes, skins, animations) is ``viewer.io.gltf``; accessors are ``viewer.io.gltf_accessors``.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import dataclasses
+import json
+import os
+import struct
+import urllib.parse
+
+from viewer.errors import PsdError, PsdWarning, json_pointer
+from viewer.io.gltf_accessors import Json
+
+GLB_MAGIC = b"glTF"
+GLB_CHUNK_JSON = 0x4E4F534A
+GLB_CHUNK_BIN = 0x004E4942
+UTF8_BOM = b"\xef\xbb\xbf"
+DATA_URI_MIMES = ("application/octet-stream", "application/gltf-buffer")
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Caps that keep a hostile or broken file from exhausting memory or time. Defaults accept ~1 GiB assets.
+
+    Attributes
+    ----------
+    max_file_bytes : largest .gltf/.glb file and largest external buffer file.
+    max_buffer_bytes : total bytes of all buffers together.
+    max_json_bytes : largest JSON document (the .gltf file or the GLB JSON chunk).
+    max_json_depth : deepest nesting of JSON arrays/objects.
+    max_accessor_elements : total components (count x components) of all decoded accessors together.
+    max_unbacked_elements : total components of accessors without a bufferView (all zeros by the spec, maybe with
+        sparse substitutions). No bytes in the file back them, so this cap (16 Mi components = 64 MiB of float32,
+        5.6 M VEC3 vertices) is what stops a few bytes of JSON from allocating gigabytes.
+    max_nodes, max_meshes, max_accessors, max_animations : lengths of the top-level arrays.
+    """
+
+    max_file_bytes: int = 2 * 1024**3
+    max_buffer_bytes: int = 2 * 1024**3
+    max_json_bytes: int = 256 * 1024**2
+    max_json_depth: int = 64
+    max_accessor_elements: int = 512 * 1024**2
+    max_unbacked_elements: int = 16 * 1024**2
+    max_nodes: int = 1_000_000
+    max_meshes: int = 1_000_000
+    max_accessors: int = 1_000_000
+    max_animations: int = 100_000
+
+
+class ContainerReader:
+    """Reads one file's container: :meth:`read_document`, then (after the document's root is checked)
+    :meth:`read_buffers`. Findings go to ``warnings``; faults are :class:`PsdError` naming the file and the byte
+    offset or JSON pointer."""
+
+    def __init__(self, file: str, limits: Limits, warnings: list[PsdWarning]) -> None:
+        self.file = file
+        self.limits = limits
+        self.warnings = warnings
+        self.where = ""  # JSON pointer of the part being read, for wrapped unexpected exceptions
+        self.js: Json | None = None
+
+    def warn(self, code: str, message: str, pointer: str | None = None) -> None:
+        self.warnings.append(PsdWarning(code, message, pointer))
+
+    def error(self, message: str, *parts: object) -> PsdError:
+        return PsdError(message, file=self.file, pointer=json_pointer(*parts) if parts else None)
+
+    def read_document(self) -> tuple[dict, memoryview | None, bool]:
+        """The parsed JSON, the GLB BIN chunk (or None) and whether the file is a GLB."""
+        data = self._read_file()
+        is_glb = data[:4] == GLB_MAGIC or self.file.lower().endswith(".glb")
+        if is_glb:
+            json_bytes, bin_chunk = self._parse_glb(data)
+        else:
+            json_bytes, bin_chunk = data, None
+        doc = self._parse_json(json_bytes)
+        self.js = Json(doc, self.file)
+        return doc, bin_chunk, is_glb
+
+    def read_buffers(self, bin_chunk: memoryview | None, *, is_glb: bool) -> list:
+        """Every buffer's bytes (None for one without data), checked against its byteLength."""
+        return self._read_buffers(bin_chunk, is_glb=is_glb)
+
+    def _read_file(self) -> bytes:
+        try:
+            st = os.stat(self.file)
+        except OSError as exc:
+            raise PsdError(f"cannot open: {exc.strerror or exc}", file=self.file) from None
+        if not os.path.isfile(self.file):
+            raise PsdError("not a regular file", file=self.file)
+        if st.st_size > self.limits.max_file_bytes:
+            raise PsdError(f"file is {st.st_size} bytes, over the limit of {self.limits.max_file_bytes}",
+                           file=self.file)
+        try:
+            with open(self.file, "rb") as fh:
+                return fh.read(self.limits.max_file_bytes + 1)
+        except OSError as exc:
+            raise PsdError(f"cannot read: {exc.strerror or exc}", file=self.file) from None
+
+    def _parse_glb(self, data: bytes) -> tuple[bytes, memoryview | None]:
+        def err(msg: str, offset: int) -> PsdError:
+            return PsdError(msg, file=self.file, pointer=f"byte {offset}")
+
+        if len(data) < 12:
+            raise err(f"GLB header needs 12 bytes, the file has {len(data)}", len(data))
+        magic, version, length = struct.unpack_from("<4sII", data, 0)
+        if magic != GLB_MAGIC:
+            raise err(f"GLB magic is {magic!r}, expected b'glTF'", 0)
+        if version != 2:
+            raise err(f"GLB version is {version}, expected 2", 4)
+        if length > len(data):
+            raise err(f"GLB header declares {length} bytes, the file has {len(data)}", 8)
+        if length < len(data):
+            self.warn("GLB_TRAILING_BYTES", f"{len(data) - length} bytes after the declared GLB length ignored",
+                      f"byte {length}")
+        view = memoryview(data)[:length]
+        offset, json_chunk, bin_chunk = 12, None, None
+        while offset < length:
+            if offset + 8 > length:
+                raise err(f"chunk header at byte {offset} needs 8 bytes, {length - offset} remain", offset)
+            chunk_len, chunk_type = struct.unpack_from("<II", view, offset)
+            start = offset + 8
+            if start + chunk_len > length:
+                raise err(f"chunk at byte {offset} declares {chunk_len} bytes, {length - start} remain", start)
+            if json_chunk is None:
+                if chunk_type != GLB_CHUNK_JSON:
+                    raise err(f"first GLB chunk has type 0x{chunk_type:08x}, expected JSON (0x{GLB_CHUNK_JSON:08x})",
+                              offset)
+                if chunk_len == 0:
+                    raise err("GLB JSON chunk is empty", offset)
+                json_chunk = bytes(view[start:start + chunk_len])
+            elif chunk_type == GLB_CHUNK_BIN:
+                if bin_chunk is not None:
+                    raise err("second BIN chunk; a GLB has at most one", offset)
+                bin_chunk = view[start:start + chunk_len]
+            elif chunk_type == GLB_CHUNK_JSON:
+                raise err("second JSON chunk; a GLB has exactly one", offset)
+            else:
+                self.warn("GLB_UNKNOWN_CHUNK", f"chunk type 0x{chunk_type:08x} ignored", f"byte {offset}")
+            offset = start + chunk_len
+        if json_chunk is None:
+            raise err("GLB has no JSON chunk", 12)
+        return json_chunk, bin_chunk
+
+    def _parse_json(self, raw: bytes) -> dict:
+        if len(raw) > self.limits.max_json_bytes:
+            raise PsdError(f"JSON is {len(raw)} bytes, over the limit of {self.limits.max_json_bytes}",
+                           file=self.file)
+        if raw.startswith(UTF8_BOM):
+            raise PsdError("JSON starts with a UTF-8 byte order mark, which glTF forbids", file=self.file,
+                           pointer="byte 0")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise PsdError(f"JSON is not UTF-8 ({exc.reason} at byte {exc.start})", file=self.file,
+                           pointer=f"byte {exc.start}") from None
+
+        def no_constants(name: str) -> float:
+            raise ValueError(f"{name} is not valid JSON")
+
+        try:
+            doc = json.loads(text, parse_constant=no_constants)
+        except RecursionError:
+            raise PsdError(f"JSON nesting too deep (limit {self.limits.max_json_depth})", file=self.file) from None
+        except json.JSONDecodeError as exc:
+            raise PsdError(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", file=self.file,
+                           pointer=f"byte {exc.pos}") from None
+        except ValueError as exc:
+            raise PsdError(f"invalid JSON: {exc}", file=self.file) from None
+        if not isinstance(doc, dict):
+            raise PsdError(f"the JSON root is a {type(doc).__name__}, expected an object", file=self.file,
+                           pointer="/")
+        self._check_depth(doc)
+        return doc
+
+    def _check_depth(self, doc: dict) -> None:
+        stack = [(doc, 1)]
+        while stack:
+            obj, depth = stack.pop()
+            if depth > self.limits.max_json_depth:
+                raise PsdError(f"JSON nesting deeper than {self.limits.max_json_depth}", file=self.file)
+            children = obj.values() if isinstance(obj, dict) else obj
+            stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+
+    def _read_buffers(self, bin_chunk: memoryview | None, *, is_glb: bool) -> list:
+        js = self.js
+        out: list = []
+        total = 0
+        for i, buf in enumerate(js.array("buffers")):
+            p = ("buffers", i)
+            self.where = json_pointer(*p)
+            length = js.int(buf, "byteLength", *p, required=True, minimum=1)
+            total += length
+            if total > self.limits.max_buffer_bytes:
+                raise self.error(f"buffers declare {total} bytes in all, over the limit of "
+                                 f"{self.limits.max_buffer_bytes}", *p, "byteLength")
+            uri = js.str(buf, "uri", *p)
+            if uri is None:
+                if i == 0 and is_glb:
+                    if bin_chunk is None:
+                        raise self.error("buffer 0 has no uri, so it is the GLB binary chunk, but the file has none",
+                                         *p)
+                    data = bin_chunk
+                    where = "the GLB BIN chunk"
+                else:
+                    out.append(None)  # no data: only an error if an accessor reads it
+                    continue
+            elif uri.startswith("data:"):
+                data = self._data_uri(uri, length, p)
+                where = "its data: URI"
+            else:
+                data = self._external(uri, p)
+                where = f"file {uri!r}"
+            if len(data) < length:
+                raise self.error(f"buffer {i} declares byteLength {length} but {where} holds {len(data)} bytes",
+                                 *p, "byteLength")
+            if uri is None and len(data) > length + 3:
+                raise self.error(f"buffer 0 declares byteLength {length} but the GLB BIN chunk holds {len(data)} "
+                                 "bytes (at most 3 bytes of padding allowed)", *p, "byteLength")
+            out.append(data[:length])
+        return out
+
+    def _data_uri(self, uri: str, length: int, p: tuple) -> bytes:
+        comma = uri.find(",")
+        header = uri[5:comma] if comma >= 0 else ""
+        parts = header.split(";")
+        if comma < 0 or len(parts) != 2 or parts[1] != "base64":
+            raise self.error("malformed data: URI, expected 'data:application/octet-stream;base64,...'", *p, "uri")
+        if parts[0] not in DATA_URI_MIMES:
+            raise self.error(f"data: URI has media type {parts[0]!r}, expected "
+                             f"{' or '.join(DATA_URI_MIMES)}", *p, "uri")
+        payload = uri[comma + 1:]
+        if len(payload) * 3 // 4 > length + 3:
+            raise self.error(f"data: URI holds about {len(payload) * 3 // 4} bytes but byteLength is {length}",
+                             *p, "uri")
+        try:
+            return base64.b64decode(payload, validate=True)
+        except (binascii.Error, ValueError) as exc:
+            raise self.error(f"data: URI is not valid base64 ({exc})", *p, "uri") from None
+
+    def _external(self, uri: str, p: tuple) -> bytes:
+        path = resolve_uri(uri, os.path.dirname(os.path.abspath(self.file)), file=self.file,
+                           pointer=json_pointer(*p, "uri"))
+        try:
+            size = os.stat(path).st_size
+            if size > self.limits.max_file_bytes:
+                raise self.error(f"buffer file {uri!r} is {size} bytes, over the limit of "
+                                 f"{self.limits.max_file_bytes}", *p, "uri")
+            with open(path, "rb") as fh:
+                return fh.read(self.limits.max_file_bytes + 1)
+        except OSError as exc:
+            raise self.error(f"cannot read buffer file {uri!r}: {exc.strerror or exc}", *p, "uri") from None
+
+
+def resolve_uri(uri: str, base_dir: str, *, file: str, pointer: str) -> str:
+    """The path of a relative buffer URI inside ``base_dir``, or PsdError.
+
+    Accepted: relative paths (percent-encoded per RFC 3986) that stay inside ``base_dir`` after decoding and after
+    resolving symbolic links. Refused: absolute paths, any scheme (``file:``, ``http:``, drive letters), ``..``
+    segments (also percent-encoded), backslashes, NUL, queries and fragments. Nothing is shell-expanded.
+    """
+
+    def refuse(why: str) -> PsdError:
+        return PsdError(f"buffer uri {uri!r} refused: {why}"[:400], file=file, pointer=pointer)
+
+    if not uri:
+        raise refuse("empty")
+    if ":" in uri:
+        raise refuse("URI schemes and drive letters are not allowed, only relative paths and data: URIs")
+    if "?" in uri or "#" in uri:
+        raise refuse("queries and fragments are not allowed")
+    try:
+        decoded = urllib.parse.unquote(uri, errors="strict")
+    except UnicodeDecodeError:
+        raise refuse("percent-encoding is not valid UTF-8") from None
+    if "\\" in decoded or "\0" in decoded:
+        raise refuse("backslashes and NUL are not allowed")
+    if decoded.startswith("/") or os.path.isabs(decoded):
+        raise refuse("absolute paths are not allowed")
+    if any(seg == ".." for seg in decoded.split("/")):
+        raise refuse("'..' segments are not allowed")
+    base_real = os.path.realpath(base_dir)
+    target = os.path.realpath(os.path.join(base_real, decoded))
+    if os.path.commonpath([base_real, target]) != base_real:
+        raise refuse(f"it resolves outside the asset's folder {base_real}")
+    if not os.path.exists(target):
+        raise PsdError(f"buffer file {uri!r} not found (looked for {target})", file=file, pointer=pointer)
+    if not os.path.isfile(target):
+        raise refuse("not a regular file")
+    return target
