@@ -5,7 +5,7 @@
 Rows: the bundled arm and face rigs (through ``Rig``, as the viewer uses them) and a synthetic skinned mesh
 (default 100k vertices x 32 examples, 4 influences, 24 joints), plain PSD and weighted PSD.
 
-Columns (medians of the repeats after a warm-up; the first GL frame compiles shaders, PERFORMANCE.md trap 5):
+Columns (medians of the repeats after a warm-up; the first GL frame compiles shaders, docs/performance.md trap 5):
 - ``blend``: the corrective blend alone on the CPU (``pose_space_displacement``), the part PSD adds to skinning;
 - ``floor``: reading every stored float32 coefficient once at the memory bandwidth measured in this run;
 - ``scipy``: the peer, ``scipy.interpolate.RBFInterpolator`` over the example poses with 3V outputs, evaluated at
@@ -24,7 +24,7 @@ import platform
 import statistics
 import time
 
-# PERFORMANCE.md trap 7: OPENBLAS_CORETYPE slows numpy here; a benchmark may unset it for its own process.
+# docs/performance.md trap 7: OPENBLAS_CORETYPE slows numpy here; a benchmark may unset it for its own process.
 os.environ.pop("OPENBLAS_CORETYPE", None)
 
 import numpy as np  # noqa: E402

@@ -48,7 +48,7 @@ def gl():
     from viewer.gpu.context import make_current
 
     make_current(ctx)  # a test that made and released its own context (psd render) left none current
-    for _ in range(16):  # drain what an earlier failure left (sticky, PERFORMANCE.md trap 5)
+    for _ in range(16):  # drain what an earlier failure left (sticky, docs/performance.md trap 5)
         if ctx.error == "GL_NO_ERROR":
             break
     ctx.enable_only(moderngl.NOTHING)

@@ -1,6 +1,6 @@
 """A seeded, bounded fuzz pass over valid sample files: every mutation must load or raise PsdError, nothing else.
 
-Mutations (RELIABILITY.md): truncation, byte flips, and edits of counts, indices and offsets in the JSON.
+Mutations (docs/reliability.md): truncation, byte flips, and edits of counts, indices and offsets in the JSON.
 300 mutations in all with a fixed seed, so a failure reproduces; the seed and mutation are in the failure message.
 """
 

@@ -98,7 +98,7 @@ def test_robot_expressive_renormalises_752_vertices():
     assert [len(k.joints) for k in s.skins] == [43, 43]
     assert len(s.animations) == 14
     renorm = [w for w in s.warnings if w.code == "WEIGHTS_RENORMALISED"]
-    # glTF-Validator: 752 ACCESSOR_WEIGHTS_NON_NORMALIZED errors (MANIFEST.md)
+    # glTF-Validator: 752 ACCESSOR_WEIGHTS_NON_NORMALIZED errors (assets/CREDITS.md)
     assert sum(int(w.message.split("weights of ")[1].split()[0]) for w in renorm) == 752
     assert set(codes(s)) == {"WEIGHTS_RENORMALISED"}
     for m in s.meshes:

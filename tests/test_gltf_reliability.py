@@ -1,4 +1,4 @@
-"""RELIABILITY.md rows for the glTF reader not covered elsewhere: huge declared sizes refused before anything is
+"""docs/reliability.md rows for the glTF reader not covered elsewhere: huge declared sizes refused before anything is
 allocated (data: URIs, zero-filled accessors), non-finite numbers in every kind of float data, and the CLI's
 one-line exit-2 contract on the invalid corpus.
 

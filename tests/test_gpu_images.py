@@ -5,13 +5,14 @@ diff images are written to tests/_failures/)."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from viewer import paths
+from tool_modules import load_tool
+
+from viewer import imagediff, paths
 from viewer.core.camera import Camera
 from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.io.rigs import load_rig
@@ -22,40 +23,28 @@ from viewer.gpu.renderer import DrawStyle
 
 pytestmark = pytest.mark.gl
 
-# Image tolerance (STYLE.md, after Filament's renderdiff): a pixel fails when a channel differs by more than
-# 5/255; at most 0.1 % of the pixels may fail (edge pixels where float32 rounding moves coverage samples).
+# Image tolerance (docs/style.md, after Filament's renderdiff; viewer.imagediff): a pixel fails when a channel differs
+# by more than 5/255; at most 0.1 % of the pixels may fail (edge pixels where float32 rounding moves coverage samples).
 CHANNEL_TOLERANCE = 5
 FAILING_PIXEL_BUDGET = 0.001
-DIFF_AMPLIFICATION = 10
 
-REPO = Path(__file__).resolve().parent.parent
 REFERENCE_DIR = Path(__file__).resolve().parent / "data" / "reference"
 FAILURE_DIR = Path(__file__).resolve().parent / "_failures"
 SIZE = (160, 160)
 
 
-def _tool():
-    spec = importlib.util.spec_from_file_location("update_references", REPO / "tools" / "update_references.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+TOOL = load_tool("update_references")  # the reference scenes, loaded once
 
 
 def compare_images(actual: np.ndarray, expected: np.ndarray, name: str) -> None:
     """Assert the two-knob tolerance; write actual, expected and an amplified diff on failure."""
-    if actual.shape != expected.shape:
-        save_png(FAILURE_DIR / f"{name}_actual.png", actual)
-        pytest.fail(f"{name}: image is {actual.shape}, reference {expected.shape}")
-    diff = np.abs(actual.astype(np.int16) - expected.astype(np.int16))
-    failing = float((diff.max(axis=2) > CHANNEL_TOLERANCE).mean())
-    if failing > FAILING_PIXEL_BUDGET:
+    result = imagediff.compare_images(actual, expected, threshold=CHANNEL_TOLERANCE,
+                                      max_fraction=FAILING_PIXEL_BUDGET)
+    if not result.matches:
         save_png(FAILURE_DIR / f"{name}_actual.png", actual)
         save_png(FAILURE_DIR / f"{name}_expected.png", expected)
-        amplified = np.clip(diff * DIFF_AMPLIFICATION, 0, 255).astype(np.uint8)
-        amplified[..., 3] = 255
-        save_png(FAILURE_DIR / f"{name}_diff.png", amplified)
-        pytest.fail(f"{name}: {failing:.3%} of pixels differ by more than {CHANNEL_TOLERANCE}/255 "
-                    f"(budget {FAILING_PIXEL_BUDGET:.1%}); images in {FAILURE_DIR}")
+        save_png(FAILURE_DIR / f"{name}_diff.png", imagediff.diff_image(actual, expected))
+        pytest.fail(f"{name}: {result.describe()}; images in {FAILURE_DIR}")
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +112,7 @@ def test_lighting_depends_on_the_normal(gl):
     assert abs(brightness["back"] - brightness["facing"]) < 3
 
 
-REFERENCE_SCENES = list(_tool().scenes())
+REFERENCE_SCENES = list(TOOL.scenes())
 
 
 @pytest.mark.parametrize("name", REFERENCE_SCENES)
@@ -131,7 +120,7 @@ def test_reference_images(gl, name):
     if "llvmpipe" not in gl.info["GL_RENDERER"]:
         pytest.skip(f"references are llvmpipe renderings; this renderer is {gl.info['GL_RENDERER']}")
     path = REFERENCE_DIR / f"{name}.png"
-    actual = _tool().render_scene(gl, name)
+    actual = TOOL.render_scene(gl, name)
     if not path.exists():
         save_png(FAILURE_DIR / f"{name}_actual.png", actual)
         pytest.fail(f"reference {path} is missing; run python tools/update_references.py {name} after checking "

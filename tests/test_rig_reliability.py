@@ -1,4 +1,4 @@
-"""RELIABILITY.md rows for rigs: degenerate pose spaces (zero, one, identical, near-duplicate examples, NaN pose),
+"""docs/reliability.md rows for rigs: degenerate pose spaces (zero, one, identical, near-duplicate examples, NaN pose),
 non-finite numbers in extras.psd and in sculpted shapes, and solver errors that name the file and the field.
 Also the weighted solve's progress reports.
 

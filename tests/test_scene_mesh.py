@@ -32,7 +32,7 @@ def test_merged_scene_equals_each_node_alone(path, animation, time):
 
 def test_robot_is_whole():
     whole = load_rig(SAMPLES / "RobotExpressive" / "RobotExpressive.glb", whole_scene=True)
-    assert whole.vertex_count == 7214 and len(whole.parts.nodes) == 14  # MANIFEST.md: 14 meshes, 7214 vertices
+    assert whole.vertex_count == 7214 and len(whole.parts.nodes) == 14  # assets/CREDITS.md: 14 meshes, 7214 vertices
     head = whole.parts.nodes.index(next(n for n in whole.parts.nodes if whole.scene.nodes[n].name == "Head"))
     names = whole.geometry.target_names[whole.parts.target_slices[head]]
     assert [n.split("/")[-1] for n in names] == ["Angry", "Surprised", "Sad"]

@@ -2,7 +2,7 @@
 file names, taking the GLSL arguments first in the same order; every comment that names a twin is true; and the
 pure functions agree numerically, run through transform feedback against their numpy twins.
 
-Read from the sources themselves (STYLE.md: prose drifts, a test does not).
+Read from the sources themselves (docs/style.md: prose drifts, a test does not).
 """
 
 from __future__ import annotations

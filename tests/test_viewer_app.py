@@ -99,18 +99,16 @@ def _region(image: np.ndarray, rect) -> np.ndarray:
 
 
 def _assert_images_match(actual: np.ndarray, expected: np.ndarray, what: str, tmp_path: Path) -> None:
-    assert actual.shape == expected.shape, f"{what}: {actual.shape} vs {expected.shape}"
-    bad = np.any(np.abs(actual - expected) > CHANNEL_TOLERANCE, axis=-1)
-    fraction = float(bad.mean())
-    if fraction > FAILING_PIXEL_BUDGET:
-        from viewer.io.images import save_png
+    from viewer import imagediff
+    from viewer.io.images import save_png
 
-        save_png(tmp_path / f"{what}_actual.png", actual.astype(np.uint8))
-        save_png(tmp_path / f"{what}_expected.png", expected.astype(np.uint8))
-        save_png(tmp_path / f"{what}_diff.png", np.clip(np.abs(actual - expected) * 10, 0, 255).astype(np.uint8))
-    assert fraction <= FAILING_PIXEL_BUDGET, (
-        f"{what}: {100 * fraction:.3f} % of pixels differ by more than {CHANNEL_TOLERANCE}/255 "
-        f"(budget {100 * FAILING_PIXEL_BUDGET} %); images in {tmp_path}")
+    actual, expected = actual.astype(np.uint8), expected.astype(np.uint8)
+    result = imagediff.compare_images(actual, expected, threshold=CHANNEL_TOLERANCE, max_fraction=FAILING_PIXEL_BUDGET)
+    if not result.matches:
+        save_png(tmp_path / f"{what}_actual.png", actual)
+        save_png(tmp_path / f"{what}_expected.png", expected)
+        save_png(tmp_path / f"{what}_diff.png", imagediff.diff_image(actual, expected))
+    assert result.matches, f"{what}: {result.describe()}; images in {tmp_path}"
 
 
 def _headless(gl, rig, mode: str, pose, data, size, capture: str) -> np.ndarray:

@@ -10,6 +10,7 @@ matrices ``(..., 3, 3)`` or ``(..., 4, 4)``; leading dimensions broadcast. Resul
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 # Below this |q|, a quaternion is treated as zero (normalising it would amplify rounding noise to a random rotation).
 QUAT_ZERO_NORM = 1e-12
@@ -18,6 +19,8 @@ QUAT_ZERO_NORM = 1e-12
 SLERP_LERP_THRESHOLD = 1.0 - 5e-9
 
 IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
+# decompose_matrix: normalised columns whose determinant is this small span no rotation (identity instead).
+ROTATION_DETERMINANT_MIN = 1e-6
 
 
 def _as_float(a) -> np.ndarray:
@@ -102,7 +105,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Quaternion of a rotation matrix (Shepperd's method: divide by the largest of 4w², 4x², 4y², 4z²).
+    """Quaternion of a rotation matrix, by ``scipy.spatial.transform.Rotation`` (also the tests' oracle).
 
     Parameters
     ----------
@@ -113,22 +116,8 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     (..., 4) float64, unit, xyzw, ``w >= 0``
     """
     m = _as_float(m)[..., :3, :3]
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    trace = m00 + m11 + m22
-    # Four candidate solutions, each exact when its pivot is large.
-    cand = np.stack([
-        np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1],
-                  1 + trace], axis=-1),
-        np.stack([1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0],
-                  m[..., 2, 1] - m[..., 1, 2]], axis=-1),
-        np.stack([m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22, m[..., 1, 2] + m[..., 2, 1],
-                  m[..., 0, 2] - m[..., 2, 0]], axis=-1),
-        np.stack([m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1], 1 - m00 - m11 + m22,
-                  m[..., 1, 0] - m[..., 0, 1]], axis=-1),
-    ], axis=-2)  # (..., 4, 4): candidate k, components xyzw
-    pivot = np.argmax(np.stack([trace, m00, m11, m22], axis=-1), axis=-1)
-    q = np.take_along_axis(cand, pivot[..., None, None], axis=-2)[..., 0, :]
-    q = quat_normalize(q)
+    shape = m.shape[:-2]
+    q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat().reshape(shape + (4,))
     return np.where(q[..., 3:] < 0, -q, q)
 
 
@@ -221,8 +210,8 @@ def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
     Scale is the length of each column of the upper 3×3; a negative determinant (mirroring) is given to the
     x scale. The matrix is assumed to be TRS: shear, if present, is not separated out (the rotation is then
-    the normalised columns, re-orthogonalised only through the quaternion). A zero scale leaves no direction to
-    recover a rotation from: the rotation is then the identity.
+    the normalised columns, re-orthogonalised by scipy's nearest rotation). A zero scale, or normalised columns
+    that are (nearly) dependent, leave no rotation to recover: the rotation is then the identity.
 
     Parameters
     ----------
@@ -242,7 +231,10 @@ def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     s[..., 0] = np.where(mirror, -s[..., 0], s[..., 0])
     safe = np.where(np.abs(s) > 0, s, 1.0)
     r = a / safe[..., None, :]
-    degenerate = np.any(s == 0, axis=-1, keepdims=True)
+    # No rotation to recover from a zero scale, or from columns that are not independent (a degenerate or sheared
+    # flat matrix): the identity, as for a zero scale.
+    degenerate = np.any(s == 0, axis=-1, keepdims=True) | (np.linalg.det(r) <= ROTATION_DETERMINANT_MIN)[..., None]
+    r = np.where(degenerate[..., None], np.eye(3), r)
     return t, np.where(degenerate, IDENTITY_QUAT, matrix_to_quat(r)), s
 
 
