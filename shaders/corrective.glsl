@@ -48,16 +48,17 @@ vec4 weighted_activations(vec4 axis_weights[AXIS_VEC4S], int group) {
 uniform vec4 u_activations[ACTIVATION_GROUPS];  // (C,) activations, zero-padded, 4 per vec4 (docs/performance.md)
 #endif
 
-// d_v = sum_k a_k C[v, k]; the normal deltas (when the mesh has them) are blended in the same loop with the same
-// activations. CPU twin: viewer.core.corrective.pose_space_displacement.
-void pose_space_displacement(int vertex, out vec3 position_delta, out vec3 normal_delta) {
+// d_v = sum_k a_k C[slot, k] for the vertex's row `slot` (viewer.core.frame: a_slot when sparse, else the vertex);
+// the normal deltas (when the mesh has them) are blended in the same loop with the same activations.
+// CPU twin: viewer.core.corrective.pose_space_displacement.
+void pose_space_displacement(int slot, out vec3 position_delta, out vec3 normal_delta) {
     position_delta = vec3(0.0);
     normal_delta = vec3(0.0);
-    int chunk = vertex / COEFF_VPT;
-    int base = (vertex - chunk * COEFF_VPT) * COEFF_STRIDE;
+    int chunk = slot / COEFF_VPT;
+    int base = (slot - chunk * COEFF_VPT) * COEFF_STRIDE;
 #if WEIGHTED
     vec4 axis_weights[AXIS_VEC4S];
-    load_axis_weights(vertex, axis_weights);
+    load_axis_weights(slot, axis_weights);
 #endif
     for (int g = 0; g < ACTIVATION_GROUPS; ++g) {
 #if WEIGHTED

@@ -8,6 +8,9 @@
 
 in vec3 a_position;  // rest position (V, 3)
 in vec3 a_normal;    // rest normal (V, 3)
+#if SPARSE
+in int a_slot;       // the vertex's row of corrective data, -1 for none (viewer.core.frame.StaticInputs.slots)
+#endif
 #if HAS_VERTEX_COLOR
 in vec4 a_color;
 #endif
@@ -46,12 +49,19 @@ void main() {
     vec3 normal = a_normal;
     float displacement = 0.0;
 #if HAS_CORRECTIVE
-    vec3 position_delta;
-    vec3 normal_delta;
-    pose_space_displacement(gl_VertexID, position_delta, normal_delta);
-    position += position_delta;
-    normal += normal_delta;  // zero without normal coefficients: the rest normal is kept
-    displacement = length(position_delta);
+#if SPARSE
+    int slot = a_slot;
+#else
+    int slot = gl_VertexID;
+#endif
+    if (slot >= 0) {
+        vec3 position_delta;
+        vec3 normal_delta;
+        pose_space_displacement(slot, position_delta, normal_delta);
+        position += position_delta;
+        normal += normal_delta;  // zero without normal coefficients: the rest normal is kept
+        displacement = length(position_delta);
+    }
 #endif
 #if HAS_SKIN
     uvec4 joints[SKIN_SETS];

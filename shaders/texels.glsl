@@ -1,9 +1,10 @@
 // Texel addressing of per-vertex data. CPU twin module: viewer.core.texels (same names, same argument order).
 //
-// Per-vertex texture layout (planned by viewer.core.texels.plan_vertex_layout): vertex v's block of STRIDE RGBA32F
-// texels starts at texel (v % VPT) * STRIDE of texture v / VPT; texels run along rows of WIDTH (wrapping at the
-// size limit). Coefficients: the C * 3 floats of a vertex (C padded to a multiple of 4 with zeros) contiguously,
-// so 4 coefficients = 12 floats = 3 texels, blended with one vec4 of activations.
+// Per-row texture layout (planned by viewer.core.texels.plan_vertex_layout): row s's block of STRIDE RGBA texels
+// (32- or 16-bit floats) starts at texel (s % VPT) * STRIDE of texture s / VPT; texels run along rows of WIDTH
+// (wrapping at the size limit). A row is a vertex's (all of them when dense, the moving ones when sparse).
+// Coefficients: the C * 3 floats of a row (C padded to a multiple of 4 with zeros) contiguously, so 4 coefficients
+// = 12 floats = 3 texels, blended with one vec4 of activations.
 //
 // Compile-time constants (viewer.gpu.shader_plan, 0 when a feature is absent): HAS_CORRECTIVE,
 // HAS_NORMAL_COEFFICIENTS, COEFF_TEXTURES, COEFF_WIDTH, WEIGHTED, AXIS_VEC4S, AXIS_WIDTH.
@@ -67,12 +68,12 @@ vec4 normal_coefficient_texel(int chunk, int texel) {
 #endif  // HAS_NORMAL_COEFFICIENTS
 
 #if WEIGHTED
-uniform sampler2D u_axis_weights;  // AXIS_VEC4S texels per vertex, wrapped at AXIS_WIDTH
+uniform sampler2D u_axis_weights;  // AXIS_VEC4S texels per row, wrapped at AXIS_WIDTH
 
-// A vertex's weight on each pose-space axis (weighted PSD). CPU twin: viewer.core.texels.load_axis_weights.
-void load_axis_weights(int vertex, out vec4 axis_weights[AXIS_VEC4S]) {
+// A row's weight on each pose-space axis (weighted PSD). CPU twin: viewer.core.texels.load_axis_weights.
+void load_axis_weights(int slot, out vec4 axis_weights[AXIS_VEC4S]) {
     for (int g = 0; g < AXIS_VEC4S; ++g)
-        axis_weights[g] = texelFetch(u_axis_weights, wrap_texel(vertex * AXIS_VEC4S + g, AXIS_WIDTH), 0);
+        axis_weights[g] = texelFetch(u_axis_weights, wrap_texel(slot * AXIS_VEC4S + g, AXIS_WIDTH), 0);
 }
 #endif  // WEIGHTED
 #endif  // HAS_CORRECTIVE

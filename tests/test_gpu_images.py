@@ -14,7 +14,6 @@ from tool_modules import load_tool
 
 from viewer import imagediff, paths
 from viewer.core.camera import Camera
-from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.io.rigs import load_rig
 from viewer.core.shading import heat_ramp
 from viewer.gpu.offscreen import render_image, render_positions_image
@@ -71,7 +70,7 @@ def test_gpu_frame_equals_cpu_deformed_frame(gl, arm, style):
     camera = arm_camera(arm)
     gpu = render_image(gl, static, frame, camera, SIZE, style=style)
     positions, normals = arm.deform_with_normals({"elbow": 120.0, "twist": 30.0}, mode="psd")
-    displacement = np.linalg.norm(pose_space_displacement(ALL_VERTICES, frame.activations, static.coefficients)[0], axis=1)
+    displacement = np.linalg.norm(arm.corrective({"elbow": 120.0, "twist": 30.0}, mode="psd"), axis=1)
     cpu = render_positions_image(gl, positions, normals, static.indices, camera, SIZE, displacement=displacement,
                                  base_color=static.base_color, style=style)
     assert (gpu[..., :3] != gpu[0, 0, :3]).any(axis=2).mean() > 0.05, "the arm covers part of the image"

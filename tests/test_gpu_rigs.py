@@ -57,15 +57,19 @@ MODE_IDS = [m[0] for m in MODES]
 
 
 def cancellation_bound(static, frame, coefficients):
-    """Per-vertex float32 rounding bound of the blend ``sum_k a_k C[v, k]``: ``(V, 1)``."""
-    if coefficients is None or coefficients.shape[1] == 0:
-        return np.zeros((static.vertex_count, 1))
+    """Per-vertex float32 rounding bound of the blend ``sum_k a_k C[slot, k]``: ``(V, 1)`` (0 for no row)."""
+    out = np.zeros((static.vertex_count, 1))
+    if coefficients is None or coefficients.shape[1] == 0 or not len(coefficients):
+        return out
     if frame.activation_mode == ACTIVATION_WEIGHTED:
         activations = all_weighted_activations(static.weighted, frame.activations)
     else:
         activations = np.broadcast_to(frame.activations, coefficients.shape[:2])
-    magnitude = np.einsum("vk,vk->v", np.abs(activations), np.abs(coefficients).max(axis=2))
-    return (CANCELLATION_SLACK * coefficients.shape[1] * FLOAT32_EPS * magnitude)[:, None]
+    magnitude = np.einsum("vk,vk->v", np.abs(activations), np.abs(coefficients.astype(np.float32)).max(axis=2))
+    rows = np.arange(static.vertex_count) if static.slots is None else np.flatnonzero(static.slots >= 0)
+    slots = rows if static.slots is None else static.slots[rows]
+    out[rows, 0] = CANCELLATION_SLACK * coefficients.shape[1] * FLOAT32_EPS * magnitude[slots]
+    return out
 
 
 def assert_gpu_matches(ctx, r, **request):
@@ -182,7 +186,7 @@ def synthetic_psd_rig(path, node: int) -> Rig:
     first = len(g.targets)
     geometry = dataclasses.replace(
         g, targets=np.concatenate([g.targets.reshape(first, *g.positions.shape), deltas]).astype(np.float32),
-        target_normals=np.concatenate([g.target_normals.reshape(first, *g.positions.shape),
+        target_normals=np.concatenate([g.normal_deltas().reshape(first, *g.positions.shape),
                                        derived_normal_deltas(g.positions, g.indices, deltas)]),
         target_names=list(g.target_names) + [f"synthetic_{k}" for k in range(len(poses))])
     examples = tuple(Example(f"e{k}", first + k, pose) for k, pose in enumerate(poses))

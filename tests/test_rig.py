@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from rig_factory import write_chain_rig
-from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.core.rig import IMPLICIT_DEFAULT_NAME
 from viewer.io.rigs import load_rig
 from viewer.errors import PsdError
@@ -97,9 +96,8 @@ def test_weighted_reproduces_examples_where_the_vertex_can_tell_them_apart(chain
     examples = rig.pose_space.examples
     for k, e in enumerate(examples):
         pose = rig.example_pose(e.name)
-        # Rest-space corrective at the example pose, before skinning: coefficients x activations directly.
-        d = pose_space_displacement(ALL_VERTICES, rig.pose_space.normalise(pose), rig.static_inputs("psd").coefficients,
-                                    weighted=s.weighted)[0]
+        # Rest-space corrective at the example pose, before skinning.
+        d = rig.corrective(pose, mode="psd")
         i = s.names.index(e.name)
         diff2 = ((s.centers[i][None, None, :] - s.centers[None, :, :]) ** 2 * aw[:, None, :]).sum(-1)  # (V, N)
         coincident = diff2 < 1e-12  # includes itself

@@ -178,7 +178,7 @@ def test_weighted_solve_reports_progress(tmp_path, monkeypatch):
     assert seen[0] < 1.0  # reported along the way, not only at the end
     # The batched solve equals the one-batch solve.
     monkeypatch.setattr(wpsd, "GROUP_CHUNK", 4096)
-    np.testing.assert_allclose(rig.solved.coefficients, load_rig(path).solved.coefficients, atol=1e-6)
+    np.testing.assert_allclose(rig.solved.weighted_coefficients, load_rig(path).solved.weighted_coefficients, atol=1e-6)
 
 
 def test_solve_weighted_progress_directly():

@@ -12,7 +12,6 @@ import pytest
 from scipy.interpolate import RBFInterpolator
 
 from rig_factory import write_chain_rig
-from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.io.rigs import load_rig
 
 # Each case: our kernel, scipy's name, epsilon from sigma, smoothing map (scipy's λ from ours), polynomial degree.
@@ -54,7 +53,6 @@ def test_rig_correctives_equal_scipy(rig, ours, theirs, epsilon, lam, degree, sm
     rng = np.random.default_rng(7)
     for _ in range(12):
         pose = {a.name: float(rng.uniform(a.min, a.max)) for a in ps.axes}
-        got = pose_space_displacement(ALL_VERTICES, r.frame_inputs(pose, mode="psd").activations,
-                                      r.static_inputs("psd").coefficients)[0]
+        got = r.corrective(pose, mode="psd")
         expected = oracle(ps.normalise(pose)[None])[0].reshape(v, 3)
         np.testing.assert_allclose(got, expected, atol=ATOL_M, err_msg=str(pose))

@@ -5,11 +5,7 @@ from __future__ import annotations
 from viewer.core.kernels import KERNELS
 from viewer.core.model import Scene
 from viewer.core.rig import Rig
-from viewer.core.solve import IMPLICIT_DEFAULT_NAME
-
-
-def _mib(n_bytes: int) -> str:
-    return f"{n_bytes / 2**20:.2f} MiB"
+from viewer.core.solve import IMPLICIT_DEFAULT_NAME, leave_one_out_error
 
 
 def describe_scene(scene: Scene) -> str:
@@ -86,10 +82,16 @@ def describe(rig: Rig) -> str:
             if d.nearest_pair is not None:
                 a, b, dist = d.nearest_pair
                 out.append(f"  closest examples: {a} and {b}, distance {dist:.3g} (normalised units)")
-        c = solve.coefficients
-        n_bytes = c.nbytes + (solve.normal_coefficients.nbytes if solve.normal_coefficients is not None else 0)
-        out.append(f"  correctives: {c.shape[1]} basis functions x {c.shape[0]} vertices x 3 (float32) = "
-                   f"{_mib(n_bytes)} with normals")
+            loo = leave_one_out_error(solve, rig.geometry)
+            if loo is not None and not d.sigma_chosen_by_loo:
+                out.append(f"  leave-one-out RMS error: {loo:.3g} (scene units, over every vertex coordinate)")
+        form = ("per-vertex coefficients (weighted PSD)" if solve.weighted is not None
+                else "Lagrange form: the examples' morph-target deltas, weighted per frame")
+        out.append(f"  correctives: {form}")
+        report = rig.storage_report("psd")
+        if report is not None:
+            out.append(f"  storage ({rig.storage.precision}, threshold {rig.storage.threshold:g}): "
+                       f"{report.describe()}")
         for w in solve.warnings:
             out.append(f"  warning: {w}")
     out.extend(_warning_lines(rig.warnings))

@@ -12,7 +12,8 @@ Pose-space displacement has one form for every method (RBF, weighted RBF, Shepar
 - Weighted PSD: ``a`` differs per vertex (:func:`weighted_activations`), computed in the shader from the pose.
 
 Each function takes its GLSL twin's arguments first, in the same order, then what the GLSL reads from uniforms and
-textures; ``out`` parameters are returned.
+textures; ``out`` parameters are returned. Coefficients are *rows* (``viewer.core.frame``): ``slot`` selects them
+(a vertex's row, or every row), and float16 rows are blended in float32, as the GPU's half-float fetch does.
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ import numpy as np
 from viewer.core.kernels import KERNELS
 from viewer.core.texels import activation_groups
 
-#: ``vertex`` argument meaning every vertex (numpy's ``[:]``).
+#: ``slot`` argument meaning every row (numpy's ``[:]``).
 ALL_VERTICES = slice(None)
+#: Rows blended per step when the coefficients are float16 (converted to float32 a chunk at a time).
+HALF_CHUNK = 65536
 
 
 def _basis_count(params) -> int:
@@ -111,44 +114,60 @@ def blend_group(a, t0, t1, t2) -> np.ndarray:
 
 def _blend(coefficients: np.ndarray, activations: np.ndarray) -> np.ndarray:
     """``Σ_k a_k C[v, k]`` for pose-only activations: one GEMM over the vertex-major block without copying it,
-    ``(V, 3K) @ (3K, 3)`` with the right factor ``a ⊗ I₃`` (the memory-bandwidth floor, docs/performance.md)."""
+    ``(V, 3K) @ (3K, 3)`` with the right factor ``a ⊗ I₃`` (the memory-bandwidth floor, docs/performance.md).
+    Zero activations are skipped (their columns are not read), as the shader skips zero groups."""
     v, k, _ = coefficients.shape
+    active = np.flatnonzero(activations)
+    if len(active) < k // 2:  # Shepard at an example, blend shapes: read only the shapes that act
+        out = np.zeros((v, 3), np.float32)
+        for j in active:
+            out += np.float32(activations[j]) * coefficients[:, j].astype(np.float32)
+        return out
     expanded = np.kron(activations[:, None], np.eye(3, dtype=np.float32))
-    return np.asarray(coefficients.reshape(v, 3 * k) @ expanded, dtype=np.float32)
+    flat = coefficients.reshape(v, 3 * k)
+    if flat.dtype == np.float32:
+        return np.asarray(flat @ expanded, dtype=np.float32)
+    out = np.empty((v, 3), np.float32)
+    for r0 in range(0, v, HALF_CHUNK):
+        out[r0:r0 + HALF_CHUNK] = flat[r0:r0 + HALF_CHUNK].astype(np.float32) @ expanded
+    return out
 
 
-def pose_space_displacement(vertex, activations, coefficients, normal_coefficients=None, weighted=None):
-    """``d_v = Σ_k a_k C[v, k]`` and the normal deltas with the same activations.
+def pose_space_displacement(slot, activations, coefficients, normal_coefficients=None, weighted=None):
+    """``d_v = Σ_k a_k C[slot, k]`` and the normal deltas with the same activations.
     GLSL twin: ``pose_space_displacement`` in corrective.glsl.
 
     Parameters
     ----------
-    vertex : int array or slice, the vertices (:data:`ALL_VERTICES` for all)
+    slot : int array or slice, the rows to blend (a vertex's row; :data:`ALL_VERTICES` for every row)
     activations : (C,) float, the frame's activations (``u_activations``); for weighted PSD the normalised pose
         ``u`` (``u_pose``)
-    coefficients : (V, C, 3) float32
-    normal_coefficients : (V, C, 3) float32, optional
-    weighted : viewer.core.frame.WeightedParams, optional; given for weighted PSD (``WEIGHTED``)
+    coefficients : (S, C, 3) float32 or float16 rows
+    normal_coefficients : (S, C, 3), optional
+    weighted : viewer.core.frame.WeightedParams, optional; given for weighted PSD (``WEIGHTED``), its axis weights
+        per row
 
     Returns
     -------
     position_delta : (n, 3) float32
     normal_delta : (n, 3) float32, or None without normal coefficients
     """
-    coefficients = np.asarray(coefficients)[vertex]
-    ncoeff = None if normal_coefficients is None else np.asarray(normal_coefficients)[vertex]
+    full = isinstance(slot, slice) and slot == ALL_VERTICES
+    coefficients = np.asarray(coefficients) if full else np.asarray(coefficients)[slot]
+    ncoeff = None if normal_coefficients is None else (
+        np.asarray(normal_coefficients) if full else np.asarray(normal_coefficients)[slot])
     c = coefficients.shape[1]
     if weighted is None:
         a = np.asarray(activations, dtype=np.float32)
         return _blend(coefficients, a), (None if ncoeff is None else _blend(ncoeff, a))
-    axis_weights = np.asarray(weighted.axis_weights)[vertex]
+    axis_weights = np.asarray(weighted.axis_weights)[slot]
     position = np.zeros((len(coefficients), 3), np.float32)
     normal = None if ncoeff is None else np.zeros((len(coefficients), 3), np.float32)
     for g in range(activation_groups(c)):  # the shader's loop over vec4 groups of basis functions
         a = weighted_activations(axis_weights, g, weighted, activations)[:, :max(0, min(4, c - 4 * g))]
-        position += np.einsum("vk,vkc->vc", a, coefficients[:, 4 * g:4 * g + 4])
+        position += np.einsum("vk,vkc->vc", a, coefficients[:, 4 * g:4 * g + 4].astype(np.float32))
         if normal is not None:
-            normal += np.einsum("vk,vkc->vc", a, ncoeff[:, 4 * g:4 * g + 4])
+            normal += np.einsum("vk,vkc->vc", a, ncoeff[:, 4 * g:4 * g + 4].astype(np.float32))
     return position, normal
 
 

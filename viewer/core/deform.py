@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
+from viewer.core.corrective import pose_space_displacement
 from viewer.core.frame import ACTIVATION_WEIGHTED
 from viewer.core.skinning import (
     blend_skin_matrix,
@@ -21,6 +21,29 @@ from viewer.core.skinning import (
     transform_normals,
     transform_points,
 )
+
+
+def corrective_displacement(static, frame, vertices=None):
+    """The pose-space corrective of ``vertices`` (all when None) in rest space: what ``main`` of mesh.vert adds to
+    each rest position before skinning (``slot = a_slot``, no corrective for slot −1).
+
+    Returns
+    -------
+    vertices : the vertices that have a row (an index array, or a slice for all)
+    position_delta, normal_delta : (n, 3) float32 (normal_delta None without normal coefficients)
+    """
+    weighted = static.weighted if frame.activation_mode == ACTIVATION_WEIGHTED else None
+    if static.slots is None:
+        chosen = slice(None) if vertices is None else np.asarray(vertices)
+        slot = chosen
+    else:
+        candidates = np.arange(static.vertex_count) if vertices is None else np.asarray(vertices)
+        slot = np.asarray(static.slots)[candidates]
+        chosen = candidates[slot >= 0]
+        slot = slot[slot >= 0]
+    position_delta, normal_delta = pose_space_displacement(slot, frame.activations, static.coefficients,
+                                                           static.normal_coefficients, weighted)
+    return chosen, position_delta, normal_delta
 
 
 def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
@@ -38,13 +61,13 @@ def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
     """
     position = np.asarray(static.rest_positions, dtype=np.float32)
     normal = np.asarray(static.rest_normals, dtype=np.float32)
-    if static.coefficients.shape[1]:
-        weighted = static.weighted if frame.activation_mode == ACTIVATION_WEIGHTED else None
-        position_delta, normal_delta = pose_space_displacement(ALL_VERTICES, frame.activations, static.coefficients,
-                                                               static.normal_coefficients, weighted)
-        position = position + position_delta
+    if static.coefficients.shape[1] and len(static.coefficients):
+        vertices, position_delta, normal_delta = corrective_displacement(static, frame)
+        position = position.copy()
+        position[vertices] += position_delta
         if normal_delta is not None:
-            normal = normal + normal_delta
+            normal = normal.copy()
+            normal[vertices] += normal_delta
     if static.joints is not None and frame.bone_texels is not None:
         skin = blend_skin_matrix(static.joints, static.weights, frame.bone_texels)
         return skin_positions(position, skin), skin_normals(normal, skin)

@@ -1,5 +1,8 @@
 """What one frame of deformation needs: the contract between the rig (CPU) and the renderer (GPU).
 
+Per-vertex corrective data are *rows*: dense (row v is vertex v, ``slots`` None) or sparse (only the vertices some
+shape moves have a row; ``slots[v]`` is the row, −1 for none), float32 or float16 (``viewer.core.storage``).
+
 ``StaticInputs`` change only when a file is loaded or the solver is re-solved (they are uploaded once);
 ``FrameInputs`` change with the pose (uploaded every frame: bone matrices and activations, a few KB).
 
@@ -27,7 +30,7 @@ class WeightedParams:
     """
 
     centers: np.ndarray  # (N, A) float32 example poses in normalised units
-    axis_weights: np.ndarray  # (V, A) float32 per-vertex weight of each axis
+    axis_weights: np.ndarray  # (S, A) float32 weight of each axis, per stored row (StaticInputs.slots)
     kernel: str
     sigma: float
     polynomial: int  # −1, 0, 1: basis [1] or [1, u_1..u_A] appended after the N kernel values
@@ -42,14 +45,20 @@ class StaticInputs:
     indices: np.ndarray  # (T, 3) uint32 into the concatenated vertices
     joints: np.ndarray | None  # (V, K) uint16/int, None for an unskinned mesh
     weights: np.ndarray | None  # (V, K) float32
-    coefficients: np.ndarray  # (V, C, 3) float32, C basis functions (C may be 0)
-    normal_coefficients: np.ndarray | None  # (V, C, 3) float32 normal deltas blended the same way, or None
+    coefficients: np.ndarray  # (S, C, 3) float32 or float16 rows, C basis functions (C may be 0)
+    normal_coefficients: np.ndarray | None  # (S, C, 3) normal deltas blended the same way, or None
     weighted: WeightedParams | None = None
     base_color: np.ndarray | None = None  # (V, 4) float32 per-vertex colour from materials, optional
+    slots: np.ndarray | None = None  # (V,) int32 row of each vertex in the coefficients, −1 for none; None: row v
 
     @property
     def vertex_count(self) -> int:
         return int(len(self.rest_positions))
+
+    @property
+    def row_count(self) -> int:
+        """S, the stored rows (V when dense)."""
+        return int(len(self.coefficients))
 
 
 @dataclasses.dataclass

@@ -1,16 +1,24 @@
 """Pose-space RBF interpolation (Lewis et al. 2000), with the polynomial tail of Shape by Example (Sloan et al. 2001).
 
-Solve once::
+The system, for N examples at poses ``x_k`` with values ``D`` (N, M)::
 
-    [ Ψ + sλI   P ] [ w ]   [ D ]        Ψ_ij = ψ(‖x_i − x_j‖),  P_i = [1, x_i1 .. x_iD] (degree 1), [1] (degree 0)
-    [ Pᵀ        0 ] [ b ] = [ 0 ]        D : (N, M) example values, M = 3V corrective numbers
+    A = [ Ψ + sλI   P ]        Ψ_ij = ψ(‖x_i − x_j‖),  P_i = [1, x_i1 .. x_iD] (degree 1), [1] (degree 0)
+        [ Pᵀ        0 ]        A [w; b] = [D; 0]
 
-with one factorisation shared by all M right-hand sides (float64). ``s`` is the kernel's definiteness sign
-(``Kernel.definiteness`` in ``viewer.core.kernels``: −1 for linear and multiquadric, +1 otherwise) so that smoothing
-``λ > 0`` always regularises. Per frame the displacement is ``d(x) = a(x) · C`` with activations
-``a(x) = [ψ(‖x − x_k‖) ..., 1, x_1 .. x_D]`` (:func:`rbf_activations`) and coefficients ``C = [w; b]``.
+``s`` is the kernel's definiteness sign (``Kernel.definiteness`` in ``viewer.core.kernels``: −1 for linear and
+multiquadric, +1 otherwise) so that smoothing ``λ > 0`` always regularises.
 
-``sigma="auto"`` picks σ by leave-one-out cross-validation with Rippa's closed form (docs/interpolation.md).
+**Lagrange (cardinal) form** (Sloan, Rose, Cohen 2001; what the rig evaluates): A is factored once
+(:func:`factor_rbf`, float64) and nothing is solved per value column. Per frame the cardinal weights are
+``ℓ(x) = (A⁻¹ a(x))[:N]`` with ``a(x) = [ψ(‖x − x_k‖) ..., 1, x_1 .. x_D]`` (:func:`cardinal_weights`), and the
+interpolant is ``d(x) = Σ_k ℓ_k(x) D_k``: the stored values are the example values themselves, exact at the examples
+in float32 and never larger than ``Σ|ℓ_k| · max|D|``, whatever the condition number.
+
+**Coefficient form** (:func:`solve_rbf`, for callers that want the weights, and the tests against scipy):
+``[w; b] = A⁻¹ [D; 0]``, evaluated as ``a(x) · C``.
+
+``sigma="auto"`` picks σ by leave-one-out cross-validation with Rippa's closed form, through the Gram matrix
+``D Dᵀ`` only (docs/interpolation.md).
 """
 
 from __future__ import annotations
@@ -322,8 +330,14 @@ def _median_nearest_distance(centers: np.ndarray) -> float:
     return float(np.median(nearest)) if nearest.size else 0.0
 
 
-def choose_sigma(centers: np.ndarray, values: np.ndarray, *, kernel: str, smoothing: float, polynomial: int):
+def choose_sigma(centers: np.ndarray, gram: np.ndarray, m: int, *, kernel: str, smoothing: float, polynomial: int):
     """σ minimising the mean squared LOO error over all M columns: coarse log grid, then a bounded search.
+
+    Parameters
+    ----------
+    centers : (N, D) float64
+    gram : (N, N) float64, ``D Dᵀ`` of the example values (the only thing LOO needs of them)
+    m : int, the number of value columns
 
     Returns
     -------
@@ -331,11 +345,10 @@ def choose_sigma(centers: np.ndarray, values: np.ndarray, *, kernel: str, smooth
     cost : float, the mean squared LOO error at ``sigma``
     """
     n = len(centers)
-    m = values.shape[1]
     h = _median_nearest_distance(centers)
     if h <= 0:
         return None, np.inf
-    gram = values @ values.T
+    gram = np.asarray(gram, np.float64)
 
     def cost(log_sigma: float) -> float:
         a = system_matrix(centers, kernel=kernel, sigma=float(np.exp(log_sigma)), smoothing=smoothing,
@@ -358,9 +371,126 @@ def choose_sigma(centers: np.ndarray, values: np.ndarray, *, kernel: str, smooth
 # --------------------------------------------------------------------------------------------------------- solve
 
 
+@dataclasses.dataclass
+class RbfSystem:
+    """A factored RBF system: everything the cardinal weights need, nothing per value column.
+
+    centers : (N, D) float64 example poses (normalised units)
+    inverse : (N + P, N + P) float64, ``A⁻¹`` (symmetric, as ``A`` is)
+    kernel, sigma, smoothing, polynomial : as :func:`solve_rbf`
+    names : N str
+    diagnostics : SolveDiagnostics (``loo_error`` only when a Gram matrix was given)
+    """
+
+    centers: np.ndarray
+    inverse: np.ndarray
+    kernel: str
+    sigma: float
+    smoothing: float
+    polynomial: int
+    names: list[str]
+    diagnostics: SolveDiagnostics
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """``A`` itself, rebuilt from the settings, ``(N + P, N + P) float64``."""
+        return system_matrix(self.centers, kernel=self.kernel, sigma=self.sigma, smoothing=self.smoothing,
+                             polynomial=self.polynomial)
+
+    def leave_one_out_rms(self, gram: np.ndarray, m: int) -> float | None:
+        """Rippa's leave-one-out RMS error for values with Gram matrix ``gram = D Dᵀ`` over ``m`` columns (None where
+        it is undefined: fewer than 2 examples, a singular reduced system)."""
+        n = len(self.centers)
+        if n < 2 or m < 1:
+            return None
+        cost = _rippa(self.matrix, n, np.asarray(gram, np.float64), m)
+        return float(np.sqrt(cost)) if np.isfinite(cost) else None
+
+
+def _resolve_sigma(centers, gram, m, *, kernel, sigma, smoothing, polynomial, warnings):
+    """σ as a number: the given one, or leave-one-out's choice for ``"auto"``. Returns (sigma, loo_mse, by_loo)."""
+    n = len(centers)
+    if not isinstance(sigma, str):
+        return float(sigma), None, False
+    if not KERNELS[kernel].shaped:
+        warnings.append(f"sigma 'auto' has no effect on kernel {kernel!r} (it has no shape parameter): sigma = 1")
+        return 1.0, None, False
+    if n < 2:
+        warnings.append("sigma 'auto' needs at least 2 examples for leave-one-out: sigma = 1")
+        return 1.0, None, False
+    if gram is None:
+        raise PsdError("sigma 'auto' needs the examples' values (their Gram matrix) for leave-one-out",
+                       field=solver_field("sigma"))
+    chosen, loo_mse = choose_sigma(centers, gram, m, kernel=kernel, smoothing=smoothing, polynomial=polynomial)
+    if chosen is None:
+        warnings.append("sigma 'auto': leave-one-out is undefined or ill-conditioned for every sigma in "
+                        f"{AUTO_SIGMA_RANGE[0]:g}..{AUTO_SIGMA_RANGE[1]:g} x the example spacing: sigma = 1")
+        return 1.0, None, False
+    return chosen, loo_mse, True
+
+
+def _invert(a: np.ndarray, *, spd: bool) -> np.ndarray:
+    """``A⁻¹`` from one factorisation (Cholesky where A is SPD, else LU); NaN where A is numerically singular."""
+    return _factor_and_solve(a, np.eye(len(a)), spd=spd)
+
+
+def factor_rbf(centers, *, kernel: str = "gaussian", sigma: float | str = 1.0, smoothing: float = 0.0,
+               polynomial: int = -1, names=None, gram: np.ndarray | None = None, m: int = 0) -> RbfSystem:
+    """Validate the examples and settings and factor the (augmented) system once.
+
+    Parameters
+    ----------
+    centers : (N, D) float, example poses in normalised units
+    kernel, sigma, smoothing, polynomial : as :func:`solve_rbf`
+    names : N example names for messages
+    gram : (N, N) float, ``D Dᵀ`` of the example values, optional: needed for ``sigma="auto"``, and gives the
+        leave-one-out error in the diagnostics
+    m : int, the number of value columns behind ``gram``
+
+    Raises
+    ------
+    PsdError
+        As :func:`validate_pose_space`, or for a numerically singular system.
+    """
+    centers, names, nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
+                                                            smoothing=smoothing, polynomial=polynomial)
+    n = len(centers)
+    smoothing = float(smoothing)
+    sigma, loo_mse, by_loo = _resolve_sigma(centers, gram, m, kernel=kernel, sigma=sigma, smoothing=smoothing,
+                                            polynomial=polynomial, warnings=warnings)
+    a = system_matrix(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial)
+    p = a.shape[0] - n
+    inverse = _invert(a, spd=p == 0 and KERNELS[kernel].positive_definite)
+    cond = float(np.linalg.cond(a)) if np.isfinite(a).all() else float("inf")
+    if not np.isfinite(inverse).all():
+        raise PsdError(f"the interpolation system is singular (condition number {cond:.3g}) for kernel {kernel!r}, "
+                       f"sigma {sigma:g}, polynomial {polynomial}: expected distinct examples and a well-posed kernel "
+                       f"choice; set smoothing > 0 or change sigma/polynomial",
+                       field=solver_field("sigma"))
+    residual = float(np.linalg.norm(a @ inverse - np.eye(len(a))) / np.sqrt(len(a)))
+    if cond > CONDITION_WARN:
+        if KERNELS[kernel].shaped:
+            advice = (f"the {kernel} kernel is too wide for the example spacing: lower sigma (now {sigma:g}) "
+                      "or set smoothing > 0")
+        else:
+            advice = "examples are too close together for this kernel: set smoothing > 0 or move examples apart"
+        where = f"; nearest examples {nearest[0]!r} and {nearest[1]!r} are {nearest[2]:.3g} apart" if nearest else ""
+        warnings.append(f"condition number {cond:.3g} exceeds {CONDITION_WARN:g}: {advice}{where}")
+    if residual > RESIDUAL_WARN:
+        warnings.append(f"relative residual {residual:.3g} exceeds {RESIDUAL_WARN:g}: the solve is inaccurate")
+    if loo_mse is None and gram is not None and n >= 2 and m:
+        cost = _rippa(a, n, np.asarray(gram, np.float64), m)
+        loo_mse = cost if np.isfinite(cost) else None
+    diagnostics = SolveDiagnostics(condition_number=cond, relative_residual=residual, sigma_chosen_by_loo=by_loo,
+                                   loo_error=None if loo_mse is None else float(np.sqrt(loo_mse)),
+                                   warnings=warnings, nearest_pair=nearest)
+    return RbfSystem(centers=centers, inverse=inverse, kernel=kernel, sigma=sigma, smoothing=smoothing,
+                     polynomial=int(polynomial), names=names, diagnostics=diagnostics)
+
+
 def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str = 1.0, smoothing: float = 0.0,
               polynomial: int = -1, names=None) -> RbfSolution:
-    """Solve the PSD interpolation system once for all M value columns.
+    """Solve the PSD interpolation system for all M value columns (the coefficient form).
 
     Parameters
     ----------
@@ -383,78 +513,35 @@ def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str =
         polynomial, two examples closer than :data:`MIN_EXAMPLE_DISTANCE` with smoothing 0 (naming both),
         or a singular system.
     """
-    centers, names, nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
-                                                            smoothing=smoothing, polynomial=polynomial)
-    n, d = centers.shape
-    values = _as_values(values, n)
+    checked, checked_names, _, _ = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
+                                                       smoothing=smoothing, polynomial=polynomial)
+    values = _as_values(values, len(checked))
     bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
     if bad.size:
         col = int(np.flatnonzero(~np.isfinite(values[bad[0]]))[0])
-        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite value at column {col}",
+        raise PsdError(f"example {checked_names[bad[0]]!r} (index {bad[0]}) has a non-finite value at column {col}",
                        field=EXAMPLES_FIELD)
     m = values.shape[1]
-    smoothing = float(smoothing)
-
-    by_loo = False
-    loo_mse = None
-    if isinstance(sigma, str):
-        if not KERNELS[kernel].shaped:
-            warnings.append(f"sigma 'auto' has no effect on kernel {kernel!r} (it has no shape parameter): sigma = 1")
-            sigma = 1.0
-        elif n < 2:
-            warnings.append("sigma 'auto' needs at least 2 examples for leave-one-out: sigma = 1")
-            sigma = 1.0
-        else:
-            chosen, loo_mse = choose_sigma(centers, values, kernel=kernel, smoothing=smoothing,
-                                           polynomial=polynomial)
-            if chosen is None:
-                warnings.append("sigma 'auto': leave-one-out is undefined or ill-conditioned for every sigma in "
-                                f"{AUTO_SIGMA_RANGE[0]:g}..{AUTO_SIGMA_RANGE[1]:g} x the example spacing: sigma = 1")
-                sigma, loo_mse = 1.0, None
-            else:
-                sigma, by_loo = chosen, True
-    sigma = float(sigma)
-
-    a = system_matrix(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial)
-    p = a.shape[0] - n
+    gram = values @ values.T
+    system = factor_rbf(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial,
+                        names=names, gram=gram, m=m)
+    n = len(system.centers)
+    p = len(system.inverse) - n
     rhs = np.concatenate([values, np.zeros((p, m))], axis=0)
-    spd = p == 0 and KERNELS[kernel].positive_definite
-    coefficients = _factor_and_solve(a, rhs, spd=spd)
-    cond = float(np.linalg.cond(a))
-    if not np.isfinite(coefficients).all():
-        raise PsdError(f"the interpolation system is singular (condition number {cond:.3g}) for kernel {kernel!r}, "
-                       f"sigma {sigma:g}, polynomial {polynomial}: expected distinct examples and a well-posed kernel "
-                       f"choice; set smoothing > 0 or change sigma/polynomial",
-                       field=solver_field("sigma"))
+    coefficients = system.inverse[:, :n] @ values
+    a = system.matrix
     scale = np.linalg.norm(rhs)
     residual = float(np.linalg.norm(a @ coefficients - rhs) / scale) if scale > 0 else 0.0
-    if cond > CONDITION_WARN:
-        if KERNELS[kernel].shaped:
-            advice = (f"the {kernel} kernel is too wide for the example spacing: lower sigma (now {sigma:g}) "
-                      "or set smoothing > 0")
-        else:
-            advice = "examples are too close together for this kernel: set smoothing > 0 or move examples apart"
-        where = f"; nearest examples {nearest[0]!r} and {nearest[1]!r} are {nearest[2]:.3g} apart" if nearest else ""
-        warnings.append(f"condition number {cond:.3g} exceeds {CONDITION_WARN:g}: {advice}{where}")
+    d = system.diagnostics
+    warnings = list(d.warnings)
     warn = float32_gain_warning(coefficients, values)
     if warn:
         warnings.append(warn)
-    if residual > RESIDUAL_WARN:
+    if residual > RESIDUAL_WARN and not any("relative residual" in w for w in warnings):
         warnings.append(f"relative residual {residual:.3g} exceeds {RESIDUAL_WARN:g}: the solve is inaccurate")
-
-    if loo_mse is None and n >= 2:
-        cost = _rippa(a, n, values @ values.T, m)
-        loo_mse = cost if np.isfinite(cost) else None
-    diagnostics = SolveDiagnostics(
-        condition_number=cond,
-        relative_residual=residual,
-        sigma_chosen_by_loo=by_loo,
-        loo_error=None if loo_mse is None else float(np.sqrt(loo_mse)),
-        warnings=warnings,
-        nearest_pair=nearest,
-    )
-    return RbfSolution(centers=centers, coefficients=coefficients, kernel=kernel, sigma=sigma, smoothing=smoothing,
-                       polynomial=int(polynomial), diagnostics=diagnostics)
+    diagnostics = dataclasses.replace(d, relative_residual=residual, warnings=warnings)
+    return RbfSolution(centers=system.centers, coefficients=coefficients, kernel=system.kernel, sigma=system.sigma,
+                       smoothing=system.smoothing, polynomial=system.polynomial, diagnostics=diagnostics)
 
 
 # ---------------------------------------------------------------------------------------------------- per frame
@@ -481,6 +568,23 @@ def rbf_activations(solution_or_params, x) -> np.ndarray:
     psi = KERNELS[solution_or_params.kernel](pairwise_distances(q, centers), float(solution_or_params.sigma))
     out = np.concatenate([psi, polynomial_basis(q, int(solution_or_params.polynomial))], axis=1)
     return out[0] if single else out
+
+
+def cardinal_weights(system: RbfSystem, x) -> np.ndarray:
+    """The cardinal (Lagrange) weights ``ℓ(x) = (A⁻¹ a(x))[:N]``: 1 at its own example, 0 at the others, and
+    ``d(x) = Σ_k ℓ_k(x) D_k`` for any example values ``D``.
+
+    Parameters
+    ----------
+    system : RbfSystem
+    x : (D,) or (Q, D) float, pose(s) in normalised units
+
+    Returns
+    -------
+    (N,) or (Q, N) float64
+    """
+    n = len(system.centers)
+    return rbf_activations(system, x) @ system.inverse[:, :n]  # A is symmetric: (A⁻¹ a)ᵀ = aᵀ A⁻¹
 
 
 def evaluate_rbf(solution: RbfSolution, x) -> np.ndarray:

@@ -24,23 +24,30 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from viewer.core import deform, modes, posing, rbf, scene_mesh, shepard, skeleton
-from viewer.core.skinning import bone_texture_data
+from viewer.core import deform, modes, posing, rbf, scene_mesh, skeleton, storage
 from viewer.core.frame import ACTIVATION_UNIFORM, ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
+from viewer.core.geometry import bbox_diagonal
 from viewer.core.mesh_geometry import MeshGeometry, collect_geometry
 from viewer.core.model import Scene
 from viewer.core.posespace import PoseSpace, SolverSettings
+from viewer.core.skinning import bone_texture_data
 from viewer.core.solve import (
     IMPLICIT_DEFAULT_NAME,
     Solve,
-    cardinal_basis,
+    cardinal_weights,
     pose_axis_weights,
     solve_pose_space,
-    vertex_major,
+    target_activations,
 )
+from viewer.core.storage import StorageReport, StorageSettings
 from viewer.errors import PsdError, PsdWarning
 
 __all__ = ["IMPLICIT_DEFAULT_NAME", "MODES", "Rig", "Solve"]
+
+
+def storage_normals(geometry: MeshGeometry) -> np.ndarray:
+    """The targets' normal deltas, vertex-major ``(V, T, 3)`` (derived on first use)."""
+    return np.ascontiguousarray(geometry.normal_deltas().transpose(1, 0, 2))
 
 MODES = modes.DEFORM_KINDS  # ("ssd", "blend", "psd")
 
@@ -66,16 +73,19 @@ class Rig:
     locate_field : callable, optional
         Turns the ``field`` of a solver error (``("solver", "sigma")``) into a JSON pointer of the file
         (``viewer.io.rig_format.field_pointer``); the math knows no files.
+    storage : StorageSettings, optional
+        How the per-vertex corrective rows are stored (``viewer.core.storage``): sparse by default, float or half.
     """
 
     def __init__(self, scene: Scene, pose_space: PoseSpace | None, mesh_node: int, *,
                  solver: SolverSettings | None = None, warnings: Sequence[PsdWarning] = (),
                  geometry: tuple[MeshGeometry, Sequence[PsdWarning]] | None = None, whole_scene: bool = False,
-                 locate_field: Callable[[tuple], str] | None = None):
+                 locate_field: Callable[[tuple], str] | None = None, storage: StorageSettings | None = None):
         self.scene = scene
         self.pose_space = pose_space
         self.mesh_node = mesh_node
         self.solver = solver or (pose_space.solver if pose_space else SolverSettings())
+        self.storage = (storage or StorageSettings()).validate()
         self.whole_scene = bool(whole_scene and pose_space is None)
         self.locate_field = locate_field
         if geometry is None:
@@ -90,7 +100,9 @@ class Rig:
         self.skin_index = scene.nodes[mesh_node].skin
         self._rest_pose = skeleton.NodePose.rest(scene)
         self._solve: Solve | None = None
-        self._static: dict[str, StaticInputs] = {}  # per deformation kind (per instance: no shared cache)
+        self._static: dict[tuple, StaticInputs] = {}  # per (kind, normals) (per instance: no shared cache)
+        self._rows: dict[tuple, tuple] = {}  # stored rows of the target deltas, per (normals,)
+        self._reports: dict[tuple, StorageReport] = {}
         self._variants: dict[tuple, Rig] = {}
 
     # ----------------------------------------------------------------- description
@@ -127,10 +139,19 @@ class Rig:
 
     def with_solver(self, **overrides) -> "Rig":
         """The same rig with some solver settings replaced (``None`` leaves a setting as it is)."""
-        settings = self.solver.replace(**overrides)
-        return Rig(self.scene, self.pose_space, self.mesh_node, solver=settings, warnings=self._file_warnings,
-                   geometry=(self.geometry, self._geometry_warnings), whole_scene=self.whole_scene,
-                   locate_field=self.locate_field)
+        return self._copy(solver=self.solver.replace(**overrides))
+
+    def with_storage(self, **overrides) -> "Rig":
+        """The same rig with some storage settings replaced (``None`` leaves a setting as it is)."""
+        import dataclasses
+
+        return self._copy(storage=dataclasses.replace(self.storage,
+                                                      **{k: v for k, v in overrides.items() if v is not None}))
+
+    def _copy(self, *, solver: SolverSettings | None = None, storage: StorageSettings | None = None) -> "Rig":
+        return Rig(self.scene, self.pose_space, self.mesh_node, solver=solver or self.solver,
+                   warnings=self._file_warnings, geometry=(self.geometry, self._geometry_warnings),
+                   whole_scene=self.whole_scene, locate_field=self.locate_field, storage=storage or self.storage)
 
     def for_mode(self, mode: str | None) -> tuple["Rig", str]:
         """The rig that shows user-facing ``mode`` (a key of ``viewer.core.modes.MODES``) and its deformation kind.
@@ -172,9 +193,12 @@ class Rig:
             if self.pose_space is None:
                 raise PsdError("this file has no pose space (extras.psd)", file=self.source, pointer="/extras/psd")
             try:
-                aw = self.axis_weights() if self.solver.weighted else None
+                aw = rows = None
+                if self.solver.weighted and self.solver.method == "rbf":
+                    aw = self.axis_weights()
+                    rows = self._target_rows(normals=True)[0]
                 self._solve = solve_pose_space(self.pose_space, self.geometry, self.solver, axis_weights=aw,
-                                               progress=progress)
+                                               rows=rows, progress=progress)
             except PsdError as e:
                 if e.file is not None:
                     raise
@@ -190,32 +214,89 @@ class Rig:
         return pose_axis_weights(self.pose_space, self.geometry, skin_joints if self.is_skinned else None)
 
     # ----------------------------------------------------------------- per-mode inputs
-    def static_inputs(self, mode: str | None = None) -> StaticInputs:
-        """Upload-once data for ``mode`` (solving the pose space for the psd modes); cached per rig."""
+    def static_inputs(self, mode: str | None = None, *, normals: bool = True) -> StaticInputs:
+        """Upload-once data for ``mode`` (solving the pose space for the psd modes); cached per rig.
+
+        Plain PSD, Shepard and shape interpolation share one set of rows, the morph targets' deltas (the Lagrange
+        form: only the activations differ); weighted PSD has its own per-vertex coefficients. ``normals=False``
+        leaves the normal deltas out (``psd pose`` needs positions only, and derived normal deltas are computed
+        only when something renders).
+        """
         rig, kind = self.for_mode(mode)
         if rig is not self:
-            return rig.static_inputs(kind)
-        if kind not in self._static:
-            self._static[kind] = self._make_static(kind)
-        return self._static[kind]
+            return rig.static_inputs(kind, normals=normals)
+        if kind == "psd" and self.solved.weighted is None:
+            kind = "blend"  # the same rows: the targets' deltas
+        key = (kind, bool(normals))
+        if key not in self._static:
+            self._static[key] = self._make_static(kind, bool(normals))
+        return self._static[key]
 
-    def _make_static(self, kind: str) -> StaticInputs:
+    def _target_rows(self, *, normals: bool) -> tuple[np.ndarray | None, float]:
+        """The vertices whose target rows are stored (None: all, dense) and the largest delta a threshold dropped."""
+        key = (normals,)
+        if key not in self._rows:
+            g = self.geometry
+            limit = self.storage.threshold * (bbox_diagonal(g.positions) or 1.0)
+            arrays = [g.vertex_major_targets()] + ([storage_normals(g)] if normals and g.target_count else [])
+            rows = storage.moving_rows(*arrays, limit=limit)
+            dropped = 0.0
+            if limit > 0:
+                everything = storage.moving_rows(*arrays, limit=0.0)
+                gone = np.setdiff1d(everything, rows)
+                if len(gone):
+                    dropped = float(np.abs(g.vertex_major_targets()[gone]).max())
+            self._rows[key] = (None if len(rows) == g.vertex_count else rows, dropped)
+        return self._rows[key]
+
+    def _make_static(self, kind: str, normals: bool) -> StaticInputs:
         g = self.geometry
         weighted = None
+        slots = None
+        precision = self.storage.precision
         if kind == "ssd":
             coeffs = np.zeros((g.vertex_count, 0, 3), np.float32)
             ncoeffs = None
         elif kind == "blend":
-            coeffs, ncoeffs = vertex_major(g.targets), vertex_major(g.target_normals)
+            rows, dropped = self._target_rows(normals=normals)
+            source = g.vertex_major_targets()
+            if precision == "half":
+                storage.check_half_range(source, "morph target deltas")
+            coeffs = storage.pack_rows(source, rows, precision)
+            ncoeffs = storage.pack_rows(storage_normals(g), rows, precision) if normals else None
+            slots = None if rows is None else storage.slots_of(rows, g.vertex_count)
+            self._reports[(kind, normals)] = StorageReport(
+                g.vertex_count, len(coeffs), g.target_count, g.vertex_count * g.target_count * 12 * (2 if normals else 1),
+                coeffs.nbytes + (ncoeffs.nbytes if ncoeffs is not None else 0), dropped,
+                storage.half_error(coeffs, source, rows) if precision == "half" else 0.0)
         else:
             s = self.solved
-            coeffs, ncoeffs, weighted = s.coefficients, s.normal_coefficients, s.weighted
+            rows = s.rows
+            coeffs = storage.pack_rows(s.weighted_coefficients, None, precision)
+            ncoeffs = storage.pack_rows(s.weighted_normal_coefficients, None, precision) if normals else None
+            weighted = s.weighted
+            slots = storage.slots_of(rows, g.vertex_count)
+            c = coeffs.shape[1]
+            self._reports[(kind, normals)] = StorageReport(
+                g.vertex_count, len(coeffs), c, g.vertex_count * c * 12 * (2 if normals else 1),
+                coeffs.nbytes + (ncoeffs.nbytes if ncoeffs is not None else 0), 0.0,
+                storage.half_error(coeffs, s.weighted_coefficients, None) if precision == "half" else 0.0)
         for a in (coeffs, ncoeffs):
-            if a is not None:
+            if a is not None and a.flags.writeable:
                 a.flags.writeable = False
         return StaticInputs(rest_positions=g.positions, rest_normals=g.normals, indices=g.indices, joints=g.joints,
                             weights=g.weights, coefficients=coeffs, normal_coefficients=ncoeffs, weighted=weighted,
-                            base_color=g.base_color)
+                            base_color=g.base_color, slots=slots)
+
+    def storage_report(self, mode: str | None = None, *, normals: bool = True) -> StorageReport | None:
+        """What storing ``mode``'s rows cost (``psd info``); None for skinning only."""
+        static = self.static_inputs(mode, normals=normals)
+        if static.coefficients.shape[1] == 0:
+            return None
+        rig, kind = self.for_mode(mode)
+        if kind == "psd" and rig.solved.weighted is None:
+            kind = "blend"
+        return rig._reports.get((kind, normals))
 
     def node_pose(self, pose: Mapping[str, float] | None = None, *, animation: int | None = None,
                   time: float = 0.0) -> tuple[skeleton.NodePose, dict[str, float]]:
@@ -256,10 +337,8 @@ class Rig:
             s = self.solved
             if s.weighted is not None:
                 act, mode_id = u.astype(np.float32), ACTIVATION_WEIGHTED
-            elif s.settings.method == "shepard":
-                act = shepard.shepard_activations(s.centers, u, power=s.settings.power).astype(np.float32)
-            else:
-                act = rbf.rbf_activations(s.rbf_solution, u).astype(np.float32)
+            else:  # the Lagrange form: each example's cardinal weight on its morph target
+                act = target_activations(s, u, self.geometry.target_count)
         return FrameInputs(activations=act, activation_mode=mode_id, bone_texels=texels, model_matrix=model)
 
     @functools.cached_property
@@ -283,13 +362,29 @@ class Rig:
                weights: Sequence[float] | None = None, animation: int | None = None,
                time: float = 0.0) -> np.ndarray:
         """World-space deformed positions ``(V, 3) float32`` (primitives concatenated in file order)."""
-        return self.deform_with_normals(pose, mode=mode, weights=weights, animation=animation, time=time)[0]
+        return self.deform_with_normals(pose, mode=mode, weights=weights, animation=animation, time=time,
+                                        normals=False)[0]
 
-    def deform_with_normals(self, pose=None, *, mode=None, weights=None, animation=None, time=0.0):
-        """Positions and normals, ``(V, 3) float32`` each, from ``deform_cpu``."""
+    def deform_with_normals(self, pose=None, *, mode=None, weights=None, animation=None, time=0.0, normals=True):
+        """Positions and normals, ``(V, 3) float32`` each, from ``deform_cpu`` (``normals=False``: the rest normals
+        are skinned without their deltas, which are then never derived)."""
         rig, kind = self.for_mode(mode)
         frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time)
-        return deform.deform_cpu(rig.static_inputs(kind), frame)
+        return deform.deform_cpu(rig.static_inputs(kind, normals=normals), frame)
+
+    def corrective(self, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
+                   weights: Sequence[float] | None = None, animation: int | None = None,
+                   time: float = 0.0) -> np.ndarray:
+        """The rest-space corrective (or blend-shape displacement) of every vertex at a pose, before skinning:
+        ``(V, 3) float32``, zero where a vertex has no row."""
+        rig, kind = self.for_mode(mode)
+        static = rig.static_inputs(kind, normals=False)
+        out = np.zeros((self.vertex_count, 3), np.float32)
+        if static.coefficients.shape[1] and len(static.coefficients):
+            frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time)
+            vertices, delta, _ = deform.corrective_displacement(static, frame)
+            out[vertices] = delta
+        return out
 
     # ----------------------------------------------------------------- understanding the interpolant
     def example_activations(self, pose: Mapping[str, float] | None = None) -> dict[str, float]:
@@ -299,16 +394,8 @@ class Rig:
         the normalised inverse-distance weights. Weighted PSD is plotted with its plain-RBF cardinal weights.
         """
         s = self.solved
-        u = self.pose_space.normalise(pose)
-        if s.settings.method == "shepard":
-            a = shepard.shepard_activations(s.centers, u, power=s.settings.power)
-        else:
-            a = rbf.rbf_activations(self._cardinal, u) @ self._cardinal.coefficients
+        a = cardinal_weights(s, self.pose_space.normalise(pose))
         return {name: float(x) for name, x in zip(s.names, a) if name != IMPLICIT_DEFAULT_NAME}
-
-    @functools.cached_property
-    def _cardinal(self) -> rbf.RbfSolution:
-        return cardinal_basis(self.solved)
 
     def example_pose(self, name: str) -> dict[str, float]:
         """The complete pose of a named example."""

@@ -63,8 +63,11 @@ def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]
     k = max((j.shape[1] for _, _, j, _ in pieces), default=4)
     v_total = sum(len(g.positions) for _, g, _, _ in pieces)
     t_total = sum(len(g.targets) for _, g, _, _ in pieces)
-    targets = np.zeros((t_total, v_total, 3), np.float32)
-    target_normals = np.zeros((t_total, v_total, 3), np.float32)
+    targets = np.zeros((v_total, t_total, 3), np.float32).transpose(1, 0, 2)  # vertex-major in memory
+    # The file's normal deltas when every node has them; else all are derived lazily on the merged mesh (nodes
+    # share no triangles, so that equals deriving them per node).
+    file_normals = all(g.target_normals is not None for _, g, _, _ in pieces)
+    target_normals = np.zeros((v_total, t_total, 3), np.float32).transpose(1, 0, 2) if file_normals else None
     v0 = t0 = 0
     parts = SceneParts([], [], [])
     pos, nrm, idx, jnt, wgt, col, names, offsets = [], [], [], [], [], [], [], []
@@ -77,7 +80,8 @@ def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]
         wgt.append(np.pad(weights, ((0, 0), (0, k - weights.shape[1]))))
         col.append(g.base_color)
         targets[t0:t0 + t, v0:v0 + v] = g.targets
-        target_normals[t0:t0 + t, v0:v0 + v] = g.target_normals
+        if target_normals is not None:
+            target_normals[t0:t0 + t, v0:v0 + v] = g.target_normals
         names += [f"{scene.nodes[n].name or f'node {n}'}/{name}" for name in g.target_names]
         offsets += [v0 + o for o in g.primitive_offsets]
         parts.nodes.append(n)

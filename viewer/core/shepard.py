@@ -13,6 +13,17 @@ import numpy as np
 from viewer.errors import PsdError
 
 
+def check_examples(centers, names) -> None:
+    """The examples Shepard interpolates: at least one, all finite (a PsdError naming the example otherwise)."""
+    centers = np.asarray(centers, dtype=np.float64)
+    if centers.ndim != 2 or len(centers) == 0:
+        raise PsdError("the pose space has no examples, expected at least 1", field=("examples",))
+    bad = np.flatnonzero(~np.isfinite(centers).all(axis=1))
+    if bad.size:
+        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite pose {centers[bad[0]].tolist()}",
+                       field=("examples",))
+
+
 def shepard_activations(centers, x, *, power: float = 2.0) -> np.ndarray:
     """Normalised inverse-distance weights of the examples at pose(s) ``x``.
 
@@ -39,6 +50,8 @@ def shepard_activations(centers, x, *, power: float = 2.0) -> np.ndarray:
         raise PsdError(f"pose has shape {x.shape} for {len(centers)} examples of shape {centers.shape[1:]}, "
                        "expected (D,) or (Q, D) matching the examples and at least one example")
     diff = q[:, None, :] - centers[None, :, :]
+    if diff.shape[2] == 0:  # a pose space without axes: every example is at the one pose there is
+        return np.full((len(q), len(centers)), 1.0 / len(centers))[0 if single else slice(None)]
     scale = np.abs(diff).max(axis=(1, 2), keepdims=True)  # per query: r / scale cannot overflow when squared
     diff = np.divide(diff, scale, out=np.zeros_like(diff), where=scale > 0)
     r = np.sqrt(np.einsum("qnd,qnd->qn", diff, diff))  # distances / scale: only their ratios matter

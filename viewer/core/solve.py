@@ -1,10 +1,14 @@
 """The pose-space solve: a pose space, the mesh's example deltas and solver settings in, a :class:`Solve` out.
 
-:func:`solve_pose_space` is the whole load-time computation of PSD: gather the example displacements (and their
-normal deltas), add the implicit zero example at the default pose, and interpolate them over the pose space —
-plain RBF (one factorisation for every column), weighted PSD (one small system per distinct vertex weighting,
-``viewer.core.wpsd``) or Shepard (no solve). A :class:`~viewer.core.rig.Rig` calls it once per solver setting and
-caches the result.
+Plain RBF and Shepard are evaluated in **Lagrange (cardinal) form** (Sloan, Rose, Cohen 2001): the load-time work is
+factoring the N × N (plus polynomial) system once, and per frame the cardinal weights ``ℓ(x)`` of the examples are
+computed on the CPU in float64 (:func:`cardinal_weights`) and scattered onto the morph targets that hold the
+examples' deltas (:func:`target_activations`). The per-vertex data are the deltas themselves, shared with plain
+shape interpolation: nothing is solved per vertex, float32 evaluation is exact at the examples and bounded by
+``ε₃₂ · Σ|ℓ_k| · max|D|`` between them.
+
+Weighted PSD has a different system per vertex and keeps per-vertex coefficients (``viewer.core.wpsd``), solved in
+bounded chunks over the stored rows.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from viewer.core import rbf, wpsd
+from viewer.core import rbf, shepard, wpsd
 from viewer.core.frame import WeightedParams
 from viewer.core.mesh_geometry import MeshGeometry
 from viewer.core.posespace import PoseSpace, SolverSettings
@@ -26,30 +30,45 @@ IMPLICIT_DEFAULT_TOLERANCE = 1e-9
 
 IMPLICIT_DEFAULT_NAME = "(default pose)"
 
+#: Columns of the example deltas multiplied per step when accumulating their Gram matrix (float32, bounded memory).
+GRAM_CHUNK = 1 << 18
+
 
 @dataclasses.dataclass
 class Solve:
-    """Result of solving the pose space once."""
+    """The result of solving the pose space once.
 
-    coefficients: np.ndarray  # (V, C, 3) float32
-    normal_coefficients: np.ndarray | None  # (V, C, 3) float32
-    names: list[str]  # one per kernel basis function (examples, maybe the implicit default)
-    centers: np.ndarray  # (N, A) float64 normalised example poses (after adding the implicit default)
-    settings: SolverSettings  # with sigma resolved to a number
-    rbf_solution: rbf.RbfSolution | None = None  # plain RBF (also used for the activation plot of weighted PSD)
+    names, centers : the basis functions' examples (maybe the implicit default first) and their normalised poses
+    targets : (N,) int64, the morph target holding each example's delta; −1 for the implicit default (zero delta)
+    settings : the solver settings with σ resolved to a number
+    system : the factored RBF system (plain RBF; weighted PSD keeps it for the activation plots); None for Shepard
+    weighted : weighted PSD's per-row kernel inputs, and its per-row coefficients ``(S, C, 3) float32``
+    rows : (S,) int64, the vertices that have a row of weighted coefficients
+    """
+
+    names: list[str]
+    centers: np.ndarray
+    targets: np.ndarray
+    settings: SolverSettings
+    system: rbf.RbfSystem | None = None
     weighted: WeightedParams | None = None
+    weighted_coefficients: np.ndarray | None = None
+    weighted_normal_coefficients: np.ndarray | None = None
+    rows: np.ndarray | None = None
     diagnostics: rbf.SolveDiagnostics | None = None
     warnings: list[str] = dataclasses.field(default_factory=list)
 
     def __post_init__(self) -> None:
-        for a in (self.coefficients, self.normal_coefficients, self.centers):
+        for a in (self.centers, self.targets, self.weighted_coefficients, self.weighted_normal_coefficients):
             if isinstance(a, np.ndarray):
                 a.flags.writeable = False
 
-
-def vertex_major(per_shape: np.ndarray) -> np.ndarray:
-    """``(K, V, 3)`` per-shape deltas as ``(V, K, 3) float32`` coefficients, vertex-major (CONVENTIONS.md)."""
-    return np.ascontiguousarray(np.asarray(per_shape, np.float32).transpose(1, 0, 2))
+    @property
+    def method(self) -> str:
+        """"shepard", "wpsd" or "rbf"."""
+        if self.settings.method == "shepard":
+            return "shepard"
+        return "wpsd" if self.weighted is not None else "rbf"
 
 
 def pose_axis_weights(pose_space: PoseSpace, geometry: MeshGeometry, skin_joints: Sequence[int] | None) -> np.ndarray:
@@ -71,35 +90,48 @@ def pose_axis_weights(pose_space: PoseSpace, geometry: MeshGeometry, skin_joints
     return aw
 
 
-def example_data(pose_space: PoseSpace, geometry: MeshGeometry):
-    """The examples as the solve sees them, with the implicit zero example at the default pose prepended when no
-    example sits there.
+def basis_examples(pose_space: PoseSpace) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """The examples as the solve sees them, with the implicit zero example at the default pose first when no example
+    sits there.
 
     Returns
     -------
     centers : (N, A) float64 normalised poses
-    names : list of N str
-    displacements, normal_displacements : (N, V, 3) float32
+    names : N str
+    targets : (N,) int64, morph target of each (−1: the implicit default)
     """
-    g = geometry
     centers = pose_space.example_centers()
     names = [e.name for e in pose_space.examples]
-    disp = np.stack([g.targets[e.target] for e in pose_space.examples]) if pose_space.examples else g.targets[:0]
-    ndisp = (np.stack([g.target_normals[e.target] for e in pose_space.examples]) if pose_space.examples
-             else g.targets[:0])
+    targets = np.array([e.target for e in pose_space.examples], dtype=np.int64)
     if not len(centers) or np.min(np.linalg.norm(centers, axis=1)) > IMPLICIT_DEFAULT_TOLERANCE:
         centers = np.vstack([np.zeros((1, len(pose_space.axes))), centers])
         names = [IMPLICIT_DEFAULT_NAME] + names
-        zero = np.zeros((1,) + g.positions.shape, np.float32)
-        disp = np.concatenate([zero, disp])
-        ndisp = np.concatenate([zero, ndisp])
-    return centers, names, disp, ndisp
+        targets = np.concatenate([[-1], targets]).astype(np.int64)
+    return centers, names, targets
+
+
+def example_gram(geometry: MeshGeometry, targets: np.ndarray) -> tuple[np.ndarray, int]:
+    """``D Dᵀ`` of the examples' position deltas (the implicit default's row is zero), and the column count 3V.
+
+    Accumulated in float64 from float32 products over chunks of columns: no V-sized float64 copy.
+    """
+    n = len(targets)
+    gram = np.zeros((n, n))
+    real = np.flatnonzero(targets >= 0)
+    deltas = geometry.targets  # (T, V, 3)
+    v = geometry.vertex_count
+    step = max(1, GRAM_CHUNK // 3)
+    for v0 in range(0, v, step):
+        block = np.stack([deltas[t, v0:v0 + step].reshape(-1) for t in targets[real]]) if len(real) else None
+        if block is not None:
+            gram[np.ix_(real, real)] += (block @ block.T).astype(np.float64)
+    return gram, 3 * v
 
 
 def solve_pose_space(pose_space: PoseSpace, geometry: MeshGeometry, settings: SolverSettings, *,
-                     axis_weights: np.ndarray | None = None,
+                     axis_weights: np.ndarray | None = None, rows: np.ndarray | None = None,
                      progress: Callable[[float], None] | None = None) -> Solve:
-    """Interpolate the examples of ``pose_space`` over it.
+    """Solve the pose space of ``geometry``'s examples.
 
     Parameters
     ----------
@@ -107,6 +139,7 @@ def solve_pose_space(pose_space: PoseSpace, geometry: MeshGeometry, settings: So
     geometry : MeshGeometry, whose morph targets hold the examples' correctives
     settings : SolverSettings (validated here)
     axis_weights : (V, A) float32, required for weighted PSD (:func:`pose_axis_weights`)
+    rows : (S,) int, the vertices weighted PSD solves (the others have no corrective); None: every vertex
     progress : callable, optional; fractions in [0, 1] from the per-vertex weighted solve
 
     Raises
@@ -115,38 +148,70 @@ def solve_pose_space(pose_space: PoseSpace, geometry: MeshGeometry, settings: So
         For a degenerate pose space or bad settings, with ``field`` naming where (no file: the caller knows it).
     """
     settings.validate()
-    centers, names, disp, ndisp = example_data(pose_space, geometry)
-    v = geometry.vertex_count
-    n = len(centers)
-
+    centers, names, targets = basis_examples(pose_space)
     if settings.method == "shepard":
-        return Solve(vertex_major(disp), vertex_major(ndisp), names, centers, settings)
+        shepard.check_examples(centers, names)
+        return Solve(names, centers, targets, settings)
 
-    # One factorisation for positions and normals together: 6V right-hand sides.
-    values = np.concatenate([disp.reshape(n, -1), ndisp.reshape(n, -1)], axis=1).astype(np.float64)
-    solution = rbf.solve_rbf(centers, values, kernel=settings.kernel, sigma=settings.sigma,
-                             smoothing=settings.smoothing, polynomial=settings.polynomial, names=names)
-    resolved = settings.replace(sigma=float(solution.sigma))
-    warnings = list(solution.diagnostics.warnings)
-    both = solution.vertex_coefficients()  # (2V, N + P, 3): the V position rows, then the V normal rows
-    coeffs, ncoeffs = both[:v], both[v:]
+    gram = m = None
+    if isinstance(settings.sigma, str):  # leave-one-out needs the deltas' Gram matrix (only for "auto")
+        gram, m = example_gram(geometry, targets)
+    system = rbf.factor_rbf(centers, kernel=settings.kernel, sigma=settings.sigma, smoothing=settings.smoothing,
+                            polynomial=settings.polynomial, names=names, gram=gram, m=m or 0)
+    resolved = settings.replace(sigma=float(system.sigma))
+    warnings = list(system.diagnostics.warnings)
     if not settings.weighted:
-        return Solve(coeffs, ncoeffs, names, centers, resolved, solution, None, solution.diagnostics, warnings)
+        return Solve(names, centers, targets, resolved, system, diagnostics=system.diagnostics, warnings=warnings)
 
     if axis_weights is None:
         raise PsdError("weighted PSD needs per-vertex axis weights (pose_axis_weights)")
-    both = np.concatenate([disp, ndisp], axis=2)  # (N, V, 6): one per-vertex solve for positions and normals
-    wc = wpsd.solve_weighted(centers, both, axis_weights, kernel=settings.kernel, sigma=resolved.sigma,
-                             smoothing=settings.smoothing, polynomial=settings.polynomial, names=names,
-                             report=warnings, progress=progress)
-    params = WeightedParams(centers.astype(np.float32), axis_weights, settings.kernel, float(resolved.sigma),
-                            settings.polynomial)
-    return Solve(np.ascontiguousarray(wc[:, :, :3]), np.ascontiguousarray(wc[:, :, 3:]), names, centers,
-                 resolved, solution, params, solution.diagnostics, warnings)
+    rows = np.arange(geometry.vertex_count) if rows is None else np.asarray(rows, dtype=np.int64)
+    position_deltas = geometry.targets
+    normal_deltas = geometry.normal_deltas()
+
+    def take(index: np.ndarray) -> np.ndarray:
+        """(N, n, 6) float64: position and normal deltas of the examples at vertices ``rows[index]``."""
+        vertices = rows[index]
+        out = np.zeros((len(targets), len(vertices), 6))
+        for k, t in enumerate(targets):
+            if t >= 0:
+                out[k, :, :3] = position_deltas[t, vertices]
+                out[k, :, 3:] = normal_deltas[t, vertices]
+        return out
+
+    aw = np.asarray(axis_weights, np.float32)[rows]
+    coefficients = wpsd.solve_weighted(centers, take, aw, kernel=settings.kernel, sigma=resolved.sigma,
+                                       smoothing=settings.smoothing, polynomial=settings.polynomial, names=names,
+                                       report=warnings, progress=progress, channels=6)
+    params = WeightedParams(centers.astype(np.float32), aw, settings.kernel, float(resolved.sigma), settings.polynomial)
+    return Solve(names, centers, targets, resolved, system, params, np.ascontiguousarray(coefficients[:, :, :3]),
+                 np.ascontiguousarray(coefficients[:, :, 3:]), rows, system.diagnostics, warnings)
 
 
-def cardinal_basis(solve: Solve) -> rbf.RbfSolution:
-    """The RBF interpolant of the identity: its value at ``x`` is each example's cardinal weight ``ℓ_k(x)``."""
-    s = solve.settings
-    return rbf.solve_rbf(solve.centers, np.eye(len(solve.centers)), kernel=s.kernel, sigma=s.sigma,
-                         smoothing=s.smoothing, polynomial=s.polynomial, names=solve.names)
+def cardinal_weights(solve: Solve, u) -> np.ndarray:
+    """Each basis function's weight at the normalised pose ``u``, ``(N,) float64``: the cardinal weights ``ℓ(u)``
+    (RBF, and the plots of weighted PSD) or the normalised inverse-distance weights (Shepard)."""
+    if solve.settings.method == "shepard":
+        return shepard.shepard_activations(solve.centers, u, power=solve.settings.power)
+    return rbf.cardinal_weights(solve.system, u)
+
+
+def target_activations(solve: Solve, u, target_count: int) -> np.ndarray:
+    """The morph-target activations of PSD at ``u``: each example's weight on its target, ``(T,) float32``
+    (examples sharing a target add up; the implicit default's zero delta is no target)."""
+    weights = cardinal_weights(solve, u)
+    out = np.zeros(target_count, np.float64)
+    real = solve.targets >= 0
+    np.add.at(out, solve.targets[real], weights[real])
+    return out.astype(np.float32)
+
+
+def leave_one_out_error(solve: Solve, geometry: MeshGeometry) -> float | None:
+    """Rippa's leave-one-out RMS error over every vertex coordinate (None for Shepard, or where undefined); computed
+    on demand through the Gram matrix of the deltas (``psd info``, the viewer)."""
+    if solve.system is None:
+        return None
+    if solve.diagnostics is not None and solve.diagnostics.loo_error is not None:
+        return solve.diagnostics.loo_error
+    gram, m = example_gram(geometry, solve.targets)
+    return solve.system.leave_one_out_rms(gram, m)

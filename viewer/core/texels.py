@@ -33,6 +33,7 @@ TEXTURE_BYTE_LIMIT = 1 << 30
 # Samplers per per-vertex data set that shaders/texels.glsl declares (u_coefficients0..3).
 MAX_SPLIT_TEXTURES = 4
 TEXEL_BYTES = 16  # RGBA32F
+TEXEL_BYTES_HALF = 8  # RGBA16F
 
 
 def wrap_texel(texel, width: int):
@@ -78,12 +79,12 @@ def normal_coefficient_texel(chunk, texel, textures: Sequence[np.ndarray], width
     return coefficient_texel(chunk, texel, textures, width)
 
 
-def load_axis_weights(vertex, texture: np.ndarray, width: int, vec4s: int) -> np.ndarray:
-    """A vertex's axis weights, ``vec4s`` texels.  GLSL twin: ``load_axis_weights`` in texels.glsl.
+def load_axis_weights(slot, texture: np.ndarray, width: int, vec4s: int) -> np.ndarray:
+    """A row's axis weights, ``vec4s`` texels.  GLSL twin: ``load_axis_weights`` in texels.glsl.
 
     Parameters
     ----------
-    vertex : int or (...) int array
+    slot : int or (...) int array, rows
     texture : (height, width, 4) float32, the axis-weight texture
     width : int (``AXIS_WIDTH``)
     vec4s : int (``AXIS_VEC4S``)
@@ -92,7 +93,7 @@ def load_axis_weights(vertex, texture: np.ndarray, width: int, vec4s: int) -> np
     -------
     (..., vec4s, 4) float32
     """
-    t = np.asarray(vertex)[..., None] * vec4s + np.arange(vec4s)
+    t = np.asarray(slot)[..., None] * vec4s + np.arange(vec4s)
     x, y = wrap_texel(t, width)
     return texture[y, x]
 
@@ -126,7 +127,8 @@ class VertexTextureLayout:
 
 
 def plan_vertex_layout(vertex_count: int, stride: int, *, max_size: int, byte_limit: int = TEXTURE_BYTE_LIMIT,
-                       max_textures: int = MAX_SPLIT_TEXTURES, what: str = "per-vertex data") -> VertexTextureLayout:
+                       max_textures: int = MAX_SPLIT_TEXTURES, what: str = "per-vertex data",
+                       texel_bytes: int = TEXEL_BYTES) -> VertexTextureLayout:
     """Choose the row width and the split of ``vertex_count`` blocks of ``stride`` texels.
 
     Raises
@@ -136,18 +138,18 @@ def plan_vertex_layout(vertex_count: int, stride: int, *, max_size: int, byte_li
     """
     if vertex_count < 0 or stride < 1 or max_size < 1:
         raise ValueError(f"bad layout request: {vertex_count} vertices, stride {stride}, max size {max_size}")
-    fit_bytes = byte_limit // (stride * TEXEL_BYTES)
+    fit_bytes = byte_limit // (stride * texel_bytes)
     fit_rows = (max_size * max_size) // stride
     vertices_per_texture = min(fit_bytes, fit_rows)
     if vertices_per_texture < 1:
         raise GLBackendError(
-            f"{what}: one vertex needs {stride} texels ({stride * TEXEL_BYTES} bytes), more than one texture "
+            f"{what}: one vertex needs {stride} texels ({stride * texel_bytes} bytes), more than one texture "
             f"may hold (limit {byte_limit} bytes, {max_size}x{max_size} texels)"
         )
     vertices_per_texture = min(vertices_per_texture, max(vertex_count, 1))
     texture_count = max(1, math.ceil(vertex_count / vertices_per_texture))
     if texture_count > max_textures:
-        total = vertex_count * stride * TEXEL_BYTES
+        total = vertex_count * stride * texel_bytes
         raise GLBackendError(
             f"{what}: {vertex_count} vertices x {stride} texels = {total} bytes needs {texture_count} textures of at "
             f"most {byte_limit} bytes, but the shader takes {max_textures}; reduce the mesh or the example count"
@@ -161,24 +163,33 @@ def pack_vertex_blocks(data: np.ndarray, layout: VertexTextureLayout) -> list[np
 
     Returns
     -------
-    list of (height, width, 4) float32 arrays, one per texture
+    list of (height, width, 4) arrays, one per texture, in the data's dtype (float32 or float16)
     """
-    data = np.ascontiguousarray(data, dtype=np.float32).reshape(layout.vertex_count, layout.stride * 4)
+    dtype = np.float16 if np.asarray(data).dtype == np.float16 else np.float32
+    data = np.ascontiguousarray(data, dtype=dtype).reshape(layout.vertex_count, layout.stride * 4)
     out = []
     for i in range(layout.texture_count):
         first, end = layout.texture_vertices(i)
         w, h = layout.texture_size(i)
-        block = np.zeros((h * w, 4), dtype=np.float32)
-        block[: (end - first) * layout.stride] = data[first:end].reshape(-1, 4)
+        texels = data[first:end].reshape(-1, 4)
+        if len(texels) == h * w:  # the rows fill the texture exactly: a view, no copy
+            out.append(texels.reshape(h, w, 4))
+            continue
+        block = np.zeros((h * w, 4), dtype=dtype)
+        block[: len(texels)] = texels
         out.append(block.reshape(h, w, 4))
     return out
 
 
 def coefficient_blocks(coefficients: np.ndarray) -> np.ndarray:
-    """``(V, C, 3)`` coefficients → ``(V, 12 G)`` floats with ``G = ceil(C / 4)`` (zero coefficients appended)."""
+    """``(S, C, 3)`` coefficients → ``(S, 12 G)`` floats with ``G = ceil(C / 4)`` (zero coefficients appended), in
+    their dtype (float32 or float16)."""
     v, c, _ = coefficients.shape
     groups = activation_groups(c)
-    out = np.zeros((v, groups * 4, 3), dtype=np.float32)
+    dtype = np.float16 if coefficients.dtype == np.float16 else np.float32
+    if c == 4 * groups and coefficients.dtype == dtype and coefficients.flags.c_contiguous:
+        return coefficients.reshape(v, groups * 12)  # no padding needed: a view, no copy of a large set
+    out = np.zeros((v, groups * 4, 3), dtype=dtype)
     out[:, :c] = coefficients
     return out.reshape(v, groups * 12)
 

@@ -25,8 +25,8 @@ import numpy as np
 from viewer.core.kernels import KERNELS
 from viewer.core.rbf import (
     EXAMPLES_FIELD,
+    FLOAT32_GAIN_WARN,
     MIN_EXAMPLE_DISTANCE,
-    float32_gain_warning,
     polynomial_size,
     solver_field,
     validate_pose_space,
@@ -143,14 +143,16 @@ def _group_inverses(systems: np.ndarray, singular: np.ndarray) -> tuple[np.ndarr
 
 def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gaussian", sigma: float = 1.0,
                    smoothing: float = 0.0, polynomial: int = -1, names=None, report: list | None = None,
-                   progress: Callable[[float], None] | None = None) -> np.ndarray:
-    """Solve weighted PSD: one small system per distinct weight row, batched.
+                   progress: Callable[[float], None] | None = None, channels: int | None = None) -> np.ndarray:
+    """Solve weighted PSD: one small system per distinct weight row, batched, in bounded memory.
 
     Parameters
     ----------
     centers : (N, A) float, example poses in normalised units
     displacements : (N, V, 3) float, corrective displacement of every vertex at every example; (N, V, C) for any
-        C works the same (e.g. C = 6: position and normal deltas side by side share one solve)
+        C works the same (e.g. C = 6: position and normal deltas side by side share one solve). Or a callable
+        ``take(vertex_indices) -> (N, n, C)`` that gathers them for a chunk of vertices, so that no (N, V, C)
+        float64 copy of a large mesh is ever made (then ``channels`` gives C).
     axis_weights : (V, A) float ≥ 0, from :func:`axis_weights`
     kernel, sigma, smoothing, polynomial : as ``viewer.core.rbf.solve_rbf`` (sigma must be a number here; pick it
         with ``solve_rbf(..., sigma="auto")`` on the unweighted problem if wanted)
@@ -177,18 +179,21 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     centers, names, _nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
                                                              smoothing=smoothing, polynomial=polynomial)
     n, a_dims = centers.shape
-    disp = np.asarray(displacements, dtype=np.float64)
     w = np.asarray(axis_weights, dtype=np.float64)
     if w.ndim != 2 or w.shape[1] != a_dims:
         raise PsdError(f"axis weights have shape {w.shape}, expected (V, {a_dims})")
     v_count = len(w)
-    if disp.ndim != 3 or disp.shape[:2] != (n, v_count) or disp.shape[2] < 1:
-        raise PsdError(f"displacements have shape {disp.shape}, expected ({n}, {v_count}, 3)")
-    channels = disp.shape[2]
-    bad = np.flatnonzero(~np.isfinite(disp).reshape(n, -1).all(axis=1))
-    if bad.size:
-        raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has non-finite displacements",
-                       field=EXAMPLES_FIELD)
+    if callable(displacements):
+        take = displacements
+        channels = int(channels or 3)
+    else:
+        disp = np.asarray(displacements)
+        if disp.ndim != 3 or disp.shape[:2] != (n, v_count) or disp.shape[2] < 1:
+            raise PsdError(f"displacements have shape {disp.shape}, expected ({n}, {v_count}, 3)")
+        channels = disp.shape[2]
+
+        def take(index):
+            return np.asarray(disp[:, index, :], dtype=np.float64)
     if not (np.isfinite(w).all() and (w >= 0).all()):
         v = int(np.flatnonzero(~(np.isfinite(w) & (w >= 0)).all(axis=1))[0])
         raise PsdError(f"axis weights of vertex {v} are {w[v].tolist()}, expected finite numbers >= 0")
@@ -203,6 +208,7 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     out = np.empty((v_count, n + p, channels), dtype=np.float32)
     deficient_vertices = 0
     deficient_groups = 0
+    gains = np.zeros(len(groups))  # per distinct weighting: max |coefficient| / max |value| of its vertices
     for g0 in range(0, len(groups), GROUP_CHUNK):
         g1 = min(g0 + GROUP_CHUNK, len(groups))
         chunk = groups[g0:g1]
@@ -217,11 +223,20 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
         deficient_vertices += int((starts[g0 + 1:g1 + 1] - starts[g0:g1])[deficient].sum())
         for s0 in range(starts[g0], starts[g1], VERTEX_CHUNK):
             idx = order[s0:min(s0 + VERTEX_CHUNK, starts[g1])]
-            rhs = disp[:, idx, :].transpose(1, 0, 2)  # (Vc, N, C)
+            rhs = np.asarray(take(idx), dtype=np.float64).transpose(1, 0, 2)  # (Vc, N, C), float64 per chunk
+            if not np.isfinite(rhs).all():
+                k = int(np.flatnonzero(~np.isfinite(rhs).all(axis=(0, 2)))[0])
+                raise PsdError(f"example {names[k]!r} (index {k}) has non-finite displacements",
+                               field=EXAMPLES_FIELD)
             coef = np.matmul(pinv[inverse[idx] - g0], rhs)  # (Vc, N+P, C)
             if p > 1:
                 coef[:, n + 1:, :] *= np.sqrt(w[idx])[:, :, None]  # fold √W into the linear coefficients
             out[idx] = coef
+            group = inverse[idx]
+            top_value = np.abs(rhs).max(axis=(1, 2))
+            top_coef = np.abs(coef).max(axis=(1, 2))
+            gain = np.divide(top_coef, top_value, out=np.zeros_like(top_coef), where=top_value > 0)
+            np.maximum.at(gains, group, gain)
         if progress is not None:
             progress(g1 / len(groups))
     if progress is not None and not len(groups):
@@ -230,9 +245,14 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
         warnings.append(f"{deficient_vertices} vertices ({deficient_groups} distinct weightings) have singular "
                         "or ill-conditioned per-vertex systems (zero or tiny weight on an axis makes examples "
                         "(nearly) coincide): solved by least squares, coincident examples get their average")
-    warn = float32_gain_warning(out, disp)
-    if warn:
-        warnings.append(warn)
+    high = gains > FLOAT32_GAIN_WARN
+    if high.any():
+        affected = int(np.isin(inverse, np.flatnonzero(high)).sum())
+        worst = float(gains.max())
+        warnings.append(f"per-vertex coefficients reach {worst:.3g} x the largest example value in {int(high.sum())} "
+                        f"of {len(groups)} distinct weightings ({affected} vertices): float32 evaluation keeps only "
+                        f"about {max(0.0, 7 - np.log10(worst)):.0f} significant digits there; lower sigma or set "
+                        "smoothing > 0")
     if report is not None:
         report.extend(warnings)
     return out

@@ -32,7 +32,7 @@ import moderngl
 import numpy as np
 
 from viewer.core.camera import Camera
-from viewer.core.corrective import pose_space_displacement
+from viewer.core.deform import corrective_displacement
 from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
 from viewer.core.geometry import bbox_diagonal
 from viewer.core.shading import LIGHTING_PRESETS, heatmap_sample, heatmap_scale
@@ -204,6 +204,8 @@ class MeshRenderer:
                          (self._buffer(np.asarray(static.rest_normals, dtype=np.float32)), "3f", "a_normal")]
         if d["HAS_VERTEX_COLOR"]:
             self._content.append((self._buffer(np.asarray(static.base_color, dtype=np.float32)), "4f", "a_color"))
+        if d["SPARSE"]:
+            self._content.append((self._buffer(np.asarray(static.slots, dtype=np.int32)), "i", "a_slot"))
         self._skin_content = []
         if static.joints is not None:
             v, k = np.shape(static.joints)
@@ -219,9 +221,8 @@ class MeshRenderer:
         self._index_count = len(indices)
         self._index_buffer = self._buffer(indices)
         check_errors(ctx, "uploading the vertex buffers")
-        data = {"u_coefficients": lambda: coefficient_blocks(np.asarray(static.coefficients, dtype=np.float32)),
-                "u_normal_coefficients": lambda: coefficient_blocks(np.asarray(static.normal_coefficients,
-                                                                               dtype=np.float32)),
+        data = {"u_coefficients": lambda: coefficient_blocks(static.coefficients),
+                "u_normal_coefficients": lambda: coefficient_blocks(static.normal_coefficients),
                 "u_axis_weights": self._axis_weight_blocks}
         what = {"u_coefficients": "pose-space coefficients", "u_normal_coefficients": "normal coefficients",
                 "u_axis_weights": "weighted-PSD axis weights"}
@@ -237,7 +238,7 @@ class MeshRenderer:
 
     def _axis_weight_blocks(self) -> np.ndarray:
         d = self.plan.defines
-        padded = np.zeros((self.vertex_count, 4 * d["AXIS_VEC4S"]), dtype=np.float32)
+        padded = np.zeros((self.plan.row_count, 4 * d["AXIS_VEC4S"]), dtype=np.float32)
         padded[:, : d["AXIS_COUNT"]] = self.static.weighted.axis_weights
         return padded
 
@@ -345,11 +346,9 @@ class MeshRenderer:
         if self._heat_scale is not None and self._heat_scale[0] == self._version:
             return self._heat_scale[1]
         magnitude = np.zeros(0)
-        if self.coefficient_count and self._frame is not None:
-            sample = heatmap_sample(self.vertex_count)
-            weighted = self.static.weighted if self.plan.weighted else None
-            delta, _ = pose_space_displacement(sample, self._frame.activations, self.static.coefficients,
-                                               weighted=weighted)
+        if self.coefficient_count and self.plan.row_count and self._frame is not None:
+            static = dataclasses.replace(self.static, normal_coefficients=None)
+            _, delta, _ = corrective_displacement(static, self._frame, heatmap_sample(self.vertex_count))
             magnitude = np.linalg.norm(delta, axis=1)
         value = heatmap_scale(magnitude, self._diagonal)
         self._heat_scale = (self._version, value)

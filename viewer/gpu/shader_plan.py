@@ -17,6 +17,8 @@ from viewer.core.frame import StaticInputs
 from viewer.core.kernels import KERNELS
 from viewer.core.texels import (
     MAX_SPLIT_TEXTURES,
+    TEXEL_BYTES,
+    TEXEL_BYTES_HALF,
     TEXTURE_BYTE_LIMIT,
     VertexTextureLayout,
     activation_groups,
@@ -60,6 +62,7 @@ class TextureSet:
     name: str  # "u_coefficients", "u_normal_coefficients", "u_axis_weights"
     layout: VertexTextureLayout
     first_unit: int
+    dtype: str = "f4"  # moderngl texture dtype: "f4" (RGBA32F) or "f2" (RGBA16F)
 
     def samplers(self) -> dict[str, int]:
         if self.name == "u_axis_weights":
@@ -77,6 +80,7 @@ class ShaderPlan:
 
     defines: dict[str, int]
     vertex_count: int
+    row_count: int  # rows of corrective data (the vertex count when dense)
     coefficient_count: int
     texture_sets: tuple[TextureSet, ...]
     skin_sets: int
@@ -110,31 +114,40 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
         When the mesh does not fit the limits: too many uniform vectors, texture units or textures.
     """
     v = static.vertex_count
-    coefficients = np.asarray(static.coefficients)
-    if coefficients.ndim != 3 or coefficients.shape[0] != v or coefficients.shape[2] != 3:
-        raise PsdError(f"coefficients have shape {coefficients.shape}, expected ({v}, C, 3)")
+    coefficients = static.coefficients
+    rows = v if static.slots is None else len(coefficients)
+    if static.slots is not None and np.shape(static.slots) != (v,):
+        raise PsdError(f"slots have shape {np.shape(static.slots)}, expected ({v},): one row index per vertex")
+    if coefficients.ndim != 3 or coefficients.shape[0] != rows or coefficients.shape[2] != 3:
+        raise PsdError(f"coefficients have shape {coefficients.shape}, expected ({rows}, C, 3)")
+    if coefficients.dtype not in (np.float32, np.float16):
+        raise PsdError(f"coefficients are {coefficients.dtype}, expected float32 or float16")
+    half = coefficients.dtype == np.float16
+    dtype, texel_bytes = ("f2", TEXEL_BYTES_HALF) if half else ("f4", TEXEL_BYTES)
     c = coefficients.shape[1]
     groups = activation_groups(c)
     d = {k: 0 for k in ("HAS_CORRECTIVE", "HAS_NORMAL_COEFFICIENTS", "COEFF_TEXTURES", "WEIGHTED", "KERNEL",
-                        "EXAMPLE_COUNT", "AXIS_COUNT", "AXIS_WIDTH", "HAS_VERTEX_COLOR")}
+                        "EXAMPLE_COUNT", "AXIS_COUNT", "AXIS_WIDTH", "HAS_VERTEX_COLOR", "SPARSE")}
     d.update(COEFF_STRIDE=1, COEFF_WIDTH=1, COEFF_VPT=1, ACTIVATION_GROUPS=groups, POLYNOMIAL=-1, AXIS_VEC4S=1,
              CENTER_VEC4S=1, SKIN_SETS=1)
     sets: list[TextureSet] = []
     unit = BONE_UNIT + 1
     uniform_vectors = UNIFORM_VECTOR_MARGIN
-    if c:
-        layout = plan_vertex_layout(v, 3 * groups, max_size=limits.max_texture_size, byte_limit=byte_limit,
-                                    max_textures=MAX_SPLIT_TEXTURES, what="pose-space coefficients")
+    if c and rows:
+        layout = plan_vertex_layout(rows, 3 * groups, max_size=limits.max_texture_size, byte_limit=byte_limit,
+                                    max_textures=MAX_SPLIT_TEXTURES, what="pose-space coefficients",
+                                    texel_bytes=texel_bytes)
         d.update(HAS_CORRECTIVE=1, COEFF_TEXTURES=layout.texture_count, COEFF_STRIDE=layout.stride,
-                 COEFF_WIDTH=layout.width, COEFF_VPT=layout.vertices_per_texture)
-        sets.append(TextureSet("u_coefficients", layout, unit))
+                 COEFF_WIDTH=layout.width, COEFF_VPT=layout.vertices_per_texture,
+                 SPARSE=int(static.slots is not None))
+        sets.append(TextureSet("u_coefficients", layout, unit, dtype))
         unit += layout.texture_count
         if static.normal_coefficients is not None:
             if np.shape(static.normal_coefficients) != coefficients.shape:
                 raise PsdError(f"normal_coefficients have shape {np.shape(static.normal_coefficients)}, "
                                f"expected {coefficients.shape} like the coefficients")
             d["HAS_NORMAL_COEFFICIENTS"] = 1
-            sets.append(TextureSet("u_normal_coefficients", layout, unit))
+            sets.append(TextureSet("u_normal_coefficients", layout, unit, dtype))
             unit += layout.texture_count
         if static.weighted is not None:
             wp = static.weighted
@@ -143,12 +156,12 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
             if expected != c:
                 raise PsdError(f"weighted PSD with {n} examples, {a} axes and polynomial {wp.polynomial} has "
                                f"{expected} basis functions, but the coefficients have {c}")
-            if np.shape(wp.axis_weights) != (v, a):
-                raise PsdError(f"axis_weights have shape {np.shape(wp.axis_weights)}, expected ({v}, {a})")
+            if np.shape(wp.axis_weights) != (rows, a):
+                raise PsdError(f"axis_weights have shape {np.shape(wp.axis_weights)}, expected ({rows}, {a})")
             if wp.kernel not in KERNELS:
                 raise PsdError(f"unknown kernel {wp.kernel!r}, expected one of {', '.join(KERNELS)}")
             av = activation_groups(a)
-            axis_layout = plan_vertex_layout(v, av, max_size=limits.max_texture_size, byte_limit=byte_limit,
+            axis_layout = plan_vertex_layout(rows, av, max_size=limits.max_texture_size, byte_limit=byte_limit,
                                              max_textures=1, what="weighted-PSD axis weights")
             d.update(WEIGHTED=1, KERNEL=KERNELS[wp.kernel].id, POLYNOMIAL=int(wp.polynomial), EXAMPLE_COUNT=n,
                      AXIS_COUNT=a, AXIS_VEC4S=av, CENTER_VEC4S=max(1, n * av), AXIS_WIDTH=axis_layout.width)
@@ -175,5 +188,5 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
         max_joint = int(np.max(static.joints)) if np.size(static.joints) else -1
     if static.base_color is not None:
         d["HAS_VERTEX_COLOR"] = 1
-    return ShaderPlan(defines=d, vertex_count=v, coefficient_count=c, texture_sets=tuple(sets), skin_sets=skin_sets,
+    return ShaderPlan(defines=d, vertex_count=v, row_count=rows, coefficient_count=c, texture_sets=tuple(sets), skin_sets=skin_sets,
                       max_joint=max_joint, uniform_vectors=uniform_vectors, texture_units=unit)

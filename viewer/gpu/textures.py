@@ -13,7 +13,14 @@ import math
 import moderngl
 import numpy as np
 
-from viewer.core.texels import MAX_SPLIT_TEXTURES, TEXTURE_BYTE_LIMIT, pack_vertex_blocks, plan_vertex_layout
+from viewer.core.texels import (
+    MAX_SPLIT_TEXTURES,
+    TEXEL_BYTES,
+    TEXEL_BYTES_HALF,
+    TEXTURE_BYTE_LIMIT,
+    pack_vertex_blocks,
+    plan_vertex_layout,
+)
 from viewer.errors import GLBackendError
 from viewer.gpu.context import check_errors, clear_errors
 from viewer.gpu.shader_plan import GLLimits
@@ -21,12 +28,13 @@ from viewer.gpu.shader_plan import GLLimits
 
 def _upload(ctx: moderngl.Context, block: np.ndarray, what: str) -> moderngl.Texture:
     h, w, _ = block.shape
+    dtype = "f2" if block.dtype == np.float16 else "f4"
     clear_errors(ctx)
-    texture = ctx.texture((w, h), 4, block.tobytes(), dtype="f4")
+    texture = ctx.texture((w, h), 4, np.ascontiguousarray(block), dtype=dtype)  # no bytes() copy of a large set
     texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
     texture.repeat_x = texture.repeat_y = False
     try:
-        check_errors(ctx, f"uploading {what} ({w}x{h} RGBA32F, {block.nbytes} bytes)")
+        check_errors(ctx, f"uploading {what} ({w}x{h} RGBA{16 if dtype == 'f2' else 32}F, {block.nbytes} bytes)")
     except GLBackendError:
         texture.release()
         raise
@@ -39,7 +47,7 @@ class VertexTextures:
     Parameters
     ----------
     ctx : moderngl.Context
-    data : (V, stride * 4) float32
+    data : (S, stride * 4) float32 or float16 (RGBA32F or RGBA16F textures)
     limits : GLLimits
     byte_limit : int
         Largest texture in bytes (tests lower it to force a split on a small mesh).
@@ -49,11 +57,14 @@ class VertexTextures:
 
     def __init__(self, ctx: moderngl.Context, data: np.ndarray, *, limits: GLLimits,
                  byte_limit: int = TEXTURE_BYTE_LIMIT, max_textures: int = MAX_SPLIT_TEXTURES, what: str = "data"):
-        data = np.asarray(data, dtype=np.float32)
+        data = np.asarray(data)
+        if data.dtype not in (np.float16, np.float32):
+            data = data.astype(np.float32)
         if data.ndim != 2 or data.shape[1] % 4:
             raise ValueError(f"{what}: expected (V, 4 k) floats, got shape {data.shape}")
         self.layout = plan_vertex_layout(len(data), data.shape[1] // 4, max_size=limits.max_texture_size,
-                                         byte_limit=byte_limit, max_textures=max_textures, what=what)
+                                         byte_limit=byte_limit, max_textures=max_textures, what=what,
+                                         texel_bytes=TEXEL_BYTES_HALF if data.dtype == np.float16 else TEXEL_BYTES)
         self.textures: list[moderngl.Texture] = []
         try:
             for i, block in enumerate(pack_vertex_blocks(data, self.layout)):

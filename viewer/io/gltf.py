@@ -236,7 +236,7 @@ class _Loader:
         typ, _, _ = self.acc.describe(i)
         if typ != "VEC3":
             raise PsdError(f"accessor {i} is {typ}, expected VEC3", file=self.file, pointer=used_by)
-        return self.acc.floats(i, used_by).astype(np.float32)
+        return self.acc.floats32(i, used_by)
 
     def _normals(self, n: np.ndarray, pointer: str) -> np.ndarray:
         length = np.linalg.norm(n.astype(np.float64), axis=1)

@@ -368,6 +368,18 @@ class AccessorReader:
             return raw.astype(np.float64)
         return dequantize(raw, a.component)
 
+    def floats32(self, i: int, used_by: str = "") -> np.ndarray:
+        """Accessor ``i`` as float32 ``(count, ncomp)``: a FLOAT accessor is returned as decoded (read-only, no
+        float64 round trip: vertex data of large meshes stays one copy), others through :meth:`floats`."""
+        a = self.accessors[i]
+        if a.component == FLOAT:
+            return self.raw(i, used_by)
+        return self.floats(i, used_by).astype(np.float32)
+
+    def release(self, i: int) -> None:
+        """Forget the decoded copy of accessor ``i`` (its caller keeps the array): bounded memory for large files."""
+        self._cache.pop(i, None)
+
     def _buffer(self, i: int, view: int, used_by: str) -> memoryview:
         bv = self.views[view]
         data = self.buffers[bv.buffer]
