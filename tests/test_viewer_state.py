@@ -291,3 +291,21 @@ def test_unreachable_display_is_one_line_with_glfw_reason(tmp_path, monkeypatch,
         problem = launch.display_problem()
     assert problem is not None and problem.startswith("glfw could not initialise the display")
     assert ":7777" in problem
+
+
+def test_half_precision_toggle_reprepares_with_float16_rows(state):
+    state.set_axis("bend", 60.0)
+    state.wait_idle()
+    full = state.frame_inputs("main")[0].static
+    assert full.coefficients.dtype == np.float32 and not state.half_precision
+    state.set_half_precision(True)
+    state.wait_idle()
+    prepared, frame = state.frame_inputs("main")
+    assert state.half_precision and state.is_current() and prepared.static.coefficients.dtype == np.float16
+    half = prepared.rig.deform(state.pose)
+    exact = load_rig(state.path).deform(state.pose)
+    top = float(np.abs(load_rig(state.path).geometry.targets).max())
+    assert 0 < np.abs(half - exact).max() <= 2e-3 * top
+    state.set_half_precision(False)
+    state.wait_idle()
+    assert state.frame_inputs("main")[0].static.coefficients.dtype == np.float32

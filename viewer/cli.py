@@ -49,6 +49,17 @@ def _add_pose_options(p: argparse.ArgumentParser) -> None:
     s.add_argument("--polynomial", type=int, choices=(-1, 0, 1), help="polynomial tail degree (-1 none)")
     s.add_argument("--weighted", action="store_true", default=None, help="weighted PSD (per-vertex pose distance)")
     s.add_argument("--power", type=float, help="Shepard exponent (default 2)")
+    _add_storage_options(p)
+
+
+def _add_storage_options(p: argparse.ArgumentParser) -> None:
+    from viewer.core.storage import PRECISIONS
+
+    t = p.add_argument_group("storage of the per-vertex correctives (docs/gpu.md)")
+    t.add_argument("--storage", choices=PRECISIONS, help="float (float32, default) or half (float16, RGBA16F)")
+    t.add_argument("--threshold", type=float, metavar="T",
+                   help="drop vertices whose largest delta is at most T x the bounding-box diagonal (default 0: "
+                        "only vertices nothing moves)")
 
 
 RIG_HELP = "a .glb/.gltf file, or arm / face for the bundled rigs"
@@ -88,6 +99,7 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="window size (default: the last one used, at first 1280x800)")
     p.add_argument("--fallback", metavar="SHEET.png", default=None,
                    help="where there is no display, render a contact sheet here instead (default out/<rig>_sheet.png)")
+    _add_storage_options(p)
     return parser
 
 
@@ -123,12 +135,14 @@ def load_rig_from_args(args, *, whole_scene: bool = False):
 
 def _with_overrides(rig, args):
     overrides = _solver_overrides(args)
-    if any(v is not None for v in overrides.values()):
-        rig = rig.with_solver(**overrides)
-        try:
+    try:
+        if any(v is not None for v in overrides.values()):
+            rig = rig.with_solver(**overrides)
             rig.solver.validate()
-        except PsdError as e:
-            raise e.located(pointer=f"option --{e.field[-1]}" if e.field else "command line") from None
+        if getattr(args, "storage", None) is not None or getattr(args, "threshold", None) is not None:
+            rig = rig.with_storage(precision=args.storage, threshold=args.threshold)
+    except PsdError as e:
+        raise e.located(pointer=f"option --{e.field[-1]}" if e.field else "command line") from None
     return rig
 
 

@@ -95,6 +95,8 @@ def run_view(args, rig_path: str) -> int:
         if args.frames is not None and args.frames < 1:
             raise PsdError(f"--frames {args.frames}: expected a positive number of frames")
         rig = load_rig(rig_path, whole_scene=True)
+        if getattr(args, "storage", None) is not None or getattr(args, "threshold", None) is not None:
+            rig = rig.with_storage(precision=args.storage, threshold=args.threshold)
         problem = display_problem()
         if problem is not None:
             print(f"psd view: {problem}; cannot open a window", flush=True)

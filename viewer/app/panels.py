@@ -300,6 +300,17 @@ def weights_section(state: ViewerState) -> None:
             state.set_blend_weight(i, v)
 
 
+def _storage_text(state: ViewerState) -> str:
+    p = state.view("main")
+    if p is None:
+        return ""
+    try:
+        report = p.rig.storage_report(p.mode.key)
+    except Exception:  # noqa: BLE001 — a tooltip must not take the panel down
+        return ""
+    return report.describe() if report is not None else ""
+
+
 def view_section(state: ViewerState) -> None:
     changed, v = imgui.checkbox("heat map (H)", state.heatmap)
     if changed:
@@ -331,6 +342,13 @@ def view_section(state: ViewerState) -> None:
     changed, v = imgui.checkbox("labels", state.overlay)
     if changed:
         state.set_display(overlay=v)
+    if len(state.base_rig.geometry.targets):
+        changed, v = imgui.checkbox("half-precision correctives", state.half_precision)
+        if changed:
+            state.set_half_precision(v)
+        if imgui.is_item_hovered():
+            report = _storage_text(state)
+            imgui.set_tooltip(report or "float16 (RGBA16F) rows: half the memory, error reported in the log")
     if imgui.button("Frame mesh (F)"):
         state.frame_mesh()
     c = state.camera

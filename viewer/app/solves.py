@@ -30,12 +30,12 @@ class Prepared:
     seconds: float  # how long preparing took
 
 
-def prepared_key(generation: int, mode: str, solver: SolverSettings) -> tuple:
-    """What identifies a prepared view: the file, the deformation kind and (psd modes) the settings."""
+def prepared_key(generation: int, mode: str, solver: SolverSettings, storage=None) -> tuple:
+    """What identifies a prepared view: the file, the deformation kind, the storage and (psd modes) the settings."""
     m = MODES[mode]
     if m.kind != "psd":
-        return (generation, m.kind)
-    return (generation, "psd", solver.replace(**dict(m.overrides)))
+        return (generation, m.kind, storage)
+    return (generation, "psd", solver.replace(**dict(m.overrides)), storage)
 
 
 class SolveCache:
@@ -64,7 +64,7 @@ class SolveCache:
 
         ``current()`` is the generation shown when the result lands; a result for an older file is dropped.
         """
-        key = prepared_key(generation, mode, solver)
+        key = prepared_key(generation, mode, solver, base.storage)
         if key in self.prepared or key in self._pending:
             return
         m = MODES[mode]
@@ -102,9 +102,9 @@ class SolveCache:
         label = f"solving {m.label}" if m.kind == "psd" else f"preparing {m.label}"
         self.worker.submit(label, work, done, failed)
 
-    def find(self, generation: int, mode: str, solver: SolverSettings) -> Prepared | None:
+    def find(self, generation: int, mode: str, solver: SolverSettings, storage=None) -> Prepared | None:
         """The prepared view of ``mode`` if solved, else the last prepared one of that mode, else of that kind."""
-        key = prepared_key(generation, mode, solver)
+        key = prepared_key(generation, mode, solver, storage)
         if key in self.prepared:
             return self.prepared[key]
         same_mode = [p for k, p in self.prepared.items() if k[0] == generation and p.mode.key == mode]
@@ -113,9 +113,9 @@ class SolveCache:
         same_kind = [p for k, p in self.prepared.items() if k[0] == generation and p.mode.kind == MODES[mode].kind]
         return same_kind[-1] if same_kind else None
 
-    def latest_psd(self, generation: int, solver: SolverSettings) -> Prepared | None:
+    def latest_psd(self, generation: int, solver: SolverSettings, storage=None) -> Prepared | None:
         """Plain PSD with ``solver`` if prepared, else any prepared pose-space view of the file."""
-        key = prepared_key(generation, "psd", solver)
+        key = prepared_key(generation, "psd", solver, storage)
         if key in self.prepared:
             return self.prepared[key]
         psd = [p for k, p in self.prepared.items() if k[0] == generation and p.mode.kind == "psd"]

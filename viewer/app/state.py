@@ -229,7 +229,27 @@ class ViewerState:
         self._request_analysis()
 
     def _key(self, mode: str) -> tuple:
-        return prepared_key(self.generation, mode, self.solver)
+        return prepared_key(self.generation, mode, self.solver, self.base_rig.storage)
+
+    @property
+    def half_precision(self) -> bool:
+        return self.base_rig.storage.precision == "half"
+
+    def set_half_precision(self, on: bool) -> None:
+        """Store the correctives as float16 (RGBA16F) or float32; the storage error is logged when half."""
+        precision = "half" if on else "float"
+        if precision == self.base_rig.storage.precision:
+            return
+        try:
+            self.base_rig = self.base_rig.with_storage(precision=precision)
+        except PsdError as e:
+            self.report_error(str(e))
+            return
+        self._frame_cache.clear()
+        self._request(self.mode)
+        if self.split:
+            self._request(self.compare_mode)
+        self._request_analysis()
 
     def _request(self, mode: str) -> None:
         self.solves.request(self.base_rig, self.generation, mode, self.solver, lambda: self.generation)
@@ -245,13 +265,14 @@ class ViewerState:
 
     def view(self, side: str = "main") -> Prepared | None:
         """What a side shows: the requested mode if solved, else the last prepared one of that rig (or None)."""
-        return self.solves.find(self.generation, self.mode if side == "main" else self.compare_mode, self.solver)
+        return self.solves.find(self.generation, self.mode if side == "main" else self.compare_mode, self.solver,
+                                self.base_rig.storage)
 
     def analysis(self) -> Prepared | None:
         """The solved PSD whose activations the plots show (the main mode's, or plain PSD in SSD/keys modes)."""
         if MODES[self.mode].kind == "psd":
             return self.view("main")
-        return self.solves.latest_psd(self.generation, self.solver)
+        return self.solves.latest_psd(self.generation, self.solver, self.base_rig.storage)
 
     def is_current(self, side: str = "main") -> bool:
         """True when the side shows exactly the requested mode and settings (not an older solve)."""

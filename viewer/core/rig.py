@@ -145,8 +145,8 @@ class Rig:
         """The same rig with some storage settings replaced (``None`` leaves a setting as it is)."""
         import dataclasses
 
-        return self._copy(storage=dataclasses.replace(self.storage,
-                                                      **{k: v for k, v in overrides.items() if v is not None}))
+        settings = dataclasses.replace(self.storage, **{k: v for k, v in overrides.items() if v is not None})
+        return self._copy(storage=settings.validate())
 
     def _copy(self, *, solver: SolverSettings | None = None, storage: StorageSettings | None = None) -> "Rig":
         return Rig(self.scene, self.pose_space, self.mesh_node, solver=solver or self.solver,
