@@ -19,7 +19,7 @@ STDLIB = {"__future__", "abc", "argparse", "ast", "base64", "binascii", "collect
 
 # package -> what its modules may import (top-level names, or viewer subpackages/modules)
 ALLOWED = {
-    "viewer.core": {"numpy", "scipy", "viewer.core", "viewer.errors"},
+    "viewer.core": {"numpy", "scipy", "threadpoolctl", "viewer.core", "viewer.errors"},
     "viewer.io": {"numpy", "PIL", "viewer.core", "viewer.errors", "viewer.paths", "viewer.io"},
     "viewer.gpu": {"numpy", "moderngl", "viewer.core", "viewer.io", "viewer.compose", "viewer.options",
                    "viewer.errors", "viewer.paths", "viewer.gpu"},

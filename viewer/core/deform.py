@@ -5,16 +5,26 @@ The deformation of one vertex, CPU and GPU alike (CONVENTIONS.md)::
     rest ──► rest + pose_space_displacement (viewer.core.corrective) ──► skinning (viewer.core.skinning) ──► projection
 
 The result is the reference the GPU readback is tested against, and the fallback when GL is missing.
+
+Every vertex is independent, so large meshes are deformed in vertex ranges on the CPU's cores (numpy and scipy
+release the GIL for these array operations), with BLAS held to one thread inside each range: OpenBLAS's own
+threads busy-wait after a product and would otherwise take the second core from the skinning that follows
+(docs/performance.md). The split does not change any vertex's arithmetic.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
+import os
+
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from viewer.core.corrective import pose_space_displacement
 from viewer.core.frame import ACTIVATION_WEIGHTED
 from viewer.core.skinning import (
     blend_skin_matrix,
+    influence_matrix,
     normal_matrix,
     skin_normals,
     skin_positions,
@@ -22,28 +32,96 @@ from viewer.core.skinning import (
     transform_points,
 )
 
+#: Meshes below this many vertices are deformed on one thread (the threads' overhead would dominate).
+PARALLEL_MIN_VERTICES = 32768
+_POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_BLAS: ThreadpoolController | None = None
+
+
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
+                                                      thread_name_prefix="psd-deform")
+    return _POOL
+
+
+def _blas() -> ThreadpoolController:
+    global _BLAS
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS
+
+
+def _rows(static, vertices):
+    """The rows of ``vertices`` (a vertex range or an index array) and the vertices that have one."""
+    if static.slots is None:
+        return vertices, vertices
+    slots = np.asarray(static.slots)
+    if isinstance(vertices, slice):
+        candidates = np.arange(static.vertex_count)[vertices]
+        s = slots[vertices]
+    else:
+        candidates = np.asarray(vertices)
+        s = slots[candidates]
+    have = s >= 0
+    rows = s[have]
+    chosen = candidates[have]
+    if len(rows) and rows[-1] - rows[0] == len(rows) - 1:  # rows follow vertex order: a contiguous range, a view
+        rows = slice(int(rows[0]), int(rows[-1]) + 1)
+    return chosen, rows
+
 
 def corrective_displacement(static, frame, vertices=None):
-    """The pose-space corrective of ``vertices`` (all when None) in rest space: what ``main`` of mesh.vert adds to
-    each rest position before skinning (``slot = a_slot``, no corrective for slot −1).
+    """The pose-space corrective of ``vertices`` (all when None; a slice or an index array) in rest space: what
+    ``main`` of mesh.vert adds to each rest position before skinning (``slot = a_slot``, none for slot −1).
 
     Returns
     -------
-    vertices : the vertices that have a row (an index array, or a slice for all)
+    vertices : the vertices that have a row (a slice or an index array)
     position_delta, normal_delta : (n, 3) float32 (normal_delta None without normal coefficients)
     """
     weighted = static.weighted if frame.activation_mode == ACTIVATION_WEIGHTED else None
-    if static.slots is None:
-        chosen = slice(None) if vertices is None else np.asarray(vertices)
-        slot = chosen
-    else:
-        candidates = np.arange(static.vertex_count) if vertices is None else np.asarray(vertices)
-        slot = np.asarray(static.slots)[candidates]
-        chosen = candidates[slot >= 0]
-        slot = slot[slot >= 0]
-    position_delta, normal_delta = pose_space_displacement(slot, frame.activations, static.coefficients,
+    chosen, rows = _rows(static, slice(None) if vertices is None else vertices)
+    position_delta, normal_delta = pose_space_displacement(rows, frame.activations, static.coefficients,
                                                            static.normal_coefficients, weighted)
     return chosen, position_delta, normal_delta
+
+
+def _influences(static, frame):
+    """The static skin weights as a sparse matrix, built once per StaticInputs (kept on it)."""
+    joint_count = max(len(frame.bone_texels) // 4, int(np.max(static.joints, initial=0)) + 1)
+    cached = getattr(static, "_influence_matrix", None)
+    if cached is None or cached.shape[1] != joint_count:
+        cached = influence_matrix(static.joints, static.weights, joint_count)
+        static._influence_matrix = cached
+    return cached
+
+
+def _deform_range(static, frame, a: int, b: int, out_p: np.ndarray, out_n: np.ndarray) -> None:
+    """``main`` of mesh.vert for vertices ``a .. b - 1``, written into ``out_p`` / ``out_n``."""
+    position = np.asarray(static.rest_positions[a:b], dtype=np.float32)
+    normal = np.asarray(static.rest_normals[a:b], dtype=np.float32)
+    if static.coefficients.shape[1] and len(static.coefficients):
+        vertices, position_delta, normal_delta = corrective_displacement(static, frame, slice(a, b))
+        if isinstance(vertices, slice):
+            position = position + position_delta
+            normal = normal + normal_delta if normal_delta is not None else normal
+        elif len(vertices):
+            local = vertices - a
+            position = position.copy()
+            position[local] += position_delta
+            if normal_delta is not None:
+                normal = normal.copy()
+                normal[local] += normal_delta
+    if static.joints is not None and frame.bone_texels is not None:
+        skin = blend_skin_matrix(static.joints[a:b], static.weights[a:b], frame.bone_texels,
+                                 _influences(static, frame)[a:b])
+        out_p[a:b] = skin_positions(position, skin)
+        out_n[a:b] = skin_normals(normal, skin)
+    else:
+        out_p[a:b] = transform_points(frame.model_matrix, position)
+        out_n[a:b] = transform_normals(normal_matrix(frame.model_matrix), normal)
 
 
 def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
@@ -59,17 +137,15 @@ def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
     positions : (V, 3) float32 world space
     normals : (V, 3) float32 world space, unit
     """
-    position = np.asarray(static.rest_positions, dtype=np.float32)
-    normal = np.asarray(static.rest_normals, dtype=np.float32)
-    if static.coefficients.shape[1] and len(static.coefficients):
-        vertices, position_delta, normal_delta = corrective_displacement(static, frame)
-        position = position.copy()
-        position[vertices] += position_delta
-        if normal_delta is not None:
-            normal = normal.copy()
-            normal[vertices] += normal_delta
-    if static.joints is not None and frame.bone_texels is not None:
-        skin = blend_skin_matrix(static.joints, static.weights, frame.bone_texels)
-        return skin_positions(position, skin), skin_normals(normal, skin)
-    return (transform_points(frame.model_matrix, position),
-            transform_normals(normal_matrix(frame.model_matrix), normal))
+    v = static.vertex_count
+    out_p = np.empty((v, 3), np.float32)
+    out_n = np.empty((v, 3), np.float32)
+    workers = _pool()._max_workers if v >= PARALLEL_MIN_VERTICES else 1
+    if workers == 1:
+        _deform_range(static, frame, 0, v, out_p, out_n)
+        return out_p, out_n
+    bounds = np.linspace(0, v, workers + 1).astype(int)
+    with _blas().limit(limits=1, user_api="blas"):
+        list(_pool().map(lambda ab: _deform_range(static, frame, int(ab[0]), int(ab[1]), out_p, out_n),
+                         zip(bounds[:-1], bounds[1:])))
+    return out_p, out_n

@@ -12,13 +12,17 @@ textures.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse
 
 
 def safe_normalize(v) -> np.ndarray:
     """Unit rows; zero rows stay zero.  GLSL twin: ``safe_normalize`` in skinning.glsl."""
     v = np.asarray(v, dtype=np.float32)
-    length = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(length > 0, v / np.where(length > 0, length, 1), 0).astype(np.float32)
+    flat = v.reshape(-1, v.shape[-1])
+    length = np.sqrt(np.einsum("vi,vi->v", flat, flat))
+    with np.errstate(divide="ignore"):
+        inverse = np.where(length > 0, np.float32(1) / length, np.float32(0)).astype(np.float32)
+    return (flat * inverse[:, None]).reshape(v.shape)
 
 
 def skin_matrices(joint_world: np.ndarray, inverse_bind: np.ndarray) -> np.ndarray:
@@ -68,9 +72,22 @@ def bone_matrix(joint, texels: np.ndarray) -> np.ndarray:
     return np.swapaxes(bones[np.asarray(joint)], -1, -2)
 
 
-def blend_skin_matrix(joints, weights, texels: np.ndarray) -> np.ndarray:
+def influence_matrix(joints, weights, joint_count: int) -> scipy.sparse.csr_matrix:
+    """The skin weights as a sparse ``(V, J)`` matrix (row v holds vertex v's weights at its joints' columns), so
+    that the blended matrices of every vertex are one sparse product with the bone matrices."""
+    joints = np.asarray(joints, dtype=np.int64)
+    v, k = joints.shape
+    return scipy.sparse.csr_matrix((np.asarray(weights, dtype=np.float32).ravel(), joints.ravel(),
+                                    np.arange(0, v * k + 1, k)), shape=(v, joint_count))
+
+
+def blend_skin_matrix(joints, weights, texels: np.ndarray, influences: scipy.sparse.csr_matrix | None = None
+                      ) -> np.ndarray:
     """Per-vertex skinning matrix ``Σ_i w_i S_{j_i}`` over every influence, once per vertex.
     GLSL twin: ``blend_skin_matrix`` in skinning.glsl.
+
+    Computed as one sparse product ``W @ S`` of the influence matrix (:func:`influence_matrix`, reusable across
+    frames through ``influences``) with the bone matrices: the same sum as the shader's loop, in float32.
 
     Parameters
     ----------
@@ -83,12 +100,12 @@ def blend_skin_matrix(joints, weights, texels: np.ndarray) -> np.ndarray:
     (V, 4, 4) float32
     """
     bones = bone_matrix(np.arange(len(np.asarray(texels)) // 4), texels).reshape(-1, 16)
-    joints = np.asarray(joints)
-    weights = np.asarray(weights, dtype=np.float32)
-    out = np.zeros((len(joints), 16), dtype=np.float32)
-    for i in range(joints.shape[1]):
-        out += weights[:, i, None] * bones[joints[:, i]]
-    return out.reshape(-1, 4, 4)
+    if influences is None:
+        influences = influence_matrix(joints, weights, len(bones))
+    if influences.shape[1] < len(bones):
+        influences = scipy.sparse.csr_matrix((influences.data, influences.indices, influences.indptr),
+                                             shape=(influences.shape[0], len(bones)))
+    return np.asarray(influences @ np.ascontiguousarray(bones), dtype=np.float32).reshape(-1, 4, 4)
 
 
 def skin_positions(positions, skin) -> np.ndarray:
