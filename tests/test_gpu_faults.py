@@ -82,7 +82,8 @@ def test_over_the_limit_fails_before_any_upload(gl, monkeypatch):
     """A coefficient set needing more textures than the shader declares raises GLBackendError naming the sizes,
     and no texture was created (the check precedes the upload)."""
     uploads = []
-    monkeypatch.setattr(textures, "_upload", lambda *a, **k: uploads.append(a) or pytest.fail("uploaded"))
+    for name in ("_upload", "_upload_rows"):  # every way a texture is created
+        monkeypatch.setattr(textures, name, lambda *a, **k: uploads.append(a) or pytest.fail("uploaded"))
     rng = np.random.default_rng(0)
     static = random_static(rng, 2000, 8)
     with pytest.raises(GLBackendError, match=r"needs 5 textures of at most 40000 bytes, but the shader takes 4"):

@@ -123,6 +123,13 @@ def _blend(coefficients: np.ndarray, activations: np.ndarray) -> np.ndarray:
         for j in active:
             out += np.float32(activations[j]) * coefficients[:, j].astype(np.float32)
         return out
+    shapes = coefficients.transpose(1, 0, 2)  # (K, V, 3)
+    if coefficients.dtype == np.float32 and k and shapes[0].flags.c_contiguous and not coefficients.flags.c_contiguous:
+        # Rows that are a view of target-major deltas (the file's layout): one GEMV a @ D over (K, 3V), reading
+        # every delta once, with no transposed copy.
+        flat = np.lib.stride_tricks.as_strided(shapes, shape=(k, 3 * v), strides=(shapes.strides[0], 4),
+                                               writeable=False)
+        return np.asarray(activations @ flat, dtype=np.float32).reshape(v, 3)
     expanded = np.kron(activations[:, None], np.eye(3, dtype=np.float32))
     flat = coefficients.reshape(v, 3 * k)
     if flat.dtype == np.float32:

@@ -6,10 +6,12 @@ program the same arrays: rest positions and normals, triangles, skin influences,
 deltas, per-vertex colour. The arrays are read-only once collected (a rig caches them and shares them between solver
 settings).
 
-Morph targets are stored **vertex-major** (all targets of a vertex together, ``(V, T, 3)`` in memory), the layout
-the corrective blend and the GPU textures read; :attr:`MeshGeometry.targets` is the ``(T, V, 3)`` view of it.
-Normal deltas are the file's, or derived lazily (:meth:`MeshGeometry.normal_deltas`) only when something renders:
-``psd pose`` never needs them.
+Morph targets are ``(T, V, 3)`` float32, **target-major**: as the file stores them, and where the file stores them
+(a single primitive's targets laid out one after another in the buffer are a zero-copy view of the file's bytes,
+so a 1.5 GB rig is not copied to be posed). The CPU blend reads them in that layout (one GEMV); the GPU textures
+want them vertex-major (all targets of a vertex together), made once when uploaded (:func:`vertex_major`, a fast
+transpose). Normal deltas are the file's, or derived lazily (:meth:`MeshGeometry.normal_deltas`) only when
+something renders: ``psd pose`` never needs them.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ class MeshGeometry:
     indices: np.ndarray  # (T, 3) uint32
     joints: np.ndarray | None  # (V, K) uint16
     weights: np.ndarray | None  # (V, K) float32
-    targets: np.ndarray  # (n_targets, V, 3) float32 POSITION deltas (a view of a vertex-major array, ideally)
+    targets: np.ndarray  # (n_targets, V, 3) float32 POSITION deltas, target-major (maybe a view of the file)
     target_normals: np.ndarray | None  # (n_targets, V, 3) float32 NORMAL deltas from the file; None: derive lazily
     target_names: list[str]
     base_color: np.ndarray  # (V, 4) float32
@@ -78,7 +80,7 @@ class MeshGeometry:
         return int(len(self.targets))
 
     def vertex_major_targets(self) -> np.ndarray:
-        """``(V, T, 3) float32``, all targets of a vertex together: no copy when collected here."""
+        """``(V, T, 3) float32``, all targets of a vertex together (a copy, made by a fast transpose)."""
         return vertex_major(self.targets)
 
     def normal_deltas(self) -> np.ndarray:
@@ -92,22 +94,90 @@ class MeshGeometry:
         return self._derived_normals
 
 
-#: Shapes whose normals are derived together (memory ~ NORMAL_CHUNK x triangles x 3 x 8 bytes, a few times).
-NORMAL_CHUNK = 16
-
-
 def vertex_major(per_shape: np.ndarray) -> np.ndarray:
-    """``(K, V, 3)`` per-shape deltas as ``(V, K, 3) float32``, vertex-major (CONVENTIONS.md); a transposed view of a
-    vertex-major array comes back without a copy."""
-    return np.ascontiguousarray(np.asarray(per_shape, np.float32).transpose(1, 0, 2))
+    """``(K, V, 3)`` per-shape deltas as a C-contiguous ``(V, K, 3) float32``, vertex-major (CONVENTIONS.md).
+
+    A transposed view of a vertex-major array comes back without a copy; otherwise the transpose moves 12-byte
+    vertices as one item each (a 2-D transpose of a void dtype), about twice as fast as numpy's 3-D one.
+    """
+    a = np.asarray(per_shape, np.float32)
+    if a.transpose(1, 0, 2).flags.c_contiguous:
+        return a.transpose(1, 0, 2)
+    k, v, _ = a.shape
+    if a.flags.c_contiguous and k and v:
+        items = a.view(np.dtype((np.void, 12))).reshape(k, v)
+        return np.ascontiguousarray(items.T).view(np.float32).reshape(v, k, 3)
+    return np.ascontiguousarray(a.transpose(1, 0, 2))
+
+
+def stack_targets(per_target: list[np.ndarray], vertex_count: int) -> np.ndarray:
+    """The targets of one primitive as one ``(T, V, 3) float32`` array: a zero-copy strided view when they lie one
+    after another, equally spaced, in the same buffer (how exporters write them), else a copy."""
+    if not per_target:
+        return np.zeros((0, vertex_count, 3), np.float32)
+    arrays = [np.asarray(t) for t in per_target]
+    first = arrays[0]
+    regular = all(a.dtype == np.float32 and a.shape == (vertex_count, 3) and a.flags.c_contiguous for a in arrays)
+    if regular and len(arrays) > 1:
+        pointers = np.array([a.__array_interface__["data"][0] for a in arrays], dtype=np.int64)
+        step = int(pointers[1] - pointers[0])
+        regular = (step >= vertex_count * 12 and step % 4 == 0 and bool(np.all(np.diff(pointers) == step))
+                   and all(_same_buffer(a, first) for a in arrays))
+    if regular:
+        view = np.lib.stride_tricks.as_strided(first, shape=(len(arrays), vertex_count, 3),
+                                               strides=(step if len(arrays) > 1 else vertex_count * 12, 12, 4),
+                                               writeable=False)
+        return view
+    out = np.empty((len(arrays), vertex_count, 3), np.float32)
+    for k, a in enumerate(arrays):
+        out[k] = a
+    return out
+
+
+def _same_buffer(a: np.ndarray, b: np.ndarray) -> bool:
+    """Both are views of one underlying buffer (the file's bytes)."""
+    def root(x):
+        while isinstance(x, np.ndarray) and x.base is not None:
+            x = x.base
+        return x
+    return root(a) is root(b) and root(a) is not None
+
+
+#: A shape moving at least this fraction of the vertices is derived over every triangle (vectorised over shapes);
+#: below it, over the triangles it moves only.
+DENSE_FRACTION = 0.5
+#: Working memory for the dense path's face normals (shapes per sparse product).
+DENSE_NORMALS_BUDGET = 512 * 2**20
+
+
+def _face_normals(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Unnormalised face normals ``(b − a) × (c − a)`` (length twice the area), ``(T, 3) float32``."""
+    a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    return np.cross(b - a, c - a)
+
+
+def _accumulate(tri: np.ndarray, face: np.ndarray, v: int) -> np.ndarray:
+    """Each triangle's face normal added to its three vertices, ``(V, 3) float64``."""
+    corners = tri.ravel()
+    out = np.empty((v, 3))
+    for k in range(3):
+        out[:, k] = np.bincount(corners, weights=np.repeat(face[:, k].astype(np.float64), 3), minlength=v)
+    return out
+
+
+def _unit(acc: np.ndarray) -> np.ndarray:
+    """Unit rows (zero rows stay zero), in the dtype given."""
+    length = np.sqrt(np.einsum("vc,vc->v", acc, acc))[:, None]
+    return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
 
 
 def derived_normal_deltas(positions, indices, deltas) -> np.ndarray:
     """Normal deltas of each shape: normals of the displaced mesh minus the rest normals, as
     ``viewer.core.geometry.vertex_normals`` computes both (area-weighted face normals, summed per vertex).
 
-    Vectorised over the shapes: one sparse vertex-triangle incidence product for :data:`NORMAL_CHUNK` shapes at a
-    time, so memory stays bounded for many shapes on a large mesh.
+    A shape that moves a band of the mesh recomputes only the triangles it moves and changes only the vertices they
+    touch (a band costs a band); shapes that move most of the mesh are done several at a time through one sparse
+    vertex-triangle incidence product. Exactly 0 where nothing moves.
 
     Parameters
     ----------
@@ -117,28 +187,61 @@ def derived_normal_deltas(positions, indices, deltas) -> np.ndarray:
 
     Returns
     -------
-    (K, V, 3) float32, written vertex-major (``out.transpose(1, 0, 2)`` is contiguous)
+    (K, V, 3) float32, target-major
     """
-    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
     tri = np.asarray(indices, dtype=np.int64).reshape(-1, 3)
     v = len(p)
     k_count = len(deltas)
-    out = np.zeros((v, k_count, 3), dtype=np.float32).transpose(1, 0, 2)
+    out = np.zeros((k_count, v, 3), dtype=np.float32)
     if not k_count or not len(tri):
         return out
-    base = geometry.vertex_normals(p, tri).astype(np.float64)
-    incidence = scipy.sparse.csr_matrix((np.ones(3 * len(tri)), (tri.ravel(), np.repeat(np.arange(len(tri)), 3))),
-                                        shape=(v, len(tri)))
-    for k0 in range(0, k_count, NORMAL_CHUNK):
-        d = np.asarray(deltas[k0:k0 + NORMAL_CHUNK], dtype=np.float64)  # (k, V, 3)
-        q = p[None] + d
-        a, b, c = q[:, tri[:, 0]], q[:, tri[:, 1]], q[:, tri[:, 2]]
-        face = np.cross(b - a, c - a)  # (k, T, 3)
-        acc = (incidence @ face.transpose(1, 0, 2).reshape(len(tri), -1)).reshape(v, len(d), 3)
-        length = np.linalg.norm(acc, axis=2, keepdims=True)
-        ok = length > 0
-        normals = np.where(ok, acc / np.where(ok, length, 1.0), 0.0)
-        out[k0:k0 + len(d)] = (normals - base[:, None, :]).astype(np.float32).transpose(1, 0, 2)
+    rest_face = _face_normals(p, tri)
+    rest_acc = _accumulate(tri, rest_face, v)
+    base = _unit(rest_acc)
+    base32 = base.astype(np.float32)
+    incidence = None
+
+    def banded(k: int, d: np.ndarray, moving: np.ndarray) -> None:
+        moved = np.flatnonzero(moving[tri].any(axis=1))
+        sub = tri[moved]
+        change = _face_normals(p + d, sub) - rest_face[moved]
+        touched = np.zeros(v, dtype=bool)
+        touched[sub.ravel()] = True
+        where = np.flatnonzero(touched)
+        acc = rest_acc[where] + _accumulate(sub, change, v)[where]
+        out[k, where] = (_unit(acc) - base[where]).astype(np.float32)
+
+    def dense(k0: int, d: np.ndarray) -> None:
+        nonlocal incidence
+        if incidence is None:
+            incidence = scipy.sparse.csr_matrix((np.ones(3 * len(tri), np.float32),
+                                                 (tri.ravel(), np.repeat(np.arange(len(tri)), 3))), shape=(v, len(tri)))
+        q = np.ascontiguousarray((p[None] + d).transpose(0, 2, 1))  # (k, 3, V): one contiguous row per component
+        corner = [[np.take(q[:, c], tri[:, i], axis=1) for c in range(3)] for i in range(3)]  # (k, T) each
+        e1 = [corner[1][c] - corner[0][c] for c in range(3)]
+        e2 = [corner[2][c] - corner[0][c] for c in range(3)]
+        del corner
+        face = np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                         e1[0] * e2[1] - e1[1] * e2[0]])  # (3, k, T), the same cross product as _face_normals
+        acc = np.asarray(incidence @ face.reshape(-1, len(tri)).T, np.float32).reshape(v, 3, len(d))
+        for j in range(len(d)):
+            np.subtract(_unit(np.ascontiguousarray(acc[:, :, j])), base32, out=out[k0 + j])
+
+    chunk = max(1, DENSE_NORMALS_BUDGET // max(1, len(tri) * 4 * 20))
+    k = 0
+    while k < k_count:
+        d = np.asarray(deltas[k], dtype=np.float32)
+        moving = (d != 0).any(axis=1)
+        if not moving.any():
+            k += 1
+        elif moving.mean() < DENSE_FRACTION:  # a band: only its triangles, only the vertices they touch
+            banded(k, d, moving)
+            k += 1
+        else:  # most of the mesh moves: every triangle, several shapes per sparse product
+            block = np.asarray(deltas[k:k + chunk], dtype=np.float32)
+            dense(k, block)
+            k += len(block)
     return out
 
 
@@ -151,8 +254,7 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
     pos, nrm, idx, jnt, wgt, col = [], [], [], [], [], []
     n_targets = len(mesh.primitives[0].targets) if mesh.primitives else 0
     v_total = sum(len(p.positions) for p in mesh.primitives)
-    # Filled in place, vertex-major: one copy of the deltas, in the layout the blend reads.
-    targets = np.empty((v_total, n_targets, 3), np.float32)
+    tpos = [[] for _ in range(n_targets)]
     tnrm = [[] for _ in range(n_targets)]
     has_target_normals = all(t.normal is not None for p in mesh.primitives for t in p.targets)
     offsets, offset = [], 0
@@ -175,7 +277,7 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
             wgt.append(w)
         col.append(np.tile(np.asarray(p.base_color, np.float32), (v, 1)))
         for k, t in enumerate(p.targets):
-            targets[offset:offset + v, k] = t.position
+            tpos[k].append(t.position)
             if has_target_normals:
                 tnrm[k].append(t.normal)
         offset += v
@@ -186,13 +288,19 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
         k_max = max(a.shape[1] for a in jnt)
         jnt = [np.pad(a, ((0, 0), (0, k_max - a.shape[1]))) for a in jnt]
         wgt = [np.pad(a, ((0, 0), (0, k_max - a.shape[1]))) for a in wgt]
+    if len(mesh.primitives) == 1:  # as the file lays them out: maybe a view of its bytes
+        targets = stack_targets([t[0] for t in tpos], v_total)
+    else:
+        targets = np.empty((n_targets, v_total, 3), np.float32)
+        for k, pieces in enumerate(tpos):
+            np.concatenate(pieces, out=targets[k])
     target_normals = None  # derived lazily (MeshGeometry.normal_deltas)
     if n_targets and has_target_normals:
-        target_normals = vertex_major(np.stack([np.concatenate(t) for t in tnrm])).transpose(1, 0, 2)
+        target_normals = np.stack([np.concatenate(t) for t in tnrm]).astype(np.float32)
     geom = MeshGeometry(
         positions=positions, normals=normals, indices=indices,
         joints=np.concatenate(jnt).astype(np.uint16) if skinned else None,
         weights=np.concatenate(wgt).astype(np.float32) if skinned else None,
-        targets=targets.transpose(1, 0, 2), target_normals=target_normals, target_names=list(mesh.target_names),
+        targets=targets, target_normals=target_normals, target_names=list(mesh.target_names),
         base_color=np.concatenate(col), primitive_offsets=offsets)
     return geom, warnings

@@ -46,8 +46,8 @@ __all__ = ["IMPLICIT_DEFAULT_NAME", "MODES", "Rig", "Solve"]
 
 
 def storage_normals(geometry: MeshGeometry) -> np.ndarray:
-    """The targets' normal deltas, vertex-major ``(V, T, 3)`` (derived on first use)."""
-    return np.ascontiguousarray(geometry.normal_deltas().transpose(1, 0, 2))
+    """The targets' normal deltas as ``(V, T, 3)`` rows (derived on first use; a view, whatever the layout)."""
+    return geometry.normal_deltas().transpose(1, 0, 2)
 
 MODES = modes.DEFORM_KINDS  # ("ssd", "blend", "psd")
 
@@ -238,14 +238,14 @@ class Rig:
         if key not in self._rows:
             g = self.geometry
             limit = self.storage.threshold * (bbox_diagonal(g.positions) or 1.0)
-            arrays = [g.vertex_major_targets()] + ([storage_normals(g)] if normals and g.target_count else [])
+            arrays = [g.targets.transpose(1, 0, 2)] + ([storage_normals(g)] if normals and g.target_count else [])
             rows = storage.moving_rows(*arrays, limit=limit)
             dropped = 0.0
             if limit > 0:
                 everything = storage.moving_rows(*arrays, limit=0.0)
                 gone = np.setdiff1d(everything, rows)
                 if len(gone):
-                    dropped = float(np.abs(g.vertex_major_targets()[gone]).max())
+                    dropped = float(np.abs(g.targets[:, gone]).max())
             self._rows[key] = (None if len(rows) == g.vertex_count else rows, dropped)
         return self._rows[key]
 
@@ -259,7 +259,7 @@ class Rig:
             ncoeffs = None
         elif kind == "blend":
             rows, dropped = self._target_rows(normals=normals)
-            source = g.vertex_major_targets()
+            source = g.targets.transpose(1, 0, 2)  # (V, T, 3), target-major in memory: a view
             if precision == "half":
                 storage.check_half_range(source, "morph target deltas")
             coeffs = storage.pack_rows(source, rows, precision)

@@ -63,11 +63,11 @@ def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]
     k = max((j.shape[1] for _, _, j, _ in pieces), default=4)
     v_total = sum(len(g.positions) for _, g, _, _ in pieces)
     t_total = sum(len(g.targets) for _, g, _, _ in pieces)
-    targets = np.zeros((v_total, t_total, 3), np.float32).transpose(1, 0, 2)  # vertex-major in memory
+    targets = np.zeros((t_total, v_total, 3), np.float32)
     # The file's normal deltas when every node has them; else all are derived lazily on the merged mesh (nodes
     # share no triangles, so that equals deriving them per node).
     file_normals = all(g.target_normals is not None for _, g, _, _ in pieces)
-    target_normals = np.zeros((v_total, t_total, 3), np.float32).transpose(1, 0, 2) if file_normals else None
+    target_normals = np.zeros((t_total, v_total, 3), np.float32) if file_normals else None
     v0 = t0 = 0
     parts = SceneParts([], [], [])
     pos, nrm, idx, jnt, wgt, col, names, offsets = [], [], [], [], [], [], [], []

@@ -78,9 +78,20 @@ def moving_rows(*arrays: np.ndarray, limit: float = 0.0) -> np.ndarray:
     for a in arrays:
         if a is None or a.size == 0:
             continue
+        shapes = a.transpose(1, 0, 2) if a.ndim == 3 else None
+        if shapes is not None and shapes[0].flags.c_contiguous and not a.flags.c_contiguous:
+            # Target-major rows (the file's layout): one contiguous pass per shape, stopping once every vertex
+            # is known to move (a dense set is decided by its first shape).
+            for shape in shapes:
+                keep |= (np.abs(shape).max(axis=1) > limit) if limit > 0 else (shape != 0).any(axis=1)
+                if keep.all():
+                    break
+            continue
+        axes = tuple(range(1, a.ndim))
         for r0 in range(0, v, ROW_CHUNK):
-            block = a[r0:r0 + ROW_CHUNK].reshape(min(ROW_CHUNK, v - r0), -1)
-            keep[r0:r0 + ROW_CHUNK] |= (np.abs(block).max(axis=1) > limit) if limit > 0 else (block != 0).any(axis=1)
+            block = a[r0:r0 + ROW_CHUNK]  # any memory layout (target-major views too)
+            keep[r0:r0 + ROW_CHUNK] |= (np.abs(block).max(axis=axes) > limit) if limit > 0 else \
+                (block != 0).any(axis=axes)
     return np.flatnonzero(keep)
 
 
@@ -96,7 +107,8 @@ def slots_of(rows: np.ndarray, vertex_count: int) -> np.ndarray | None:
 
 
 def pack_rows(array: np.ndarray, rows: np.ndarray | None, precision: str) -> np.ndarray:
-    """``array[rows]`` in the storage dtype (float32 or float16), read-only; no copy when dense and float32."""
+    """``array[rows]`` in the storage dtype (float32 or float16), read-only; no copy when dense and float32 (the
+    result may then be a view in another memory layout, e.g. target-major: every reader handles that)."""
     dtype = np.float16 if precision == "half" else np.float32
     if rows is None and array.dtype == dtype:
         out = array

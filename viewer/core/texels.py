@@ -25,6 +25,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from viewer.core.mesh_geometry import vertex_major
 from viewer.errors import GLBackendError
 
 # Largest single texture we create. llvmpipe refused textures above ~1.5 GiB without raising (docs/performance.md
@@ -187,6 +188,8 @@ def coefficient_blocks(coefficients: np.ndarray) -> np.ndarray:
     v, c, _ = coefficients.shape
     groups = activation_groups(c)
     dtype = np.float16 if coefficients.dtype == np.float16 else np.float32
+    if coefficients.dtype == np.float32 and not coefficients.flags.c_contiguous:
+        coefficients = vertex_major(coefficients.transpose(1, 0, 2))  # target-major rows: one fast transpose
     if c == 4 * groups and coefficients.dtype == dtype and coefficients.flags.c_contiguous:
         return coefficients.reshape(v, groups * 12)  # no padding needed: a view, no copy of a large set
     out = np.zeros((v, groups * 4, 3), dtype=dtype)

@@ -18,7 +18,6 @@ from viewer.core.texels import (
     TEXEL_BYTES,
     TEXEL_BYTES_HALF,
     TEXTURE_BYTE_LIMIT,
-    pack_vertex_blocks,
     plan_vertex_layout,
 )
 from viewer.errors import GLBackendError
@@ -36,6 +35,32 @@ def _upload(ctx: moderngl.Context, block: np.ndarray, what: str) -> moderngl.Tex
     try:
         check_errors(ctx, f"uploading {what} ({w}x{h} RGBA{16 if dtype == 'f2' else 32}F, {block.nbytes} bytes)")
     except GLBackendError:
+        texture.release()
+        raise
+    return texture
+
+
+def _upload_rows(ctx: moderngl.Context, data: np.ndarray, layout, index: int, what: str) -> moderngl.Texture:
+    """Texture ``index`` of ``layout``, written straight from ``data``: the full rows as one view, the last partial
+    row zero-padded (``viewer.core.texels.pack_vertex_blocks`` without its copy of a large set)."""
+    first, end = layout.texture_vertices(index)
+    w, h = layout.texture_size(index)
+    texels = data[first:end].reshape(-1, 4)
+    full = len(texels) // w
+    dtype = "f2" if data.dtype == np.float16 else "f4"
+    clear_errors(ctx)
+    texture = ctx.texture((w, h), 4, dtype=dtype)
+    texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    texture.repeat_x = texture.repeat_y = False
+    try:
+        if full:
+            texture.write(texels[:full * w], viewport=(0, 0, w, full))
+        if full < h:
+            tail = np.zeros((w, 4), dtype=data.dtype)
+            tail[: len(texels) - full * w] = texels[full * w:]
+            texture.write(tail, viewport=(0, full, w, 1))
+        check_errors(ctx, f"uploading {what} ({w}x{h} RGBA{16 if dtype == 'f2' else 32}F, {texels.nbytes} bytes)")
+    except BaseException:
         texture.release()
         raise
     return texture
@@ -66,9 +91,10 @@ class VertexTextures:
                                          byte_limit=byte_limit, max_textures=max_textures, what=what,
                                          texel_bytes=TEXEL_BYTES_HALF if data.dtype == np.float16 else TEXEL_BYTES)
         self.textures: list[moderngl.Texture] = []
+        data = np.ascontiguousarray(data)
         try:
-            for i, block in enumerate(pack_vertex_blocks(data, self.layout)):
-                self.textures.append(_upload(ctx, block, f"{what} texture {i}"))
+            for i in range(self.layout.texture_count):
+                self.textures.append(_upload_rows(ctx, data, self.layout, i, f"{what} texture {i}"))
         except BaseException:
             self.release()
             raise

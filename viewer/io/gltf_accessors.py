@@ -347,16 +347,20 @@ class AccessorReader:
         if a.view is None:
             out = np.zeros((a.count, ncomp), dtype=dtype)
         else:
-            out = self._strided(i, a.view, a.offset, a.component, a.type, a.count, used_by).copy()
+            # A read-only view of the file's bytes (no copy of large vertex data); a copy only where sparse
+            # substitutions write into it.
+            out = self._strided(i, a.view, a.offset, a.component, a.type, a.count, used_by)
+            if a.sparse is not None:
+                out = out.copy()
         if a.sparse is not None:
             self._apply_sparse(i, a, out, used_by)
-        if a.component == FLOAT:
+        if a.component == FLOAT and not _all_finite(out):
             bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
-            if len(bad):
-                e = int(bad[0])
-                raise self.js.error(f"accessor {i} element {e} is {out[e].tolist()}, expected finite numbers "
-                                    f"({len(bad)} elements are not finite){_used(used_by)}", "accessors", i)
-        out.flags.writeable = False
+            e = int(bad[0])
+            raise self.js.error(f"accessor {i} element {e} is {out[e].tolist()}, expected finite numbers "
+                                f"({len(bad)} elements are not finite){_used(used_by)}", "accessors", i)
+        if out.flags.writeable:
+            out.flags.writeable = False
         self._cache[i] = out
         return out
 
@@ -424,6 +428,13 @@ class AccessorReader:
         values = self._strided(i, int(val["bufferView"]), int(val.get("byteOffset", 0)), a.component, a.type,
                                scount, used_by)
         out[idx] = values
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """True when every element is finite: one float64 sum (float32 values cannot overflow it; any NaN or
+    infinity makes it non-finite), instead of a boolean array per element."""
+    with np.errstate(all="ignore"):
+        return bool(np.isfinite(np.add.reduce(a, axis=None, dtype=np.float64)))
 
 
 def dequantize(raw: np.ndarray, component: int) -> np.ndarray:
