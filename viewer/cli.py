@@ -93,7 +93,10 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="open the interactive viewer (default: the bundled arm)")
     p.add_argument("rig", metavar="RIG", nargs="?", help=RIG_HELP + " (default: the last file opened, else arm)")
-    p.add_argument("--frames", type=int, metavar="N", help="run N frames, then exit")
+    p.add_argument("--frames", type=int, metavar="N",
+                   help="run N frames, then exit and print the median and 95th-percentile frame times")
+    p.add_argument("--sweep", metavar="AXIS",
+                   help="move AXIS across its range over the frames, as a user dragging its slider (with --frames)")
     p.add_argument("--screenshot", metavar="OUT.png", help="save the window after the last frame")
     p.add_argument("--size", default=None, metavar="WxH",
                    help="window size (default: the last one used, at first 1280x800)")

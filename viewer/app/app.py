@@ -85,6 +85,30 @@ class ViewerApp:
         self.exit_code = 0
         self.gl_error: str | None = None
         self._drop_callback = None  # kept alive: glfw holds only a C pointer to it
+        self.sweep = None  # (axis name, frames): --sweep moves the axis across its range, as a user dragging it
+        self.frame_times: list[float] = []  # seconds between consecutive frames (--frames reports them)
+        self._to_present = None  # (texture, rect) of the 3-D view to copy onto the window this frame
+
+    # ============================================================== --sweep and frame times
+    def set_sweep(self, axis: str, frames: int) -> None:
+        """Move ``axis`` across its range over ``frames`` frames, as a user dragging its slider (``--sweep``)."""
+        self.state.base_rig.pose_space.axis(axis)  # a PsdError naming the axes when unknown
+        self.sweep = (axis, max(2, int(frames)))
+
+    def _sweep_step(self) -> None:
+        axis, frames = self.sweep
+        a = self.state.base_rig.pose_space.axis(axis)
+        t = (self.frame_index % frames) / (frames - 1)
+        self.state.set_axis(axis, a.min + (a.max - a.min) * t)
+
+    def frame_time_summary(self, warm_up: int = 5) -> str | None:
+        """``median X ms, 95th percentile Y ms over N frames`` of the frames after the first ``warm_up``."""
+        times = sorted(self.frame_times[warm_up:])
+        if not times:
+            return None
+        median = 1000 * times[len(times) // 2]
+        p95 = 1000 * times[min(len(times) - 1, int(0.95 * (len(times) - 1) + 0.5))]
+        return f"frame time: median {median:.1f} ms, 95th percentile {p95:.1f} ms over {len(times)} frames"
 
     # ============================================================== public helpers for scripts
     def capture(self, tag: str) -> None:
@@ -103,7 +127,9 @@ class ViewerApp:
         rp.app_window_params.window_geometry.size = self.size
         rp.app_window_params.restore_previous_geometry = False
         rp.ini_disable = True  # layout is fixed; what is remembered lives in settings.json
-        rp.fps_idling.enable_idling = False
+        # Idle when nothing moves (no input, no animation, no job): the window then waits for events instead of
+        # redrawing (about 0 % CPU); scripted runs never idle.
+        rp.fps_idling.enable_idling = not self.deterministic
         rp.imgui_window_params.default_imgui_window_type = \
             hello_imgui.DefaultImGuiWindowType.provide_full_screen_dock_space
         rp.imgui_window_params.show_menu_bar = True
@@ -118,11 +144,27 @@ class ViewerApp:
         rp.callbacks.show_menus = self._show_menus
         rp.callbacks.show_status = self._show_status
         rp.callbacks.before_swap = self._before_swap
+        rp.callbacks.before_imgui_render = self._present_view
         rp.callbacks.before_exit = self._before_exit
         rp.callbacks.setup_imgui_config = self._setup_imgui_config if not self.deterministic \
             else self._setup_imgui_config_scripted
+        rp.callbacks.setup_imgui_style = self._setup_style
         rp.docking_params = self._docking()
         return rp
+
+    @staticmethod
+    def _setup_style() -> None:
+        """The dark theme, with the docked windows' backgrounds drawn by the window's clear colour instead of by
+        blended full-size rectangles: on llvmpipe each window background layer cost about 7 ms of a 1280x800 frame
+        (docs/performance.md). Popups, menus and tooltips keep their backgrounds; a window undocked to float draws
+        its own (``panels.floating_background``)."""
+        hello_imgui.imgui_default_settings.setup_default_imgui_style()
+        style = imgui.get_style()
+        bg = style.color_(imgui.Col_.window_bg)
+        hello_imgui.get_runner_params().imgui_window_params.background_color = imgui.ImVec4(bg.x, bg.y, bg.z, 1.0)
+        panels.WINDOW_BACKGROUND = (bg.x, bg.y, bg.z, 1.0)
+        for col in (imgui.Col_.window_bg, imgui.Col_.child_bg, imgui.Col_.docking_empty_bg):
+            style.set_color_(col, imgui.ImVec4(0.0, 0.0, 0.0, 0.0))
 
     @staticmethod
     def _setup_imgui_config() -> None:
@@ -214,6 +256,7 @@ class ViewerApp:
         now = time.perf_counter()
         if self._last_frame is not None:
             dt = now - self._last_frame
+            self.frame_times.append(dt)
             self.frame_ms += FRAME_TIME_SMOOTHING * (1000.0 * dt - self.frame_ms) if self.frame_ms else 1000.0 * dt
         else:
             dt = 0.0
@@ -231,6 +274,12 @@ class ViewerApp:
                 self._exit = True
             if self.deterministic:
                 self.state.wait_idle()
+        if self.sweep is not None:
+            self._sweep_step()
+        runner = hello_imgui.get_runner_params()
+        if not self.deterministic:  # redraw continuously while anything moves; idle once the picture has settled
+            settled = self.viewport is None or self.viewport.antialiased
+            runner.fps_idling.enable_idling = settled and not (self.state.playing or self.state.busy)
         if self._titled != self.state.generation:
             self._titled = self.state.generation
             self._set_title()
@@ -264,12 +313,14 @@ class ViewerApp:
             state.frame_mesh()
         texture = None
         try:
-            texture = self.viewport.render(state, (fw, fh))
+            # Scripted runs (tests, screenshots) always draw antialiased; a session, or a --sweep, as a user sees it.
+            antialias = True if self.deterministic and self.sweep is None else None
+            texture = self.viewport.render(state, (fw, fh), antialias=antialias)
         except PsdError as e:
             state.report_error(f"rendering failed: {e}")
-        if texture is not None:
-            imgui.image(imgui.ImTextureRef(texture.glo), imgui.ImVec2(w, h), imgui.ImVec2(0, 1), imgui.ImVec2(1, 0))
         self.viewport_rect = (int(origin.x * scale.x), int(origin.y * scale.y), fw, fh)
+        # Copied onto the window under this (transparent) panel just before ImGui draws (_present_view).
+        self._to_present = (texture, self.viewport_rect) if texture is not None else None
         imgui.set_cursor_screen_pos(origin)
         buttons = (imgui.ButtonFlags_.mouse_button_left | imgui.ButtonFlags_.mouse_button_right
                    | imgui.ButtonFlags_.mouse_button_middle)
@@ -362,6 +413,17 @@ class ViewerApp:
         if self.state.error:
             imgui.same_line()
             imgui.text_colored(panels.ERROR_COLOR, "  " + self.state.error.splitlines()[0][:120])
+
+    def _present_view(self) -> None:
+        if self._to_present is None or self.viewport is None:
+            return
+        texture, rect = self._to_present
+        self._to_present = None
+        io = imgui.get_io()
+        try:
+            self.viewport.present(texture, rect, int(io.display_size.y * io.display_framebuffer_scale.y))
+        except Exception as e:  # noqa: BLE001 — a failed copy must not take the window down
+            self.state.report_error(f"showing the 3-D view failed: {e}")
 
     def _before_swap(self) -> None:
         if not (self._capture_tags or self.state.screenshot_requests) or self.ctx is None:

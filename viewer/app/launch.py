@@ -107,7 +107,13 @@ def run_view(args, rig_path: str) -> int:
         state = ViewerState(rig, rig_path)
         app = ViewerApp(state, size=size, frames=args.frames, screenshot=args.screenshot,
                         settings=settings if args.frames is None else None)
-        return app.run()
+        if getattr(args, "sweep", None):
+            app.set_sweep(args.sweep, args.frames or 120)
+        code = app.run()
+        summary = app.frame_time_summary() if args.frames is not None else None
+        if summary:
+            print(f"psd view: {summary}", flush=True)
+        return code
     except PsdError as e:
         print(f"psd: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -23,6 +23,18 @@ SPINNER = "|/-\\"
 PLOT_HEIGHT = 190
 PAD_MARKER_RADIUS = 5  # pixels
 SMOOTHING_MAX = 1.0
+WINDOW_BACKGROUND = (0.06, 0.06, 0.06, 1.0)  # set by the app's style: docked windows show the clear colour
+
+
+def floating_background() -> None:
+    """Fill the current window's background when it floats (undocked) over other content: the style leaves window
+    backgrounds transparent, which only docked windows (laid side by side over the clear colour) can afford."""
+    if imgui.is_window_docked():
+        return
+    pos, size = imgui.get_window_pos(), imgui.get_window_size()
+    top = pos.y + imgui.get_frame_height()  # below the title bar, which Begin has drawn already
+    imgui.get_window_draw_list().add_rect_filled(imgui.ImVec2(pos.x, top), imgui.ImVec2(pos.x + size.x, pos.y + size.y),
+                                                 imgui.get_color_u32(imgui.ImVec4(*WINDOW_BACKGROUND)))
 SIGMA_RANGE = (0.02, 5.0)
 
 
@@ -39,6 +51,7 @@ def spinner_text(state: ViewerState) -> str:
 
 # ============================================================== left column
 def controls_panel(state: ViewerState) -> None:
+    floating_background()
     if state.base_rig.pose_space is not None and state.axes:
         if imgui.collapsing_header("Pose", imgui.TreeNodeFlags_.default_open):
             pose_section(state)
@@ -357,6 +370,7 @@ def view_section(state: ViewerState) -> None:
 
 # ============================================================== right column
 def analysis_panel(state: ViewerState) -> None:
+    floating_background()
     p = state.analysis()
     if p is None:
         imgui.text_colored(WARN_COLOR, spinner_text(state) or "no pose space in this file")
@@ -445,6 +459,7 @@ def sweep_section(state: ViewerState) -> None:
 
 
 def log_panel(state: ViewerState) -> None:
+    floating_background()
     if state.error:
         imgui.push_text_wrap_pos(0.0)
         imgui.text_colored(ERROR_COLOR, state.error)

@@ -24,8 +24,9 @@ class Offscreen:
     """A colour + depth framebuffer of ``size = (width, height)``, multisampled when the context allows.
 
     ``use()`` binds it (the viewport covers it); ``read()`` resolves and returns the top-down RGBA image.
-    With ``texture=True`` it always resolves into :attr:`texture`, a single-sample RGBA8 texture (nearest
-    filtering: shown 1:1) that a UI can draw, e.g. the viewer's 3-D viewport.
+    With ``texture=True`` the picture ends in :attr:`texture`, a single-sample RGBA8 texture (nearest filtering:
+    shown 1:1) that a UI can draw, e.g. the viewer's 3-D viewport: resolved into it when multisampled, drawn
+    straight into it otherwise (no copy: on llvmpipe a 1280x800 blit costs as much as the frame).
     """
 
     def __init__(self, ctx: moderngl.Context, size: tuple[int, int], *, samples: int = MSAA_SAMPLES,
@@ -37,8 +38,14 @@ class Offscreen:
         self._color = self._depth = self.fbo = self._resolve_color = self._resolve = None
         clear_errors(ctx)
         try:
-            self._color = ctx.renderbuffer(self.size, 4, samples=self.samples)
             self._depth = ctx.depth_renderbuffer(self.size, samples=self.samples)
+            if texture and not self.samples:
+                self.texture = ctx.texture(self.size, 4)
+                self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+                self.fbo = ctx.framebuffer([self.texture], self._depth)
+                check_errors(ctx, f"creating a {self.size[0]}x{self.size[1]} offscreen framebuffer")
+                return
+            self._color = ctx.renderbuffer(self.size, 4, samples=self.samples)
             self.fbo = ctx.framebuffer([self._color], self._depth)
             if texture:
                 self.texture = self._resolve_color = ctx.texture(self.size, 4)
@@ -77,7 +84,8 @@ class Offscreen:
         for fbo in (self._resolve, self.fbo):
             if fbo is not None:
                 release_framebuffer(self.ctx, fbo, restore)
-        for obj in (self._color, self._depth, self._resolve_color):
+        texture = self.texture if self._resolve_color is None else None  # drawn into directly: ours to release
+        for obj in (self._color, self._depth, self._resolve_color, texture):
             if obj is not None:
                 obj.release()
         self._color = self._depth = self.fbo = self._resolve_color = self._resolve = self.texture = None
