@@ -1,4 +1,4 @@
-"""The ``psd`` command: ``info``, ``pose``, ``render``, ``view``.
+"""The ``psd`` command: ``info``, ``pose``, ``render``, ``view``, ``bench``.
 
 Bad input of any kind exits with status 2 and one line on stderr naming the file and the field; never a traceback.
 """
@@ -95,6 +95,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("rig", metavar="RIG", nargs="?", help=RIG_HELP + " (default: the last file opened, else arm)")
     p.add_argument("--frames", type=int, metavar="N",
                    help="run N frames, then exit and print the median and 95th-percentile frame times")
+    p.add_argument("--split", action="store_true", help="start in split view (the compare mode on the left)")
     p.add_argument("--sweep", metavar="AXIS",
                    help="move AXIS across its range over the frames, as a user dragging its slider (with --frames)")
     p.add_argument("--screenshot", metavar="OUT.png", help="save the window after the last frame")
@@ -103,6 +104,14 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fallback", metavar="SHEET.png", default=None,
                    help="where there is no display, render a contact sheet here instead (default out/<rig>_sheet.png)")
     _add_storage_options(p)
+
+    p = sub.add_parser("bench", help="measure the solve, the frame and the viewer against the floor and the peers")
+    p.add_argument("--quick", action="store_true",
+                   help="the small sizes only (under a minute): checks the harness, not the machine")
+    p.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="also write a log-log plot of the costs against V x N")
+    p.add_argument("--no-gpu", action="store_true", help="skip the GL columns and the Rhee 2006 table")
+    p.add_argument("--no-viewer", action="store_true", help="skip the viewer frame times (they need a display or Xvfb)")
     return parser
 
 
@@ -257,7 +266,16 @@ def cmd_view(args) -> int:
     return launch.run_view(args, _resolve_rig_path(args.rig))
 
 
-COMMANDS = {"info": cmd_info, "pose": cmd_pose, "render": cmd_render, "view": cmd_view}
+def cmd_bench(args) -> int:
+    from viewer import bench
+
+    results = bench.run(quick=args.quick, json_path=args.json, plot_path=args.plot, gpu=not args.no_gpu,
+                        viewer=not args.no_viewer, echo=lambda line: print(line, file=sys.stderr, flush=True))
+    print(bench.report(results))
+    return EXIT_OK
+
+
+COMMANDS = {"info": cmd_info, "pose": cmd_pose, "render": cmd_render, "view": cmd_view, "bench": cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -261,7 +261,10 @@ class ViewerApp:
         else:
             dt = 0.0
         self._last_frame = now
-        if self.deterministic:
+        # A scripted run waits for the worker each frame (reproducible pictures); a sweep is a user dragging a
+        # slider, who does not wait: its frame times are the ones a user sees.
+        wait = self.deterministic and self.sweep is None
+        if wait:
             self.state.wait_idle()
         self.state.poll()
         if self.script is not None:
@@ -272,7 +275,7 @@ class ViewerApp:
                 self.state.report_error(f"script failed at frame {self.frame_index}: {e}")
                 self.exit_code = 1
                 self._exit = True
-            if self.deterministic:
+            if wait:
                 self.state.wait_idle()
         if self.sweep is not None:
             self._sweep_step()
@@ -290,6 +293,8 @@ class ViewerApp:
         self.frame_index += 1
         last = self.frames is not None and self.frame_index >= self.frames
         if last and self.screenshot:
+            if not wait:
+                self.state.wait_idle()  # the picture of the last pose, not of whatever the worker had finished
             self.state.request_screenshot(self.screenshot)
         if last or self._exit:
             hello_imgui.get_runner_params().app_shall_exit = True

@@ -105,6 +105,8 @@ def run_view(args, rig_path: str) -> int:
         from viewer.app.state import ViewerState
 
         state = ViewerState(rig, rig_path)
+        if getattr(args, "split", False):
+            state.set_split(True)
         app = ViewerApp(state, size=size, frames=args.frames, screenshot=args.screenshot,
                         settings=settings if args.frames is None else None)
         if getattr(args, "sweep", None):

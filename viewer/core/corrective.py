@@ -5,9 +5,10 @@ Pose-space displacement has one form for every method (RBF, weighted RBF, Shepar
     d_v = Σ_k  a_k · C[v, k]          C : (V, K, 3) coefficients, vertex-major
                                         a : (K,) activations (pose-only methods) or (V, K) (weighted PSD)
 
-- RBF PSD: ``C`` = solved RBF weights (and polynomial-tail coefficients); ``a`` = kernel values ψ(‖x − x_k‖) and the
-  polynomial basis ``[1, u_1, ..., u_A]``, computed once per frame on the CPU.
-- Shepard: ``C`` = the example displacements; ``a`` = normalised inverse-distance weights.
+- RBF PSD, Lagrange (cardinal) form: ``C`` = the examples' own deltas (the morph targets); ``a`` = the cardinal
+  weights ℓ(x) of the examples, ``Ψ⁻¹``-weighted kernel values, computed once per frame on the CPU in float64
+  (``viewer.core.solve.cardinal_weights``).
+- Shepard: ``C`` = the example deltas too; ``a`` = normalised inverse-distance weights.
 - Shape interpolation: ``C`` = morph target deltas; ``a`` = the user's weights.
 - Weighted PSD: ``a`` differs per vertex (:func:`weighted_activations`), computed in the shader from the pose.
 

@@ -1,0 +1,668 @@
+"""``psd bench``: what the Lagrange form, the storage and the renderer cost, against the floor and the peers.
+
+Everything is measured in one run, medians after a warm-up (the first GL frame compiles shaders,
+docs/performance.md trap 5), and printed as tables with the machine first:
+
+- **solve**: the load-time work for V vertices x N examples (ours: factor the N x N system and prepare the rows;
+  the peer: build ``scipy.interpolate.RBFInterpolator`` over the same examples), time and peak memory;
+- **frame**: the per-frame CPU blend against the bandwidth floor measured here and scipy's call; the whole
+  ``deform_cpu``; the GPU (llvmpipe here) through transform feedback, and one 1280x800 draw;
+- **Rhee 2006**: SSD, PSD and weighted PSD frames per second through the vertex shader (deform + draw at 1280x720)
+  at the paper's three sizes with 8 examples, its 2006 GPU numbers beside ours;
+- **end to end**: ``psd pose`` on a rig file against loading the same file, building scipy's interpolator and
+  calling it, each in its own process (wall time, peak resident memory, and the difference of the results);
+- **viewer**: ``psd view --frames N --sweep AXIS`` (the face; the arm in split view), median and 95th percentile;
+- a log-log plot (PNG) of the costs against V x N, so a reader sees the growth is linear.
+
+``--quick`` runs the small end (well under a minute): what the tests exercise, for the harness, never timing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import json
+import math
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+# docs/performance.md trap 7: OPENBLAS_CORETYPE may slow numpy here; the benchmark unsets it for its own
+# processes (before numpy starts its threads in a child), never for the tests.
+os.environ.pop("OPENBLAS_CORETYPE", None)
+
+#: Rhee, Lewis, Neumann 2006, Table 1: GPU frames per second, 8 examples.
+RHEE_SIZES = (2972, 11574, 46036)
+RHEE_2006_FPS = {"SSD": (1425, 630, 164), "PSD": (1230, 530, 140), "WPSD": (85, 25, 7)}
+#: The targets (issue: the Lagrange form).
+TARGETS = {
+    "pose_wall_ratio": 0.25,  # psd pose end to end vs scipy build + call
+    "pose_memory_ratio": 1 / 2.5,
+    "solve_speedup": 100.0,  # load-time solve vs scipy's build, at the largest size
+    "deform_over_blend": 4.0,  # whole deform_cpu vs the blend alone, 100k x 32
+    "rhee_psd_fps": 300.0,
+    "rhee_wpsd_fps": 140.0,
+    "pose_equal_to_float64": 1e-5,  # of the bbox diagonal
+}
+#: The viewer's frame before this work (commit 0ce1d98), measured side by side with tools/viewer_frame_times.py on
+#: this machine kind: whole window 1280x800 under Xvfb while an axis sweeps, medians of 150 frames.
+VIEWER_BASELINE_MS = {"face": 87.0, "arm split": 62.0}
+VIEWER_TARGET_SPEEDUP = {"face": 3.0, "arm split": 2.5}
+
+
+@dataclasses.dataclass
+class Sizes:
+    solve: list[tuple[int, int]]
+    frame: list[tuple[int, int]]
+    deform: tuple[int, int]
+    end_to_end: tuple[int, int]
+    repeats: int
+    viewer_frames: int
+
+
+FULL = Sizes(solve=[(v, n) for v in (10_000, 100_000, 1_000_000) for n in (8, 32, 128)],
+             frame=[(v, n) for v in (10_000, 100_000, 1_000_000) for n in (8, 32, 128)],
+             deform=(100_000, 32), end_to_end=(1_000_000, 128), repeats=9, viewer_frames=150)
+QUICK = Sizes(solve=[(2_000, 8), (10_000, 8)], frame=[(2_000, 8), (10_000, 8)], deform=(10_000, 8),
+              end_to_end=(5_000, 8), repeats=3, viewer_frames=30)
+
+
+#: Fast calls are repeated until they have run this long (a median of 9 calls of 1 ms is at the mercy of one
+#: descheduled BLAS thread on two cores).
+MIN_TIMED_S = 0.2
+MAX_CALLS = 200
+
+
+def median_s(fn, repeats: int, *, warm_up: bool = True) -> float:
+    """Median wall time of ``fn()`` in seconds over at least ``repeats`` calls (more for fast calls, up to
+    :data:`MAX_CALLS` or :data:`MIN_TIMED_S` of timing), after one warm-up call."""
+    if warm_up:
+        fn()
+    times: list[float] = []
+    while len(times) < repeats or (sum(times) < MIN_TIMED_S and len(times) < MAX_CALLS):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def peak_bytes(fn):
+    """``(result, peak bytes allocated during fn)`` by tracemalloc (numpy reports its buffers to it)."""
+    gc.collect()
+    tracemalloc.start()
+    try:
+        result = fn()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return result, peak
+
+
+# ---- the machine --------------------------------------------------------------------------------------------------
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    memory = None
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        pass
+    import scipy
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "memory_bytes": memory, "python": platform.python_version(),
+            "numpy": np.__version__, "scipy": scipy.__version__, "gl": "not used", "platform": platform.platform()}
+
+
+def bandwidth_bytes_per_s(size_bytes: int, repeats: int) -> float:
+    """The floor's bandwidth: reading a float32 matrix once through the same GEMV the blend uses."""
+    rows = 128
+    a = np.ones((rows, size_bytes // (4 * rows)), np.float32)
+    w = np.ones(rows, np.float32)
+    t = median_s(lambda: w @ a, repeats)
+    return a.nbytes / t
+
+
+# ---- synthetic data -----------------------------------------------------------------------------------------------
+def synthetic_geometry(vertices: int, examples: int, *, axes: int = 4, seed: int = 0, band: float = 1.0):
+    """A tube rig in memory: (MeshGeometry, PoseSpace, deltas (N, V, 3))."""
+    from viewer.core.mesh_geometry import MeshGeometry
+    from viewer.core.posespace import Axis, Example, PoseSpace, SolverSettings
+    from viewer.io.synthetic import _skin, corrective, example_poses, tube
+
+    positions, normals, tris = tube(vertices)
+    v = len(positions)
+    joints, weights = _skin(positions, 0.5)
+    deltas = np.empty((examples, v, 3), np.float32)
+    for k in range(examples):
+        deltas[k] = corrective(positions, k, seed, band)
+    geometry = MeshGeometry(positions, normals, tris, joints, weights, deltas, None,
+                            [f"example_{k}" for k in range(examples)], np.ones((v, 4), np.float32), [0])
+    poses = example_poses(examples, axes, seed)
+    ax = tuple([Axis("elbow", 0.0, 150.0, 0.0, 1, (0.0, 0.0, 1.0))] +
+               [Axis(f"axis_{a}", -1.0, 1.0, 0.0) for a in range(1, axes)])
+    spans = [150.0] + [2.0] * (axes - 1)
+    ex = tuple(Example(f"example_{k}", k, {ax[a].name: float(poses[k, a] * spans[a]) for a in range(axes)})
+               for k in range(examples))
+    return geometry, PoseSpace(0, ax, ex, SolverSettings(sigma=0.5)), deltas
+
+
+def _scipy_epsilon(sigma: float) -> float:
+    """scipy's gaussian is exp(-(eps r)^2): eps = 1 / (sqrt(2) sigma) is ours, exp(-r^2 / (2 sigma^2))."""
+    return 1.0 / (math.sqrt(2.0) * sigma)
+
+
+# ---- sections -----------------------------------------------------------------------------------------------------
+def bench_solve(sizes: Sizes) -> list[dict]:
+    """Load-time solve: ours (factor + rows) against scipy's build, time and peak memory."""
+    rows = []
+    for v, n in sizes.solve:
+        rows.append(_solve_row(v, n, sizes.repeats))
+        gc.collect()
+    return rows
+
+
+def _solve_row(v: int, n: int, repeats: int) -> dict:
+    from scipy.interpolate import RBFInterpolator
+
+    from viewer.core import storage
+    from viewer.core.solve import basis_examples, solve_pose_space
+
+    geometry, pose_space, deltas = synthetic_geometry(v, n)
+
+    def ours():
+        s = solve_pose_space(pose_space, geometry, pose_space.solver)
+        storage.moving_rows(geometry.targets.transpose(1, 0, 2))
+        return s
+
+    _, ours_peak = peak_bytes(ours)
+    ours_t = median_s(ours, max(1, repeats // 3))
+    centers, _, _ = basis_examples(pose_space)
+
+    def peer():
+        values = np.zeros((len(centers), 3 * geometry.vertex_count))
+        values[1:] = deltas.reshape(n, -1)  # the implicit zero example at the default pose first
+        return RBFInterpolator(centers, values, kernel="gaussian", epsilon=_scipy_epsilon(0.5), degree=-1)
+
+    _, peer_peak = peak_bytes(peer)
+    peer_t = median_s(peer, 1 if v * n >= 10**8 else max(1, repeats // 3), warm_up=False)
+    return {"vertices": v, "examples": n, "ours_s": ours_t, "ours_peak_bytes": ours_peak,
+            "scipy_s": peer_t, "scipy_peak_bytes": peer_peak, "speedup": peer_t / ours_t}
+
+
+def bench_frame(sizes: Sizes, bandwidth: float) -> list[dict]:
+    """Per-frame on the CPU: the corrective blend against the bandwidth floor and scipy's call."""
+    rows = []
+    for v, n in sizes.frame:
+        rows.append(_frame_row(v, n, sizes.repeats, bandwidth))
+        gc.collect()
+    return rows
+
+
+def _frame_rig(v: int, n: int):
+    """(rig, frames at four random poses, deltas) of a synthetic tube."""
+    from viewer.core.rig import Rig
+
+    geometry, pose_space, deltas = synthetic_geometry(v, n)
+    rig = Rig(_scene_for(geometry), pose_space, 3, geometry=(geometry, []))
+    rng = np.random.default_rng(1)
+    poses = [{a.name: float(rng.uniform(a.min, a.max)) for a in pose_space.axes} for _ in range(4)]
+    return rig, poses, deltas
+
+
+def _frame_row(v: int, n: int, repeats: int, bandwidth: float) -> dict:
+    from scipy.interpolate import RBFInterpolator
+
+    from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
+
+    rig, poses, deltas = _frame_rig(v, n)
+    activations = rig.frame_inputs(poses[0]).activations
+    static = rig.static_inputs("psd", normals=False)
+    blend = median_s(lambda: pose_space_displacement(ALL_VERTICES, activations, static.coefficients), repeats)
+    floor = deltas.nbytes / bandwidth
+    values = np.zeros((len(rig.solved.centers), 3 * rig.vertex_count))
+    values[1:] = deltas.reshape(n, -1)
+    peer = RBFInterpolator(rig.solved.centers, values, kernel="gaussian", epsilon=_scipy_epsilon(0.5), degree=-1)
+    values = None  # scipy keeps its own copy
+    u = rig.pose_space.normalise(poses[0])[None]
+    scipy_call = median_s(lambda: peer(u), max(3, repeats // 3))
+    return {"vertices": v, "examples": n, "blend_s": blend, "floor_s": floor, "scipy_call_s": scipy_call,
+            "gpu_feedback_s": None, "gpu_draw_s": None}
+
+
+#: The GPU columns stop here: llvmpipe's larger frames take seconds each and say nothing new.
+GPU_FRAME_LIMIT = 100_000 * 128
+
+
+def bench_gpu_frame(rows: list[dict], ctx, repeats: int) -> None:
+    """The GPU columns of the frame table (after every CPU section: llvmpipe's worker threads share the cores)."""
+    for row in rows:
+        if row["vertices"] * row["examples"] <= GPU_FRAME_LIMIT:
+            rig, poses, _ = _frame_rig(row["vertices"], row["examples"])
+            row.update(_gpu_frame(ctx, rig, [rig.frame_inputs(p) for p in poses], repeats))
+            gc.collect()
+
+
+def _scene_for(geometry):
+    """The minimal scene of a synthetic tube: a three-joint chain and the mesh node (index 3)."""
+    from viewer.core.model import Mesh, Node, Primitive, Scene, Skin
+
+    nodes = [Node("shoulder", children=[1]), Node("elbow", parent=0, children=[2], translation=np.array([0.5, 0, 0])),
+             Node("wrist", parent=1, translation=np.array([0.5, 0, 0])), Node("tube", mesh=0, skin=0)]
+    ibm = np.tile(np.eye(4), (3, 1, 1))
+    ibm[1, 0, 3], ibm[2, 0, 3] = -0.5, -1.0
+    prim = Primitive(geometry.positions, geometry.normals, geometry.indices, geometry.joints, geometry.weights)
+    return Scene("synthetic", nodes, [Mesh("tube", [prim], np.zeros(geometry.target_count), geometry.target_names)],
+                 [Skin("skin", [0, 1, 2], ibm)], [], roots=[0, 3])
+
+
+def _gpu_frame(ctx, rig, frames, repeats: int) -> dict:
+    from viewer.core.camera import fit_camera
+    from viewer.gpu.offscreen import Offscreen
+    from viewer.gpu.renderer import DrawStyle, MeshRenderer
+
+    renderer = MeshRenderer(ctx, rig.static_inputs("psd"))
+    i = {"k": 0}
+
+    def pose():
+        i["k"] += 1
+        renderer.update(frames[i["k"] % len(frames)])
+
+    feedback = median_s(lambda: (pose(), renderer.read_positions()), repeats)
+    target = Offscreen(ctx, (1280, 800), samples=0)
+    camera = fit_camera(rig.geometry.positions, aspect=1280 / 800)
+
+    def draw():
+        pose()
+        target.use()
+        renderer.draw(camera, target.viewport, style=DrawStyle())
+        ctx.finish()
+
+    drawn = median_s(draw, repeats)
+    target.release()
+    renderer.release()
+    return {"gpu_feedback_s": feedback, "gpu_draw_s": drawn}
+
+
+def bench_deform(sizes: Sizes) -> dict:
+    """The whole CPU deform against the corrective blend alone (skinning and normals included)."""
+    from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
+    from viewer.core.deform import deform_cpu
+    from viewer.core.rig import Rig
+
+    v, n = sizes.deform
+    geometry, pose_space, _ = synthetic_geometry(v, n)
+    rig = Rig(_scene_for(geometry), pose_space, 3, geometry=(geometry, []))
+    frame = rig.frame_inputs({"elbow": 60.0, "axis_1": 0.3})
+    static = rig.static_inputs("psd", normals=False)
+    reps = sizes.repeats * 3
+    blend = median_s(lambda: pose_space_displacement(ALL_VERTICES, frame.activations, static.coefficients), reps)
+    whole = median_s(lambda: deform_cpu(static, frame), reps)
+    return {"vertices": v, "examples": n, "blend_s": blend, "deform_s": whole, "ratio": whole / blend}
+
+
+def bench_rhee(ctx, repeats: int) -> list[dict]:
+    """Rhee et al.'s sizes, 8 examples: fps of SSD, PSD, weighted PSD through the vertex shader at 1280x720."""
+    from viewer.core.camera import fit_camera
+    from viewer.core.rig import Rig
+    from viewer.gpu.offscreen import Offscreen
+    from viewer.gpu.renderer import DrawStyle, MeshRenderer
+
+    rows = []
+    target = Offscreen(ctx, (1280, 720), samples=0)
+    try:
+        for v in RHEE_SIZES:
+            geometry, pose_space, _ = synthetic_geometry(v, 8)
+            base = Rig(_scene_for(geometry), pose_space, 3, geometry=(geometry, []))
+            row = {"vertices": geometry.vertex_count}
+            for label, rig, mode in (("SSD", base, "ssd"), ("PSD", base, "psd"),
+                                     ("WPSD", base.with_solver(weighted=True), "psd")):
+                renderer = MeshRenderer(ctx, rig.static_inputs(mode))
+                frames = [rig.frame_inputs({"elbow": e, "axis_1": 0.2}, mode=mode) for e in (20.0, 60.0, 100.0)]
+                camera = fit_camera(geometry.positions, aspect=1280 / 720)
+                i = {"k": 0}
+
+                def frame():
+                    i["k"] += 1
+                    renderer.update(frames[i["k"] % len(frames)])
+                    target.use()
+                    renderer.draw(camera, target.viewport, style=DrawStyle())
+                    ctx.finish()
+
+                row[label] = 1.0 / median_s(frame, repeats)
+                renderer.release()
+            row["floor"] = 1.0 / _passthrough_draw_s(ctx, base, target, camera, repeats)
+            rows.append(row)
+    finally:
+        target.release()
+    return rows
+
+
+# The peak resident memory of the process itself: VmHWM starts afresh at exec, where getrusage's ru_maxrss of a
+# forked child starts at its parent's (the benchmark's own gigabytes).
+def _passthrough_draw_s(ctx, rig, target, camera, repeats: int) -> float:
+    """The draw floor of a mesh: its already-deformed triangles through ``passthrough.vert`` (no texel reads, no
+    skinning), the same fragment stage and size: what llvmpipe's triangle setup and raster cost alone."""
+    from viewer.core.deform import deform_cpu
+    from viewer.gpu.renderer import DrawStyle, PassthroughRenderer
+
+    static = rig.static_inputs("psd")
+    deformed = deform_cpu(static, rig.frame_inputs({"elbow": 60.0}))
+    renderer = PassthroughRenderer(ctx, static.indices)
+    try:
+        renderer.update(deformed[0], deformed[1])
+
+        def frame():
+            target.use()
+            renderer.draw(camera, target.viewport, style=DrawStyle())
+            ctx.finish()
+
+        return median_s(frame, repeats)
+    finally:
+        renderer.release()
+
+
+_PEAK_RSS = """
+def peak_rss():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+"""
+
+_PEER_SCRIPT = _PEAK_RSS + """
+import json, sys, time
+t0 = time.perf_counter()
+import numpy as np
+from scipy.interpolate import RBFInterpolator
+from viewer.io.rigs import load_rig
+path, pose, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+rig = load_rig(path)
+ps = rig.pose_space
+centers = ps.example_centers()
+n, v = len(centers), rig.vertex_count
+values = np.zeros((n + 1, 3 * v))
+for k, e in enumerate(ps.examples):
+    values[k + 1] = rig.geometry.targets[e.target].reshape(-1)
+centers = np.vstack([np.zeros((1, centers.shape[1])), centers])
+sigma = float(ps.solver.sigma)
+interp = RBFInterpolator(centers, values, kernel="gaussian", epsilon=1.0 / (2.0 ** 0.5 * sigma), degree=-1)
+d = interp(ps.normalise(pose)[None])[0].reshape(v, 3)
+import numpy as _np
+rest = rig.geometry.positions.astype(_np.float64) + d
+from viewer.core import skeleton
+node_pose, _ = rig.node_pose(pose)
+world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
+bones = skeleton.skin_joint_matrices(rig.scene, rig.skin_index, world)
+g = rig.geometry
+m = _np.einsum("vk,vkij->vij", g.weights.astype(_np.float64), bones[g.joints.astype(_np.int64)])
+p = _np.einsum("vij,vj->vi", m[:, :3, :3], rest) + m[:, :3, 3]
+_np.save(out, p)
+print(json.dumps({"seconds": time.perf_counter() - t0, "peak_rss_bytes": peak_rss()}))
+"""
+
+_OURS_SCRIPT = _PEAK_RSS + """
+import json, sys, time
+t0 = time.perf_counter()
+from viewer.cli import main
+code = main(["pose", sys.argv[1], *sum((["--pose", f"{k}={v}"] for k, v in json.loads(sys.argv[2]).items()), []),
+             "--vertices", sys.argv[3]])
+print(json.dumps({"code": code, "seconds": time.perf_counter() - t0, "peak_rss_bytes": peak_rss()}))
+"""
+
+
+def _run_python(script: str, *argv: str) -> dict:
+    done = subprocess.run([sys.executable, "-c", script, *argv], capture_output=True, text=True, timeout=3600,
+                          env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    if done.returncode != 0:
+        raise RuntimeError(f"benchmark process failed: {done.stderr.strip()[-500:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def bench_end_to_end(sizes: Sizes, folder: Path) -> dict:
+    """``psd pose`` on a rig file vs loading it, building scipy's interpolator and calling it (own processes)."""
+    from viewer.core.geometry import bbox_diagonal
+    from viewer.io.synthetic import write_synthetic_rig
+
+    v, n = sizes.end_to_end
+    path = folder / f"synthetic_{v}x{n}.glb"
+    info = write_synthetic_rig(path, v, n)
+    pose = {"elbow": 70.0, "axis_1": 0.3, "axis_2": -0.2}
+    ours = _run_python(_OURS_SCRIPT, str(path), json.dumps(pose), str(folder / "ours.npy"))
+    ours = _run_python(_OURS_SCRIPT, str(path), json.dumps(pose), str(folder / "ours.npy"))  # page cache warm
+    peer = _run_python(_PEER_SCRIPT, str(path), json.dumps(pose), str(folder / "peer.npy"))
+    a, b = np.load(folder / "ours.npy"), np.load(folder / "peer.npy")
+    error = float(np.abs(a - b).max() / (bbox_diagonal(b) or 1.0))
+    return {"vertices": info["vertices"], "examples": n, "file_bytes": info["bytes"],
+            "ours_s": ours["seconds"], "ours_peak_rss_bytes": ours["peak_rss_bytes"],
+            "scipy_s": peer["seconds"], "scipy_peak_rss_bytes": peer["peak_rss_bytes"],
+            "wall_ratio": ours["seconds"] / peer["seconds"],
+            "memory_ratio": ours["peak_rss_bytes"] / peer["peak_rss_bytes"], "error_of_bbox": error}
+
+
+def bench_viewer(frames: int) -> list[dict]:
+    """The whole window while an axis sweeps: ``psd view --frames N --sweep AXIS`` under the display (or Xvfb)."""
+    runs = [("face", ["face", "--sweep", "valence"]), ("arm split", ["arm", "--split", "--sweep", "elbow"])]
+    prefix: list[str] = []
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if shutil.which("xvfb-run") is None:
+            return [{"case": c, "skipped": "no display and no xvfb-run"} for c, _ in runs]
+        prefix = ["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24"]
+    rows = []
+    with tempfile.TemporaryDirectory() as config:
+        for case, argv in runs:
+            command = prefix + [sys.executable, "-m", "viewer", "view", *argv, "--frames", str(frames),
+                                "--size", "1280x800"]
+            done = subprocess.run(command, capture_output=True, text=True, timeout=900,
+                                  env=dict(os.environ, XDG_CONFIG_HOME=config,
+                                           PYTHONPATH=os.pathsep.join(sys.path)))
+            line = next((ln for ln in done.stdout.splitlines() if "frame time:" in ln), None)
+            if line is None:
+                rows.append({"case": case, "skipped": (done.stderr.strip() or done.stdout.strip())[-200:]})
+                continue
+            median = float(line.split("median ")[1].split(" ms")[0])
+            p95 = float(line.split("percentile ")[1].split(" ms")[0])
+            base = VIEWER_BASELINE_MS[case]
+            rows.append({"case": case, "median_ms": median, "p95_ms": p95, "baseline_ms": base,
+                         "speedup": base / median, "target": VIEWER_TARGET_SPEEDUP[case]})
+    return rows
+
+
+# ---- reporting ----------------------------------------------------------------------------------------------------
+def _mib(n) -> str:
+    return f"{n / 2**20:.0f} MiB" if n is not None else "-"
+
+
+def _ms(s) -> str:
+    return "-" if s is None else (f"{1000 * s:.2f} ms" if s < 0.1 else f"{s:.2f} s" if s >= 1 else f"{1000 * s:.0f} ms")
+
+
+def report(results: dict) -> str:
+    m = results["machine"]
+    lines = [f"machine: {m['cpu']}, {m['cores']} cores, {_mib(m['memory_bytes'])} RAM; Python {m['python']}, numpy "
+             f"{m['numpy']}, scipy {m['scipy']}; GL {m['gl']}",
+             f"measured bandwidth (float32 GEMV read): {results['bandwidth_bytes_per_s'] / 1e9:.1f} GB/s", ""]
+    lines += ["load-time solve (ours: factor + rows; scipy: RBFInterpolator build)",
+              "| V | N | ours | ours peak | scipy | scipy peak | speed-up |", "|---|---|---|---|---|---|---|"]
+    for r in results["solve"]:
+        lines.append(f"| {r['vertices']} | {r['examples']} | {_ms(r['ours_s'])} | {_mib(r['ours_peak_bytes'])} | "
+                     f"{_ms(r['scipy_s'])} | {_mib(r['scipy_peak_bytes'])} | {r['speedup']:.0f}x |")
+    lines += ["", "per frame (CPU blend vs the floor and scipy's call; GPU = llvmpipe here)",
+              "| V | N | blend | floor | blend/floor | scipy call | scipy/blend | GPU feedback | GPU draw 1280x800 |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in results["frame"]:
+        lines.append(f"| {r['vertices']} | {r['examples']} | {_ms(r['blend_s'])} | {_ms(r['floor_s'])} | "
+                     f"{r['blend_s'] / r['floor_s']:.1f}x | {_ms(r['scipy_call_s'])} | "
+                     f"{r['scipy_call_s'] / r['blend_s']:.1f}x | {_ms(r['gpu_feedback_s'])} | {_ms(r['gpu_draw_s'])} |")
+    d = results["deform"]
+    lines += ["", f"whole deform_cpu at {d['vertices']} x {d['examples']}: {_ms(d['deform_s'])}, blend alone "
+              f"{_ms(d['blend_s'])}: {d['ratio']:.1f}x"]
+    if results.get("rhee"):
+        lines += ["", "Rhee, Lewis, Neumann 2006 sizes, 8 examples, fps through the vertex shader at 1280x720 "
+                  "(2006 GPU in brackets; floor: the same triangles already deformed, through a passthrough vertex "
+                  "stage)", "| V | SSD | PSD | WPSD | floor |", "|---|---|---|---|---|"]
+        for i, r in enumerate(results["rhee"]):
+            lines.append(f"| {r['vertices']} | {r['SSD']:.0f} ({RHEE_2006_FPS['SSD'][i]}) | {r['PSD']:.0f} "
+                         f"({RHEE_2006_FPS['PSD'][i]}) | {r['WPSD']:.0f} ({RHEE_2006_FPS['WPSD'][i]}) | "
+                         f"{r['floor']:.0f} |")
+    e = results["end_to_end"]
+    lines += ["", f"end to end, {e['vertices']} x {e['examples']} rig file ({e['file_bytes'] / 1e9:.2f} GB): psd pose "
+              f"{_ms(e['ours_s'])}, {_mib(e['ours_peak_rss_bytes'])} peak; scipy load + build + call "
+              f"{_ms(e['scipy_s'])}, {_mib(e['scipy_peak_rss_bytes'])} peak; wall {e['wall_ratio']:.3f}x, memory "
+              f"{e['memory_ratio']:.3f}x; results differ by {e['error_of_bbox']:.2g} of the bbox diagonal"]
+    if results.get("viewer"):
+        lines += ["", "viewer, whole window 1280x800 while an axis sweeps (psd view --frames N --sweep AXIS)"]
+        for r in results["viewer"]:
+            if "skipped" in r:
+                lines.append(f"  {r['case']}: skipped ({r['skipped']})")
+            else:
+                lines.append(f"  {r['case']}: median {r['median_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms; before "
+                             f"{r['baseline_ms']:.0f} ms: {r['speedup']:.2f}x (target {r['target']}x)")
+    if results["quick"]:
+        lines += ["", "targets: not judged (--quick runs the small sizes; the targets are set at the full ones)"]
+    else:
+        lines += ["", "targets"] + [f"  {'met ' if ok else 'NOT '} {text}" for text, ok in results["targets"]]
+    return "\n".join(lines)
+
+
+def check_targets(results: dict) -> list[tuple[str, bool]]:
+    out = []
+    e = results["end_to_end"]
+    out.append((f"psd pose wall {e['wall_ratio']:.3f}x of scipy's (<= {TARGETS['pose_wall_ratio']})",
+                e["wall_ratio"] <= TARGETS["pose_wall_ratio"]))
+    out.append((f"psd pose peak memory {e['memory_ratio']:.3f}x of scipy's (<= {TARGETS['pose_memory_ratio']:.2f})",
+                e["memory_ratio"] <= TARGETS["pose_memory_ratio"]))
+    out.append((f"psd pose equals the float64 peer to {e['error_of_bbox']:.2g} of the bbox "
+                f"(<= {TARGETS['pose_equal_to_float64']:g})", e["error_of_bbox"] <= TARGETS["pose_equal_to_float64"]))
+    big = max(results["solve"], key=lambda r: r["vertices"] * r["examples"])
+    out.append((f"load-time solve {big['speedup']:.0f}x faster than scipy's build at {big['vertices']} x "
+                f"{big['examples']} (>= {TARGETS['solve_speedup']:.0f}x)", big["speedup"] >= TARGETS["solve_speedup"]))
+    d = results["deform"]
+    out.append((f"deform_cpu {d['ratio']:.1f}x the blend at {d['vertices']} x {d['examples']} "
+                f"(<= {TARGETS['deform_over_blend']}x)", d["ratio"] <= TARGETS["deform_over_blend"]))
+    if results.get("rhee"):
+        r = results["rhee"][-1]
+        limit = f"; a passthrough draw of the same triangles runs {r['floor']:.0f} fps here"
+        out.append((f"Rhee 46k x 8: PSD {r['PSD']:.0f} fps (>= {TARGETS['rhee_psd_fps']:.0f}{limit})",
+                    r["PSD"] >= TARGETS["rhee_psd_fps"]))
+        out.append((f"Rhee 46k x 8: WPSD {r['WPSD']:.0f} fps (>= {TARGETS['rhee_wpsd_fps']:.0f}{limit})",
+                    r["WPSD"] >= TARGETS["rhee_wpsd_fps"]))
+    for r in results.get("viewer") or []:
+        if "speedup" in r:
+            out.append((f"viewer {r['case']} {r['speedup']:.2f}x the frame rate before (>= {r['target']}x)",
+                        r["speedup"] >= r["target"]))
+    return out
+
+
+def plot(results: dict, path) -> None:
+    """Log-log plot of cost against V x N (blend, floor, scipy call; solve ours vs scipy), written atomically."""
+    from PIL import Image, ImageDraw
+
+    from viewer.compose import _font
+    from viewer.io.images import save_png
+
+    series = {
+        "blend (ours, per frame)": [(r["vertices"] * r["examples"], r["blend_s"]) for r in results["frame"]],
+        "floor (bandwidth)": [(r["vertices"] * r["examples"], r["floor_s"]) for r in results["frame"]],
+        "scipy call (per frame)": [(r["vertices"] * r["examples"], r["scipy_call_s"]) for r in results["frame"]],
+        "solve (ours)": [(r["vertices"] * r["examples"], r["ours_s"]) for r in results["solve"]],
+        "scipy build": [(r["vertices"] * r["examples"], r["scipy_s"]) for r in results["solve"]],
+    }
+    colours = [(70, 150, 255), (160, 160, 160), (255, 140, 60), (90, 200, 120), (230, 80, 80)]
+    w, h, left, bottom, top, right = 900, 560, 80, 60, 30, 240
+    xs = [x for s in series.values() for x, _ in s]
+    ys = [y for s in series.values() for _, y in s if y]
+    lx0, lx1 = math.floor(math.log10(min(xs))), math.ceil(math.log10(max(xs)))
+    ly0, ly1 = math.floor(math.log10(min(ys))), math.ceil(math.log10(max(ys)))
+    image = Image.new("RGB", (w, h), (24, 25, 28))
+    draw = ImageDraw.Draw(image)
+    font = _font(12)
+
+    def at(x, y):
+        fx = (math.log10(x) - lx0) / max(lx1 - lx0, 1)
+        fy = (math.log10(y) - ly0) / max(ly1 - ly0, 1)
+        return left + fx * (w - left - right), h - bottom - fy * (h - bottom - top)
+
+    for e in range(lx0, lx1 + 1):
+        x, _ = at(10.0 ** e, 10.0 ** ly0)
+        draw.line([(x, top), (x, h - bottom)], fill=(50, 52, 58))
+        draw.text((x, h - bottom + 6), f"1e{e}", fill=(200, 200, 200), font=font, anchor="ma")
+    for e in range(ly0, ly1 + 1):
+        _, y = at(10.0 ** lx0, 10.0 ** e)
+        draw.line([(left, y), (w - right, y)], fill=(50, 52, 58))
+        draw.text((left - 6, y), f"1e{e} s", fill=(200, 200, 200), font=font, anchor="rm")
+    for i, (name, points) in enumerate(series.items()):
+        pts = sorted((x, y) for x, y in points if y)
+        for (x0, y0), (x1, y1) in zip(pts, pts[1:]):
+            draw.line([at(x0, y0), at(x1, y1)], fill=colours[i], width=2)
+        for x, y in pts:
+            cx, cy = at(x, y)
+            draw.ellipse([cx - 3, cy - 3, cx + 3, cy + 3], fill=colours[i])
+        draw.text((w - right + 16, top + 20 * i), name, fill=colours[i], font=font)
+    draw.text((left + (w - left - right) / 2, h - 24), "vertices x examples", fill=(220, 220, 220), font=font,
+              anchor="ma")
+    save_png(path, np.asarray(image))
+
+
+def run(*, quick: bool = False, json_path=None, plot_path=None, gpu: bool = True, viewer: bool = True,
+        echo=print) -> dict:
+    """Run every section; return the results (also written as JSON / PNG when paths are given)."""
+    sizes = QUICK if quick else FULL
+    results: dict = {"quick": quick, "machine": machine()}
+    echo(f"machine: {results['machine']['cpu']}, {results['machine']['cores']} cores")
+    # The CPU sections first, with no GL context alive: llvmpipe's worker threads would share the two cores.
+    results["bandwidth_bytes_per_s"] = bandwidth_bytes_per_s(16 * 2**20 if quick else 512 * 2**20, sizes.repeats)
+    echo("solve ...")
+    results["solve"] = bench_solve(sizes)
+    echo("frame ...")
+    results["frame"] = bench_frame(sizes, results["bandwidth_bytes_per_s"])
+    echo("deform ...")
+    results["deform"] = bench_deform(sizes)
+    echo("end to end ...")
+    with tempfile.TemporaryDirectory(prefix="psd-bench-") as folder:
+        results["end_to_end"] = bench_end_to_end(sizes, Path(folder))
+    results["rhee"] = []
+    if gpu:
+        ctx = None
+        try:
+            from viewer.gpu.context import create_headless_context
+
+            ctx = create_headless_context()
+        except Exception as e:  # noqa: BLE001 — the CPU tables stand without it
+            results["machine"]["gl"] = f"none ({str(e).splitlines()[0][:120]})"
+            echo(f"no GL context; GPU columns skipped ({e})")
+        if ctx is not None:
+            try:
+                results["machine"]["gl"] = f"{ctx.info.get('GL_RENDERER')} ({ctx.info.get('GL_VERSION')})"
+                echo(f"GPU ({results['machine']['gl']}) ...")
+                bench_gpu_frame(results["frame"], ctx, sizes.repeats)
+                if not quick:
+                    results["rhee"] = bench_rhee(ctx, sizes.repeats)
+            finally:
+                ctx.release()
+    if viewer:
+        echo("viewer ...")
+        results["viewer"] = bench_viewer(sizes.viewer_frames)
+    results["targets"] = check_targets(results)
+    if json_path:
+        from viewer.io.atomic import write_bytes_atomic
+
+        write_bytes_atomic(json_path, json.dumps(results, indent=2, default=float).encode("utf-8"))
+    if plot_path:
+        plot(results, plot_path)
+    return results
