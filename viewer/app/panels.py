@@ -22,6 +22,7 @@ EXAMPLE_COLOR = imgui.ImVec4(0.45, 0.75, 1.0, 1.0)
 SPINNER = "|/-\\"
 PLOT_HEIGHT = 190
 PAD_MARKER_RADIUS = 5  # pixels
+PAD_LABEL_LIMIT = 16  # the pad labels every example up to this many; beyond, the one under the mouse
 SMOOTHING_MAX = 1.0
 WINDOW_BACKGROUND = (0.06, 0.06, 0.06, 1.0)  # set by the app's style: docked windows show the clear colour
 
@@ -110,8 +111,22 @@ def _label_room(state: ViewerState) -> float:
     return longest + imgui.calc_text_size("reset").x + 4 * style.item_spacing.x + 2 * style.frame_padding.x
 
 
+def _hovered_example(names, xs, ys):
+    """The example nearest the mouse while it hovers the pad (within a few marker radii), else none."""
+    if not implot.is_plot_hovered():
+        return [], [], []
+    mouse = imgui.get_mouse_pos()
+    pixels = [implot.plot_to_pixels(x, y) for x, y in zip(xs, ys)]
+    d = [(p.x - mouse.x) ** 2 + (p.y - mouse.y) ** 2 for p in pixels]
+    k = int(np.argmin(d))
+    if d[k] > (4 * PAD_MARKER_RADIUS) ** 2:
+        return [], [], []
+    return [names[k]], [xs[k]], [ys[k]]
+
+
 def pose_pad(state: ViewerState, pad: tuple[str, str]) -> None:
-    """A 2-D pad over two abstract axes: drag the yellow point; examples are labelled blue markers."""
+    """A 2-D pad over two abstract axes: drag the yellow point; examples are labelled blue markers (with many
+    examples, the one under the mouse)."""
     ax, ay = (state.base_rig.pose_space.axis(n) for n in pad)
     side = min(imgui.get_content_region_avail().x, 280.0)
     if implot.begin_plot("##pad", imgui.ImVec2(side, side), implot.Flags_.no_legend | implot.Flags_.no_menus):
@@ -127,6 +142,8 @@ def pose_pad(state: ViewerState, pad: tuple[str, str]) -> None:
             spec = implot.Spec(marker=implot.Marker_.circle, marker_size=PAD_MARKER_RADIUS, fill_color=EXAMPLE_COLOR,
                                line_color=EXAMPLE_COLOR)
             implot.plot_scatter("examples", np.asarray(xs, float), np.asarray(ys, float), spec)
+            if len(names) > PAD_LABEL_LIMIT:  # too many to label legibly: name the one under the mouse
+                names, xs, ys = _hovered_example(names, xs, ys)
             markers = [implot.plot_to_pixels(x, y) for x, y in zip(xs, ys)]
             sizes = [(imgui.calc_text_size(n).x + 2, imgui.calc_text_size(n).y) for n in names]
             pos, size = implot.get_plot_pos(), implot.get_plot_size()

@@ -17,7 +17,7 @@ import numpy as np
 
 from viewer.app.solves import Prepared, SolveCache, prepared_key
 from viewer.app.worker import Worker
-from viewer.core.camera import Camera, fit_camera
+from viewer.core.camera import Camera, fit_camera, framing_sample
 from viewer.core.frame import FrameInputs
 from viewer.core.kernels import KERNEL_NAMES
 from viewer.core.modes import MODES, mode_of_settings
@@ -32,6 +32,7 @@ log = logging.getLogger("psd.viewer")
 
 NUDGE_FRACTION = 0.01  # one arrow-key press moves an axis by 1 % of its range (10 % with shift)
 SWEEP_SAMPLES = 65  # points along the activation sweep curve
+FRAMING_VERTEX_POSES = 16_000_000  # the framing deforms at most this many vertices x poses (every example below)
 MAX_MESSAGES = 200  # log lines kept for the in-window log
 class ViewerState:
     """Everything the viewer shows, and every change a user can make.
@@ -405,13 +406,17 @@ class ViewerState:
         """A camera fitted to the mesh at the shown pose and at every example (skinning only: correctives are
         small), so posing does not leave the frame (:func:`fit_camera`)."""
         rig = self.base_rig
-        poses = [self._request_pose() or None] + [rig.example_pose(n) for n in rig.example_names]
+        names = list(rig.example_names)
+        most = max(1, FRAMING_VERTEX_POSES // max(rig.vertex_count, 1))  # a big rig frames at a spread of examples
+        if len(names) > most:
+            names = [names[i] for i in np.linspace(0, len(names) - 1, most).round().astype(int)]
+        poses = [self._request_pose() or None] + [rig.example_pose(n) for n in names]
         clouds = []
         for pose in poses:
             try:
-                clouds.append(rig.deform(pose, mode="ssd", animation=self.animation, time=self.time))
+                clouds.append(framing_sample(rig.deform(pose, mode="ssd", animation=self.animation, time=self.time)))
             except PsdError:
-                clouds.append(rig.geometry.positions)
+                clouds.append(framing_sample(rig.geometry.positions))
         return fit_camera(np.concatenate(clouds), aspect=aspect)
 
     def frame_mesh(self, aspect: float | None = None) -> None:

@@ -28,6 +28,7 @@ FRAMING_CENTRING_STEPS = 3  # target shifts towards the projected centre (conver
 TIGHT_FRAMING_MARGIN = 1.08  # frame_points (psd render): the mesh fills the frame up to this margin
 RENDER_AZIMUTH_DEG = 20.0  # psd render's three-quarter view: depth shows without hiding the bend plane
 RENDER_ELEVATION_DEG = 12.0
+FRAMING_SAMPLE = 20000  # vertices per pose used to choose a framing (framing_sample)
 
 
 def fit_distance(x: np.ndarray, y: np.ndarray, z: np.ndarray, tan_x: float, tan_y: float) -> float:
@@ -166,6 +167,21 @@ class Camera:
             raise ValueError(f"zoom factor must be > 0, got {factor}")
         self.distance = self.distance / factor
         return self
+
+
+def framing_sample(points: np.ndarray, count: int = FRAMING_SAMPLE) -> np.ndarray:
+    """At most about ``count`` of ``points`` to choose a framing from: a regular subsample plus the six points
+    extreme along the axes (the bounding box stays exact, so a fingertip is not cut off). Framing a 1M-vertex
+    mesh at 129 poses from every vertex took 92 s and 15 GB; from this, well under a second."""
+    pts = np.asarray(points).reshape(-1, 3)
+    if len(pts) <= count:
+        return pts
+    finite = np.all(np.isfinite(pts), axis=1)
+    extremes = []
+    if finite.any():
+        kept = pts[finite]
+        extremes = [kept[np.argmin(kept, axis=0)], kept[np.argmax(kept, axis=0)]]
+    return np.concatenate([pts[::max(1, len(pts) // count)], *extremes])
 
 
 def fit_camera(points: np.ndarray, *, aspect: float, azimuth_deg: float = FRAMING_AZIMUTH_DEG,

@@ -12,7 +12,7 @@ from collections.abc import Iterator, Mapping
 import numpy as np
 
 from viewer.compose import contact_sheet, heat_legend, label_image, side_by_side
-from viewer.core.camera import Camera, frame_points
+from viewer.core.camera import Camera, frame_points, framing_sample
 from viewer.core.geometry import bounding_box
 from viewer.core.modes import caption
 from viewer.errors import PsdError
@@ -26,7 +26,6 @@ FRAME_SIZE = (960, 720)  # default size of a psd render frame (pixels)
 SHEET_CELL = (300, 300)  # default panel size of a contact sheet (pixels)
 SHEET_MAX_COLUMNS = 5  # a sheet wraps into bands of at most this many poses (each band: SSD/keys above PSD)
 SHEET_BAND_GAP = 14  # pixels between bands, so a band's two rows read as one pair
-FRAMING_SAMPLE = 20000  # vertices per pose used to choose the framing (a regular subsample)
 SHEET_BACKGROUND = (24, 25, 28, 255)
 SHEET_BAND_SEPARATOR = (48, 50, 56, 255)
 
@@ -88,9 +87,8 @@ def _job(rig, style: DrawStyle) -> Iterator[_Job]:
 
 def _deformed_points(rig, requests) -> np.ndarray:
     """CPU-deformed vertices of every panel (subsampled), for one framing of every panel: panels stay comparable."""
-    step = max(1, rig.vertex_count // FRAMING_SAMPLE)
-    return np.concatenate([rig.deform(r.get("pose"), mode=r["mode"], weights=r.get("weights"),
-                                      animation=r.get("animation"), time=r.get("time", 0.0))[::step]
+    return np.concatenate([framing_sample(rig.deform(r.get("pose"), mode=r["mode"], weights=r.get("weights"),
+                                                     animation=r.get("animation"), time=r.get("time", 0.0)))
                            for r in requests])
 
 
