@@ -13,7 +13,7 @@ import struct
 import numpy as np
 import pytest
 
-from viewer.errors import PsdError
+from viewer.errors import InternalError, PsdError
 from viewer.io.gltf import Limits, load_scene
 from viewer.paths import assets_dir
 
@@ -106,8 +106,10 @@ def test_mutations_load_or_raise_psd_error(tmp_path, source):
         try:
             load_scene(target, limits=FUZZ_LIMITS)
             outcomes["loaded"] += 1
+        except InternalError as exc:  # the loader's catch-all: a bug of ours, however politely worded
+            pytest.fail(f"{source[0]} mutation '{what}' reached the loader's catch-all: {exc}")
         except PsdError as exc:
-            assert str(exc), what
+            assert str(exc) and "(file " in str(exc), what  # one line that names the file
             outcomes["refused"] += 1
         except BaseException as exc:  # noqa: BLE001 - the point of the test
             pytest.fail(f"{source[0]} mutation '{what}' raised {type(exc).__name__}: {exc}")

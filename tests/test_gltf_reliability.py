@@ -147,8 +147,10 @@ def test_cli_on_the_corpus_is_clean(path, tmp_path, capsys):
         assert status in (0, 2), (argv, status)
         if status == 2:
             assert captured.err.count("\n") == 1 and str(path) in captured.err, captured.err
-        else:
-            assert captured.err == ""
+        else:  # success: only our worded warnings (the file's findings), each once
+            lines = captured.err.splitlines()
+            assert all(ln.startswith("psd: warning: ") for ln in lines), captured.err
+            assert len(lines) == len(set(lines)), captured.err
 
 
 def test_skin_joints_without_a_common_root_load_with_a_named_warning(tmp_path):

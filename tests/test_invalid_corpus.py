@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from viewer.errors import PsdError
+from viewer.errors import InternalError, PsdError
 from viewer.io.gltf import load_scene
 
 CORPUS = Path(__file__).parent / "data" / "invalid"
@@ -153,9 +153,16 @@ def test_corpus_file(name):
 
 
 def test_only_psd_error_escapes():
-    """The invariant: no corpus file raises anything but PsdError."""
+    """The invariant: no corpus file raises anything but a PsdError of its own (never the loader's catch-all for
+    our bugs, InternalError), and each refusal names the file; every file is either loaded or refused."""
+    loaded = refused = 0
     for name in CORPUS_FILES:
         try:
             load_scene(CORPUS / name)
-        except PsdError:
-            pass
+            loaded += 1
+        except InternalError as e:
+            pytest.fail(f"{name} reached the loader's catch-all: {e}")
+        except PsdError as e:
+            assert f"file {CORPUS / name}" in str(e), (name, str(e))
+            refused += 1
+    assert loaded + refused == len(CORPUS_FILES) and loaded and refused

@@ -53,6 +53,11 @@ class PsdError(Exception):
         return f"{self.message} ({', '.join(where)})" if where else self.message
 
 
+class InternalError(PsdError):
+    """A fault of ours, caught at a boundary that promises only PsdError (the glTF loader): still one line for the
+    user, but a distinct class, so tests and the fuzz harness can assert it never happens."""
+
+
 class GLBackendError(PsdError):
     """OpenGL could not be used (no EGL, no display, compile/link error, limits exceeded, GL error)."""
 

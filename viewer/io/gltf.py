@@ -34,7 +34,7 @@ import numpy as np
 
 from viewer.core.model import Animation, Channel, Mesh, MorphTarget, Node, Primitive, Scene, Skin
 from viewer.core.transforms import decompose_matrix
-from viewer.errors import PsdError, PsdWarning, json_pointer
+from viewer.errors import InternalError, PsdError, PsdWarning, json_pointer
 from viewer.io.gltf_accessors import FLOAT, INDEX_COMPONENTS, AccessorReader, Json
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
 
@@ -48,10 +48,26 @@ ROTATION_UNIT_TOLERANCE = 1e-5
 # Inverse bind matrices: last row must be [0, 0, 0, 1] to this absolute tolerance (float32 exporters write 0/1).
 IBM_ROW_TOLERANCE = 1e-5
 COMPRESSION_EXTENSIONS = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
+# Positions, translations, scales and matrix entries beyond this many scene units (1e6 km in metres) are not a
+# model: float32 keeps no sub-unit detail there and products of two overflow float32 (a translation of -1e308 made
+# every vertex NaN). Refused at load, naming the field.
+MAGNITUDE_LIMIT = 1e9
+# A morph target moving a vertex more than this many bounding-box diagonals of its primitive is not a corrective
+# (a delta of 1e38 overflowed the float32 blend to NaN).
+DELTA_LIMIT = 1e3
+# Vertices this many times the size of the bulk of a mesh outside it are reported (POSITION_OUTLIERS).
+OUTLIER_FACTOR = 1e3
 
 MODE_POINTS, MODE_LINES, MODE_LINE_LOOP, MODE_LINE_STRIP, MODE_TRIANGLES, MODE_STRIP, MODE_FAN = range(7)
 _TARGET_PATHS = {"translation": 3, "rotation": 4, "scale": 3}
 _INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+
+
+def _extent(values: np.ndarray) -> np.ndarray:
+    """``[min, max]`` per column, ``(2, C)``: the bounding box of vertex data in one pass each, no temporary."""
+    if not len(values):
+        return np.zeros((2, values.shape[1] if values.ndim > 1 else 1))
+    return np.stack([values.min(axis=0), values.max(axis=0)])
 
 
 def load_scene(path: str | os.PathLike, *, limits: Limits | None = None) -> Scene:
@@ -79,9 +95,12 @@ def load_scene(path: str | os.PathLike, *, limits: Limits | None = None) -> Scen
         raise
     except RecursionError:
         raise PsdError("JSON nesting too deep to parse", file=loader.file, pointer=loader.pointer()) from None
+    except MemoryError:
+        raise PsdError("out of memory while decoding: the file declares more data than fits here", file=loader.file,
+                       pointer=loader.pointer()) from None
     except Exception as exc:  # noqa: BLE001 - the promise: only PsdError leaves the loader
-        raise PsdError(f"cannot read glTF: {type(exc).__name__}: {exc}"[:500], file=loader.file,
-                       pointer=loader.pointer()) from exc
+        raise InternalError(f"internal error reading glTF (a bug: please report it with the file): "
+                            f"{type(exc).__name__}: {exc}"[:500], file=loader.file, pointer=loader.pointer()) from exc
 
 
 class _Loader:
@@ -113,7 +132,8 @@ class _Loader:
         buffers = self.container.read_buffers(bin_chunk, is_glb=is_glb)
         self.where = "/accessors"
         self.acc = AccessorReader(self.js, buffers, max_elements=self.limits.max_accessor_elements,
-                                  max_unbacked_elements=self.limits.max_unbacked_elements)
+                                  max_unbacked_elements=self.limits.max_unbacked_elements,
+                                  max_referenced_elements=self.limits.max_referenced_elements)
         self.acc.validate_all()
         meshes = self._read_meshes()
         nodes = self._read_nodes(meshes)
@@ -217,6 +237,9 @@ class _Loader:
             if c != v:
                 raise self.error(f"attribute {key} has {c} elements but POSITION has {v}", *ap, key)
         positions = self._vec3(pos_i, json_pointer(*ap, "POSITION"))
+        self._check_magnitude(positions, f"POSITION accessor {pos_i}",
+                              json_pointer(*ap, "POSITION"))
+        self._check_outliers(positions, pos_i, json_pointer(*ap, "POSITION"))
         normals = None
         if "NORMAL" in attrs:
             normals = self._normals(self._vec3(int(attrs["NORMAL"]), json_pointer(*ap, "NORMAL")),
@@ -224,7 +247,7 @@ class _Loader:
         joints, weights = self._skin_attributes(attrs, v, ap)
         mode = js.int(prim, "mode", *p, default=MODE_TRIANGLES, maximum=MODE_FAN)
         indices = self._indices(prim, v, mode, p)
-        targets = self._targets(prim, attrs, v, p)
+        targets = self._targets(prim, attrs, v, p, positions)
         material = js.index(prim, "material", "materials", *p)
         base_color = (0.8, 0.8, 0.8, 1.0)
         if material is not None:
@@ -238,13 +261,42 @@ class _Loader:
             raise PsdError(f"accessor {i} is {typ}, expected VEC3", file=self.file, pointer=used_by)
         return self.acc.floats32(i, used_by)
 
+    def _check_magnitude(self, values: np.ndarray, what: str, pointer: str, limit: float = MAGNITUDE_LIMIT,
+                         unit: str = "scene units") -> None:
+        """Refuse values beyond ``limit`` (:data:`MAGNITUDE_LIMIT`), naming the largest and its element (row).
+        Vertex data is scanned with one min and one max pass (no temporary); only a failure looks further."""
+        values = np.asarray(values)
+        rows = values.reshape(len(values), -1) if values.ndim > 1 else values.reshape(-1, 1)
+        if not rows.size or float(np.abs(_extent(rows)).max()) <= limit:
+            return
+        flat = np.abs(rows.astype(np.float64)).reshape(-1)
+        k = int(np.argmax(flat))
+        element = f" (element {k // rows.shape[1]})" if len(rows) > 1 else ""
+        raise PsdError(f"{what} holds {float(rows.reshape(-1)[k]):.6g}{element}, beyond {limit:.3g} {unit}: "
+                       "expected a model's size", file=self.file, pointer=pointer)
+
+    def _check_outliers(self, positions: np.ndarray, index: int, pointer: str) -> None:
+        """Warn when a few vertices lie far outside the rest of the mesh (its 5th-95th percentile box grown by
+        :data:`OUTLIER_FACTOR`): a corrupted value, or geometry that will make every picture of the mesh tiny."""
+        if len(positions) < 100:
+            return
+        lo, hi = np.percentile(positions, [5.0, 95.0], axis=0)
+        size = float(np.linalg.norm(hi - lo))
+        if size <= 0:
+            return
+        reach = OUTLIER_FACTOR * size
+        far = np.count_nonzero(((positions < lo - reach) | (positions > hi + reach)).any(axis=1))
+        if far:
+            self.warn("POSITION_OUTLIERS", f"{far} of {len(positions)} vertices of accessor {index} lie more than "
+                      f"{OUTLIER_FACTOR:g} x the mesh's size ({size:.3g}) outside it: corrupted data?", pointer)
+
     def _normals(self, n: np.ndarray, pointer: str) -> np.ndarray:
         length = np.linalg.norm(n.astype(np.float64), axis=1)
         off = np.abs(length - 1.0) > 1e-3
         if off.any():
             fix = off & (length > 0)
             n = n.copy()
-            n[fix] /= length[fix, None].astype(np.float32)
+            n[fix] = (n[fix] / length[fix, None]).astype(np.float32)  # in float64: a length past float32's range
             self.warn("NORMALS_RENORMALISED", f"{int(off.sum())} normals were not unit length "
                       f"({int((length == 0).sum())} zero, kept zero)", pointer)
         return n
@@ -341,12 +393,13 @@ class _Loader:
             tris = np.stack([idx[i + 1], idx[i + 2], np.full(n - 2, idx[0])], axis=1)
         return np.ascontiguousarray(tris, dtype=np.uint32)
 
-    def _targets(self, prim: dict, attrs: dict, v: int, p: tuple) -> list[MorphTarget]:
+    def _targets(self, prim: dict, attrs: dict, v: int, p: tuple, positions: np.ndarray) -> list[MorphTarget]:
         js = self.js
         targets_json = prim.get("targets", [])
         if not isinstance(targets_json, list):
             raise self.error("'targets' must be an array", *p, "targets")
         out = []
+        diagonal = None  # of the primitive's positions, when the first POSITION target needs it
         for t, target in enumerate(targets_json):
             tp = (*p, "targets", t)
             if not isinstance(target, dict):
@@ -364,6 +417,15 @@ class _Loader:
                 if c != v:
                     raise self.error(f"morph target {t} {key} has {c} elements but POSITION has {v}", *tp, key)
                 deltas[key] = self._vec3(ti, json_pointer(*tp, key))
+                if key == "POSITION":
+                    if diagonal is None:
+                        lo, hi = _extent(positions)
+                        diagonal = float(np.linalg.norm(np.asarray(hi, np.float64) - lo))
+                    limit = DELTA_LIMIT * diagonal if diagonal > 0 else MAGNITUDE_LIMIT
+                    self._check_magnitude(deltas[key], f"morph target {t} POSITION deltas",
+                                          json_pointer(*tp, key), limit=limit,
+                                          unit=f"scene units ({DELTA_LIMIT:g} x the primitive's size)"
+                                          if diagonal > 0 else "scene units")
             position = deltas.get("POSITION", np.zeros((v, 3), dtype=np.float32))
             out.append(MorphTarget(position=position, normal=deltas.get("NORMAL")))
         return out
@@ -393,6 +455,9 @@ class _Loader:
             t = js.numbers(nj, "translation", *p, length=3)
             r = js.numbers(nj, "rotation", *p, length=4)
             s = js.numbers(nj, "scale", *p, length=3)
+            for key, values in (("matrix", matrix), ("translation", t), ("scale", s)):
+                if values is not None:
+                    self._check_magnitude(values, f"node {i} {key}", json_pointer(*p, key))
             if matrix is not None:
                 if t is not None or r is not None or s is not None:
                     self.warn("NODE_MATRIX_AND_TRS", f"node {i} has both matrix and TRS; the matrix is used",
@@ -505,6 +570,7 @@ class _Loader:
                               "identity used", ip)
                 else:
                     ibm = self.acc.floats(ii, ip).reshape(-1, 4, 4).transpose(0, 2, 1).copy()
+                    self._check_magnitude(ibm, f"inverse bind matrices accessor {ii}", ip)
                     bad = np.flatnonzero(np.any(np.abs(ibm[:, 3] - [0.0, 0.0, 0.0, 1.0]) > IBM_ROW_TOLERANCE,
                                                 axis=1))
                     if len(bad):
@@ -643,6 +709,8 @@ class _Loader:
                            f"keyframes need {keys}" + (" (CUBICSPLINE: 3 per key)" if interp == "CUBICSPLINE" else ""),
                            file=self.file, pointer=opp)
         values = values.reshape(keys, width).copy()
+        if path in ("translation", "scale"):
+            self._check_magnitude(values, f"sampler output accessor {oi} ({path})", opp)
         if path == "rotation":
             rows = np.arange(1, keys, 3) if interp == "CUBICSPLINE" else np.arange(keys)
             norms = np.linalg.norm(values[rows], axis=1)

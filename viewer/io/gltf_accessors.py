@@ -197,11 +197,15 @@ class AccessorReader:
         backs); checked when the accessors are validated, before anything is allocated. Default: ``max_elements``.
     """
 
-    def __init__(self, js: Json, buffers: list, *, max_elements: int, max_unbacked_elements: int | None = None) -> None:
+    def __init__(self, js: Json, buffers: list, *, max_elements: int, max_unbacked_elements: int | None = None,
+                 max_referenced_elements: int | None = None) -> None:
         self.js = js
         self.buffers = buffers
         self.max_elements = max_elements
         self.max_unbacked_elements = max_elements if max_unbacked_elements is None else max_unbacked_elements
+        self.max_referenced_elements = 2 * max_elements if max_referenced_elements is None else \
+            max_referenced_elements
+        self.referenced_elements = 0
         self.unbacked_elements = 0
         self.decoded_elements = 0
         self.views: list[_View] = []
@@ -335,10 +339,17 @@ class AccessorReader:
 
         Raises PsdError for non-finite floats and bad sparse indices. The result is cached and read-only.
         """
-        if i in self._cache:
-            return self._cache[i]
         a = self.accessors[i]
         ncomp = _ncomp(a.type)
+        # Every use counts, cached or not: the scene keeps (and later stacks) one array per reference, so a small
+        # file naming one large accessor from hundreds of morph targets is refused before anything is allocated.
+        self.referenced_elements += a.count * ncomp
+        if self.referenced_elements > self.max_referenced_elements:
+            raise self.js.error(f"accessor {i} ({a.count} x {ncomp} components) is used again, bringing the data the "
+                                f"file's references decode to {self.referenced_elements} components, over the limit "
+                                f"of {self.max_referenced_elements}{_used(used_by)}", "accessors", i)
+        if i in self._cache:
+            return self._cache[i]
         self.decoded_elements += a.count * ncomp
         if self.decoded_elements > self.max_elements:
             raise self.js.error(f"decoding accessor {i} brings the total to {self.decoded_elements} components, "

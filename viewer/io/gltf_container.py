@@ -39,6 +39,10 @@ class Limits:
     max_unbacked_elements : total components of accessors without a bufferView (all zeros by the spec, maybe with
         sparse substitutions). No bytes in the file back them, so this cap (16 Mi components = 64 MiB of float32,
         5.6 M VEC3 vertices) is what stops a few bytes of JSON from allocating gigabytes.
+    max_referenced_elements : total components over every *use* of an accessor (an accessor named by 200 morph
+        targets counts 200 times: each use becomes its own array). 1 Gi components, 4 GiB of float32: a 1M-vertex x
+        128-target rig with normal deltas fits; a 3.6 KB file whose one 5M-vertex accessor is named 200 times does
+        not.
     max_nodes, max_meshes, max_accessors, max_animations : lengths of the top-level arrays.
     """
 
@@ -47,6 +51,7 @@ class Limits:
     max_json_bytes: int = 256 * 1024**2
     max_json_depth: int = 64
     max_accessor_elements: int = 512 * 1024**2
+    max_referenced_elements: int = 1024**3
     max_unbacked_elements: int = 16 * 1024**2
     max_nodes: int = 1_000_000
     max_meshes: int = 1_000_000
@@ -76,6 +81,11 @@ class ContainerReader:
         """The parsed JSON, the GLB BIN chunk (or None) and whether the file is a GLB."""
         data = self._read_file()
         is_glb = data[:4] == GLB_MAGIC or self.file.lower().endswith(".glb")
+        if data[:4] != GLB_MAGIC:
+            kind = sniff_file_kind(data)
+            if kind is not None:
+                raise PsdError(f"this is {kind}, not a glTF file: expected a glTF 2.0 .glb or .gltf", file=self.file,
+                               pointer="byte 0")
         if is_glb:
             json_bytes, bin_chunk = self._parse_glb(data)
         else:
@@ -93,6 +103,8 @@ class ContainerReader:
             st = os.stat(self.file)
         except OSError as exc:
             raise PsdError(f"cannot open: {exc.strerror or exc}", file=self.file) from None
+        if os.path.isdir(self.file):
+            raise PsdError("this is a folder, not a rig: expected a .glb or .gltf file", file=self.file)
         if not os.path.isfile(self.file):
             raise PsdError("not a regular file", file=self.file)
         if st.st_size > self.limits.max_file_bytes:
@@ -257,6 +269,37 @@ class ContainerReader:
                 return fh.read(self.limits.max_file_bytes + 1)
         except OSError as exc:
             raise self.error(f"cannot read buffer file {uri!r}: {exc.strerror or exc}", *p, "uri") from None
+
+
+#: Leading bytes of files people hand to a glTF reader by mistake, and what to say about them.
+_SIGNATURES = (
+    (b"\x89PNG\r\n\x1a\n", "a PNG image"),
+    (b"\xff\xd8\xff", "a JPEG image"),
+    (b"GIF87a", "a GIF image"),
+    (b"GIF89a", "a GIF image"),
+    (b"%PDF", "a PDF document"),
+    (b"PK\x03\x04", "a ZIP archive (unpack it; a .glb or .gltf inside is what psd reads)"),
+    (b"\x93NUMPY", "a NumPy array (.npy, as psd pose writes)"),
+    (b"Kaydara FBX Binary", "an FBX file (export glTF 2.0 from the DCC tool)"),
+    (b"BLENDER", "a Blender file (File > Export > glTF 2.0 writes a .glb)"),
+    (b"#usda", "a USD file"),
+    (b"PXR-USDC", "a USD file"),
+)
+
+
+def sniff_file_kind(data: bytes) -> str | None:
+    """What a file that is not glTF is, from its first bytes (None when it may be glTF JSON or is unknown)."""
+    head = bytes(data[:64])
+    for magic, kind in _SIGNATURES:
+        if head.startswith(magic):
+            return kind
+    if head[:4] == b"RIFF" and head[8:12] == b"WEBP":
+        return "a WebP image"
+    text = head.lstrip()
+    if text[:1] not in (b"{", b"") and (text.startswith((b"v ", b"vn ", b"o ", b"mtllib", b"g ")) or
+                                       b"\nv " in bytes(data[:4096])):
+        return "a Wavefront OBJ mesh (convert it to glTF 2.0)"
+    return None
 
 
 def resolve_uri(uri: str, base_dir: str, *, file: str, pointer: str) -> str:
