@@ -168,10 +168,18 @@ def test_near_duplicates_are_refused_naming_both():
     message = str(info.value)
     assert "'elbow_45'" in message and "'elbow_45_copy'" in message and "1e-09" in message
     assert "smoothing > 0" in message
-    # just above the threshold is accepted
+    # just above the distance threshold the system is regular but the answer is not: refused for its amplification
+    # (issue 10: two examples 1e-5 apart put vertices 1.6 km away), naming the pair and the remedies
     far = centers.copy()
     far[2, 1] = 0.1 + 2 * MIN_EXAMPLE_DISTANCE
-    solve_rbf(far, values, names=names, sigma=0.5)
+    with pytest.raises(PsdError, match="amplifies the sculpted deltas") as info:
+        solve_rbf(far, values, names=names, sigma=0.5)
+    message = str(info.value)
+    assert "'elbow_45'" in message and "'elbow_45_copy'" in message and "smoothing > 0" in message
+    assert "lower sigma" in message
+    # the same examples with smoothing solve, and stay within the deltas' scale
+    smoothed = solve_rbf(far, values, names=names, sigma=0.5, smoothing=1e-3)
+    assert smoothed.diagnostics.amplification < rbf.AMPLIFICATION_WARN
 
 
 def test_near_duplicates_with_smoothing_solve_with_warning():

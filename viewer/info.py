@@ -79,6 +79,9 @@ def describe(rig: Rig) -> str:
                 sigma = f"none (the {solve.settings.kernel} kernel has no width)"
             out.append(f"  sigma: {sigma}")
             out.append(f"  condition number: {d.condition_number:.3g}   relative residual: {d.relative_residual:.3g}")
+            if d.amplification is not None:
+                out.append(f"  amplification: correctives reach about {d.amplification:.3g}x the largest sculpted "
+                           "delta inside the axis ranges (the largest sum of |cardinal weights| sampled there)")
             if d.nearest_pair is not None:
                 a, b, dist = d.nearest_pair
                 out.append(f"  closest examples: {a} and {b}, distance {dist:.3g} (normalised units)")

@@ -20,6 +20,13 @@ from viewer.core.kernels import KERNEL_NAMES, KERNELS
 from viewer.errors import PsdError
 
 METHODS = ("rbf", "shepard")
+#: The kernel widths the solve accepts, in normalised pose units. Below 1e-6 a Gaussian is exactly 0 between any two
+#: examples the solve accepts (they are at least 1e-6 apart) and σ² underflows near 1e-154; above 1e6 every
+#: kernel value is 1 to float64 precision over any pose space a file can hold (|u| ≤ EXAMPLE_LIMIT).
+SIGMA_RANGE = (1e-6, 1e6)
+#: The farthest an example pose may lie outside its axis range, in axis spans (normalised units): the squared
+#: distances between examples then stay far from overflow, and an example a thousand ranges away is a typo.
+EXAMPLE_LIMIT = 1e3
 POLYNOMIAL_DEGREES = (-1, 0, 1)
 
 
@@ -84,6 +91,11 @@ class SolverSettings:
         elif isinstance(self.sigma, bool) or not isinstance(self.sigma, (int, float, np.floating, np.integer)) \
                 or not (math.isfinite(self.sigma) and self.sigma > 0):
             raise fail("sigma", f"sigma {self.sigma!r}, expected a finite number > 0 or 'auto'")
+        elif KERNELS[self.kernel].shaped and not SIGMA_RANGE[0] <= self.sigma <= SIGMA_RANGE[1]:
+            raise fail("sigma", f"sigma {self.sigma:g} is outside [{SIGMA_RANGE[0]:g}, {SIGMA_RANGE[1]:g}]: sigma is "
+                                "in normalised pose units (an axis's range spans 1), and beyond these the "
+                                f"{self.kernel} kernel is 0 or 1 everywhere between examples, or sigma² under- or "
+                                "overflows; expected a width near the example spacing, or 'auto'")
         if isinstance(self.smoothing, bool) or not isinstance(self.smoothing, (int, float, np.floating, np.integer)) \
                 or not (math.isfinite(self.smoothing) and self.smoothing >= 0):
             raise fail("smoothing", f"smoothing {self.smoothing!r}, expected a finite number >= 0")
@@ -147,6 +159,22 @@ class PoseSpace:
         """
         full = self.complete(pose)
         return np.array([(full[a.name] - a.default) / a.span for a in self.axes], dtype=np.float64)
+
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The axis ranges in normalised units, ``(lo, hi)`` each ``(A,) float64``."""
+        lo = np.array([(a.min - a.default) / a.span for a in self.axes], dtype=np.float64)
+        hi = np.array([(a.max - a.default) / a.span for a in self.axes], dtype=np.float64)
+        return lo, hi
+
+    def outside(self, pose: Mapping[str, float] | None) -> list[tuple[Axis, float]]:
+        """The axes whose value in ``pose`` lies outside their range, with the value."""
+        return [(self.axis(name), float(v)) for name, v in (pose or {}).items()
+                if not self.axis(name).min <= float(v) <= self.axis(name).max]
+
+    def clamp(self, pose: Mapping[str, float] | None) -> dict[str, float]:
+        """``pose`` with each value clamped into its axis range (``--clamp``)."""
+        return {name: float(min(max(float(v), self.axis(name).min), self.axis(name).max))
+                for name, v in (pose or {}).items()}
 
     def denormalise(self, u: np.ndarray) -> dict[str, float]:
         """Inverse of :meth:`normalise`."""

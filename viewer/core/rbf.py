@@ -32,13 +32,23 @@ import scipy.linalg
 import scipy.optimize
 
 from viewer.core.kernels import KERNELS
-from viewer.core.posespace import SolverSettings
+from viewer.core.posespace import EXAMPLE_LIMIT, SolverSettings
 from viewer.errors import PsdError
 
 # Two examples closer than this (normalised pose units) make Ψ numerically singular: refused unless smoothing > 0.
 MIN_EXAMPLE_DISTANCE = 1e-6
 # A 2-norm condition number above this loses more than ~10 of float64's ~16 digits: warn.
 CONDITION_WARN = 1e10
+# Above this (about 1/ε of float64) the cardinal weights have no correct digits: the solve is refused.
+CONDITION_REFUSE = 1e15
+# The amplification of the interpolation: the largest Σ_k |ℓ_k(x)| over the pose box (the Lebesgue constant, sampled
+# at the examples, midway to each one's nearest neighbour and at AMPLIFICATION_PROBES seeded random poses). The
+# corrective at a pose is at most this times the largest sculpted delta. Measured: 1.8-3.3 on the bundled rigs at
+# their own settings, 30-42 with kernels much wider than the example spacing; two examples 1e-5 apart gave 3.5e4
+# (vertices 480 units off at a pose between the examples). Warn above the first, refuse above the second.
+AMPLIFICATION_WARN = 100.0
+AMPLIFICATION_REFUSE = 1000.0
+AMPLIFICATION_PROBES = 256
 
 # Errors about the pose space name their field in the pose space's own terms (``PsdError.field``); the math does not
 # know the file. ``viewer.io.rig_format.field_pointer`` turns a field into a JSON pointer.
@@ -73,6 +83,7 @@ class SolveDiagnostics:
     loo_error : leave-one-out RMS error over all examples and all M columns (None when N < 2 or undefined)
     warnings : human-readable findings (near-duplicates with smoothing, conditioning, ill-posed kernel choice)
     nearest_pair : (name_a, name_b, distance) of the two closest examples, None when N < 2
+    amplification : the largest Σ|ℓ_k(x)| found over the pose box (:func:`amplification`); None when not measured
     """
 
     condition_number: float
@@ -81,6 +92,7 @@ class SolveDiagnostics:
     loo_error: float | None = None
     warnings: list[str] = field(default_factory=list)
     nearest_pair: tuple[str, str, float] | None = None
+    amplification: float | None = None
 
 
 @dataclasses.dataclass
@@ -216,6 +228,12 @@ def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: f
     if bad.size:
         raise PsdError(f"example {names[bad[0]]!r} (index {bad[0]}) has a non-finite pose {centers[bad[0]].tolist()}",
                        field=EXAMPLES_FIELD)
+    far = np.flatnonzero((np.abs(centers) > EXAMPLE_LIMIT).any(axis=1))
+    if far.size:
+        k = int(far[0])
+        raise PsdError(f"example {names[k]!r} lies {np.abs(centers[k]).max():.3g} axis ranges from the "
+                       f"default pose, expected at most {EXAMPLE_LIMIT:g}: a pose value far outside its axis range "
+                       "(a typo, or the wrong units)", field=EXAMPLES_FIELD + (k, "pose"))
     p = polynomial_size(polynomial, d)
     if n < p:
         raise PsdError(f"{n} examples cannot fit a degree-{polynomial} polynomial in {d} dimensions, "
@@ -434,8 +452,32 @@ def _invert(a: np.ndarray, *, spd: bool) -> np.ndarray:
     return _factor_and_solve(a, np.eye(len(a)), spd=spd)
 
 
+def amplification(system: "RbfSystem", box: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, np.ndarray]:
+    """The largest ``Σ_k |ℓ_k(x)|`` over probe poses, and the pose where it was found.
+
+    Probes: the examples, the midpoint from each example to its nearest neighbour, and
+    :data:`AMPLIFICATION_PROBES` poses drawn (fixed seed) uniformly from ``box`` (``(lo, hi)`` in normalised units,
+    default the examples' bounding box). Cheap: ``O((N + probes) · N²)``, no per-vertex work.
+    """
+    centers = system.centers
+    n, d = centers.shape
+    lo, hi = (centers.min(axis=0), centers.max(axis=0)) if box is None else (np.asarray(box[0], float),
+                                                                              np.asarray(box[1], float))
+    rng = np.random.default_rng(20000)
+    probes = [centers, rng.uniform(lo, hi, (AMPLIFICATION_PROBES, d)) if d else np.zeros((0, 0))]
+    if n > 1:
+        dist = pairwise_distances(centers, centers)
+        dist[np.diag_indices(n)] = np.inf
+        probes.append(0.5 * (centers + centers[np.argmin(dist, axis=1)]))
+    x = np.vstack([p for p in probes if p.size]) if d else np.zeros((1, 0))
+    total = np.abs(cardinal_weights(system, x)).sum(axis=1)
+    k = int(np.argmax(total))
+    return float(total[k]), x[k]
+
+
 def factor_rbf(centers, *, kernel: str = "gaussian", sigma: float | str = 1.0, smoothing: float = 0.0,
-               polynomial: int = -1, names=None, gram: np.ndarray | None = None, m: int = 0) -> RbfSystem:
+               polynomial: int = -1, names=None, gram: np.ndarray | None = None, m: int = 0,
+               box: tuple[np.ndarray, np.ndarray] | None = None) -> RbfSystem:
     """Validate the examples and settings and factor the (augmented) system once.
 
     Parameters
@@ -446,11 +488,15 @@ def factor_rbf(centers, *, kernel: str = "gaussian", sigma: float | str = 1.0, s
     gram : (N, N) float, ``D Dᵀ`` of the example values, optional: needed for ``sigma="auto"``, and gives the
         leave-one-out error in the diagnostics
     m : int, the number of value columns behind ``gram``
+    box : (lo, hi) of the pose space in normalised units, where the amplification is measured (default: the
+        examples' bounding box)
 
     Raises
     ------
     PsdError
-        As :func:`validate_pose_space`, or for a numerically singular system.
+        As :func:`validate_pose_space`, for a numerically singular system, and for one whose result would be
+        meaningless: condition above :data:`CONDITION_REFUSE`, or amplification above
+        :data:`AMPLIFICATION_REFUSE` (with the nearest pair, and the advice: smoothing, σ).
     """
     centers, names, nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
                                                             smoothing=smoothing, polynomial=polynomial)
@@ -474,18 +520,49 @@ def factor_rbf(centers, *, kernel: str = "gaussian", sigma: float | str = 1.0, s
                       "or set smoothing > 0")
         else:
             advice = "examples are too close together for this kernel: set smoothing > 0 or move examples apart"
-        where = f"; nearest examples {nearest[0]!r} and {nearest[1]!r} are {nearest[2]:.3g} apart" if nearest else ""
-        warnings.append(f"condition number {cond:.3g} exceeds {CONDITION_WARN:g}: {advice}{where}")
+        if cond > CONDITION_REFUSE:
+            raise _meaningless(f"condition number {cond:.3g} exceeds {CONDITION_REFUSE:g}", kernel, sigma, smoothing,
+                               nearest)
+        warnings.append(f"condition number {cond:.3g} exceeds {CONDITION_WARN:g}: {advice}{_nearest_text(nearest)}")
     if residual > RESIDUAL_WARN:
         warnings.append(f"relative residual {residual:.3g} exceeds {RESIDUAL_WARN:g}: the solve is inaccurate")
+    system = RbfSystem(centers=centers, inverse=inverse, kernel=kernel, sigma=sigma, smoothing=smoothing,
+                       polynomial=int(polynomial), names=names, diagnostics=None)
+    amp, where = amplification(system, box)
+    if not np.isfinite(amp) or amp > AMPLIFICATION_REFUSE:
+        raise _meaningless(f"the interpolation amplifies the sculpted deltas up to {amp:.3g}x (at normalised pose "
+                           f"{np.round(where, 4).tolist()}), over {AMPLIFICATION_REFUSE:g}x", kernel, sigma, smoothing,
+                           nearest)
+    if amp > AMPLIFICATION_WARN:
+        warnings.append(f"the interpolation amplifies the sculpted deltas up to {amp:.3g}x between the examples "
+                        f"(over {AMPLIFICATION_WARN:g}x): correctives may overshoot; set smoothing > 0"
+                        + (f" or lower sigma (now {sigma:g})" if KERNELS[kernel].shaped else "")
+                        + _nearest_text(nearest))
     if loo_mse is None and gram is not None and n >= 2 and m:
         cost = _rippa(a, n, np.asarray(gram, np.float64), m)
         loo_mse = cost if np.isfinite(cost) else None
-    diagnostics = SolveDiagnostics(condition_number=cond, relative_residual=residual, sigma_chosen_by_loo=by_loo,
-                                   loo_error=None if loo_mse is None else float(np.sqrt(loo_mse)),
-                                   warnings=warnings, nearest_pair=nearest)
-    return RbfSystem(centers=centers, inverse=inverse, kernel=kernel, sigma=sigma, smoothing=smoothing,
-                     polynomial=int(polynomial), names=names, diagnostics=diagnostics)
+    system.diagnostics = SolveDiagnostics(condition_number=cond, relative_residual=residual,
+                                          sigma_chosen_by_loo=by_loo,
+                                          loo_error=None if loo_mse is None else float(np.sqrt(loo_mse)),
+                                          warnings=warnings, nearest_pair=nearest, amplification=amp)
+    return system
+
+
+def _nearest_text(nearest) -> str:
+    return f"; nearest examples {nearest[0]!r} and {nearest[1]!r} are {nearest[2]:.3g} apart" if nearest else ""
+
+
+def _meaningless(what: str, kernel: str, sigma: float, smoothing: float, nearest) -> PsdError:
+    """The refusal of a solve whose result would be meaningless, with what to change."""
+    advice = ["set smoothing > 0 (1e-6 and up regularises)" if smoothing <= 0 else
+              f"raise smoothing (now {smoothing:g})"]
+    if KERNELS[kernel].shaped:
+        advice.append(f"lower sigma (now {sigma:g})")
+    if nearest:
+        advice.append(f"remove or merge one of the nearest examples {nearest[0]!r} and {nearest[1]!r} "
+                      f"({nearest[2]:.3g} apart)")
+    return PsdError(f"{what}: the interpolated correctives would be meaningless; " + ", or ".join(advice),
+                    field=solver_field("smoothing"))
 
 
 def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str = 1.0, smoothing: float = 0.0,

@@ -50,6 +50,11 @@ def storage_normals(geometry: MeshGeometry) -> np.ndarray:
     return geometry.normal_deltas().transpose(1, 0, 2)
 
 MODES = modes.DEFORM_KINDS  # ("ssd", "blend", "psd")
+#: A corrective longer than this many bounding-box diagonals of the rest mesh is reported (Rig.check_result):
+#: sculpted correctives are a fraction of one.
+ABSURD_DISPLACEMENT = 10.0
+#: A deformed mesh spanning more than this many times its rest size is reported too (rigid skinning does not stretch).
+ABSURD_SPREAD = 100.0
 
 
 class Rig:
@@ -384,6 +389,45 @@ class Rig:
             frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time)
             vertices, delta, _ = deform.corrective_displacement(static, frame)
             out[vertices] = delta
+        return out
+
+    def check_result(self, positions: np.ndarray, pose: Mapping[str, float] | None = None, *,
+                     mode: str | None = None, weights: Sequence[float] | None = None, animation: int | None = None,
+                     time: float = 0.0) -> list[str]:
+        """What a deformed result owes its user before it is written: finite, and not absurd.
+
+        Raises :class:`PsdError` when ``positions`` holds non-finite values (saying which inputs could cause it).
+        Returns warnings: the corrective (or blend-shape displacement) moves vertices more than
+        :data:`ABSURD_DISPLACEMENT` bounding-box diagonals of the rest mesh (a pose far outside the examples,
+        extrapolated; morph weights far above 1), or the result spans more than :data:`ABSURD_SPREAD` times the
+        rest mesh (a skeleton that disagrees with its bind pose).
+        """
+        p = np.asarray(positions)
+        bad = ~np.isfinite(p).all(axis=1)
+        if bad.any():
+            raise PsdError(f"the deformed mesh has {int(bad.sum())} of {len(p)} vertices that are not finite at this "
+                           "pose: a pose value far outside its axis range (--clamp keeps poses in range), or a "
+                           "transform or morph weight too large", file=self.source)
+        diagonal = bbox_diagonal(self.geometry.positions)
+        if diagonal <= 0:
+            return []
+        out = []
+        spread = bbox_diagonal(p)
+        if spread > ABSURD_SPREAD * diagonal and (self.geometry.joints is None or self.palette is not None):
+            # a mesh placed by node transforms (no skin, or the whole-scene palette): its rest size is in the world
+            diagonal = max(diagonal, bbox_diagonal(self.deform(mode="ssd" if self.is_skinned else None)))
+        if spread > ABSURD_SPREAD * diagonal:
+            out.append(f"the deformed mesh spans {spread:.3g} scene units, {spread / diagonal:.3g}x its rest size: a "
+                       "joint or node transform far from its bind pose (node transforms against the inverse bind "
+                       "matrices), or a scale animation")
+        if self.check_mode(mode) != "ssd":
+            d = self.corrective(pose, mode=mode, weights=weights, animation=animation, time=time)
+            d = d.astype(np.float64)  # squares of a huge float32 delta overflow
+            reach = float(np.sqrt(np.max(np.einsum("vi,vi->v", d, d), initial=0.0)))
+            if reach > ABSURD_DISPLACEMENT * diagonal:
+                out.append(f"at this pose the correctives move vertices up to {reach:.3g} scene units, "
+                           f"{reach / diagonal:.3g}x the mesh's size (bounding-box diagonal {diagonal:.3g}): "
+                           "the pose is far outside the examples and extrapolated")
         return out
 
     # ----------------------------------------------------------------- understanding the interpolant

@@ -128,6 +128,21 @@ def example_gram(geometry: MeshGeometry, targets: np.ndarray) -> tuple[np.ndarra
     return gram, 3 * v
 
 
+def _example_field(error: PsdError, names: list[str], pose_space: PoseSpace) -> PsdError:
+    """``error`` with a field ``("examples", k, ...)`` that counts the basis (the implicit default pose first)
+    turned into the index of the file's example of that name, so the pointer names the right entry."""
+    field = error.field
+    if not (field and len(field) >= 2 and field[0] == "examples" and isinstance(field[1], int)):
+        return error
+    file_names = [e.name for e in pose_space.examples]
+    name = names[field[1]] if field[1] < len(names) else None
+    rest = field[2:] if name in file_names else ()
+    fixed = ("examples", file_names.index(name), *rest) if name in file_names else ("examples",)
+    out = type(error)(error.message, file=error.file, pointer=error.pointer, field=fixed)
+    out.__cause__ = error.__cause__
+    return out
+
+
 def solve_pose_space(pose_space: PoseSpace, geometry: MeshGeometry, settings: SolverSettings, *,
                      axis_weights: np.ndarray | None = None, rows: np.ndarray | None = None,
                      progress: Callable[[float], None] | None = None) -> Solve:
@@ -156,8 +171,13 @@ def solve_pose_space(pose_space: PoseSpace, geometry: MeshGeometry, settings: So
     gram = m = None
     if isinstance(settings.sigma, str):  # leave-one-out needs the deltas' Gram matrix (only for "auto")
         gram, m = example_gram(geometry, targets)
-    system = rbf.factor_rbf(centers, kernel=settings.kernel, sigma=settings.sigma, smoothing=settings.smoothing,
-                            polynomial=settings.polynomial, names=names, gram=gram, m=m or 0)
+    lo, hi = pose_space.box()  # where the amplification is measured: the axis ranges, and every example
+    box = (np.minimum(lo, centers.min(axis=0)), np.maximum(hi, centers.max(axis=0))) if len(centers) else None
+    try:
+        system = rbf.factor_rbf(centers, kernel=settings.kernel, sigma=settings.sigma, smoothing=settings.smoothing,
+                                polynomial=settings.polynomial, names=names, gram=gram, m=m or 0, box=box)
+    except PsdError as e:
+        raise _example_field(e, names, pose_space) from None
     resolved = settings.replace(sigma=float(system.sigma))
     warnings = list(system.diagnostics.warnings)
     if not settings.weighted:
