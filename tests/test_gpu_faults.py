@@ -126,7 +126,7 @@ def test_unknown_backend_names_it_and_the_fix():
         create_headless_context(backend="no-such-backend")
     message = str(info.value)
     assert "tried backend no-such-backend" in message and "apt-get install libegl1 libgl1-mesa-dri" in message
-    assert "--backend cpu" in message
+    assert "--backend" not in message  # the GL layer knows no commands: the CLI adds each command's own advice
 
 
 def test_frame_of_the_wrong_size_is_refused(gl):
@@ -153,7 +153,7 @@ def test_gl_error_after_an_upload_names_what_and_the_fix(gl):
         textures._upload(gl, np.zeros((1, width, 4), np.float32), "test data")
     message = str(info.value)
     assert f"GL_INVALID_VALUE after uploading test data ({width}x1 RGBA32F" in message
-    assert "renderer" in message and "--backend cpu" in message
+    assert "renderer" in message and "smaller sizes" in message
     assert gl.error == "GL_NO_ERROR", "the sticky error was drained"
 
 
@@ -169,7 +169,7 @@ def test_no_egl_names_the_backend_and_the_fix(monkeypatch):
         create_headless_context()
     message = str(info.value)
     assert "through EGL (tried backend egl): libEGL.so.1: cannot open shared object file" in message
-    assert "apt-get install libegl1" in message and "--backend cpu" in message
+    assert "apt-get install libegl1" in message
 
 
 def test_no_display_for_the_window_context_names_the_fix():
@@ -186,4 +186,4 @@ def test_no_display_for_the_window_context_names_the_fix():
                             cwd=str(Path(__file__).resolve().parent.parent))
     line = result.stdout.strip()
     assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr
-    assert "backend: glfw window" in line and "no display is set" in line and "--backend cpu" in line, line
+    assert "backend: glfw window" in line and "no display is set" in line and "psd render" in line, line

@@ -153,7 +153,7 @@ def test_an_explicit_sheet_size_is_the_panel_size_even_when_it_is_the_frame_defa
     default); without --size the panels are 300x300."""
     cells = []
 
-    def fake_sheet(rig, *, cell, style, camera_arg):
+    def fake_sheet(rig, *, cell, style, camera_arg, warn=None):
         cells.append(cell)
         return np.zeros((16, 16, 4), np.uint8)
 

@@ -8,12 +8,14 @@ from __future__ import annotations
 import argparse
 import io
 import os
+import re
 import sys
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
 
-from viewer.errors import PsdError
+from viewer.errors import GLBackendError, PsdError
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
@@ -23,7 +25,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line on stderr and exit status 2."""
 
     def error(self, message):  # noqa: D401
-        self.exit(EXIT_BAD_INPUT, f"psd: error: {message} (see psd {self.prog.split()[-1]} --help)\n")
+        self.exit(EXIT_BAD_INPUT, f"psd: error: {message} (see {self.prog} --help)\n")
 
 
 def _add_pose_options(p: argparse.ArgumentParser) -> None:
@@ -36,7 +38,10 @@ def _add_pose_options(p: argparse.ArgumentParser) -> None:
                    help="set a pose-space axis (degrees for joint axes); repeatable")
     g.add_argument("--example", metavar="NAME", help="start from the pose of a named example")
     g.add_argument("--animation", metavar="NAME|INDEX", help="sample a glTF animation")
-    g.add_argument("--time", type=float, default=0.0, metavar="SECONDS", help="animation time (default 0)")
+    g.add_argument("--time", type=float, default=None, metavar="SECONDS",
+                   help="animation time (with --animation; default 0)")
+    g.add_argument("--clamp", action="store_true",
+                   help="clamp pose values into their axis ranges (default: extrapolate, with a warning)")
     g.add_argument("--weights", metavar="W0,W1,...", help="morph weights for --mode blend")
     g.add_argument("--mode", choices=tuple(MODES),
                    help="ssd: skinning only; blend: shape interpolation; psd: correctives + skinning (default for "
@@ -63,6 +68,7 @@ def _add_storage_options(p: argparse.ArgumentParser) -> None:
 
 
 RIG_HELP = "a .glb/.gltf file, or arm / face for the bundled rigs"
+BUNDLED_RIGS = ("arm", "face")
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -115,13 +121,40 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# ------------------------------------------------------------------------------------------ warnings
+_said: list[str] = []
+
+
+def warn(text: str) -> None:
+    """A warning for this run: one line ``psd: warning: ...`` on stderr, once whatever repeats it. They are shown
+    when the command has succeeded; a failing command prints its one error line and nothing else."""
+    if text not in _said:
+        _said.append(text)
+
+
+def _flush_warnings() -> None:
+    for text in _said:
+        print(f"psd: warning: {text}", file=sys.stderr, flush=True)
+    _said.clear()
+
+
+def report_result(rig, request: dict, positions) -> None:
+    """The solve's warnings, and what :meth:`Rig.check_result` finds in ``positions`` (raises when not finite)."""
+    mode_rig, kind = rig.for_mode(request["mode"])
+    if kind == "psd":
+        for text in mode_rig.solved.warnings:
+            warn(f"solve: {text}")
+    for text in rig.check_result(positions, **request):
+        warn(text)
+
+
 # ------------------------------------------------------------------------------------------ helpers
 def _resolve_rig_path(arg: str | None) -> str:
     from viewer import paths
 
     if arg is None:
         return str(paths.bundled_rig("arm"))
-    if arg in ("arm", "face") and not os.path.exists(arg):
+    if arg in BUNDLED_RIGS and not os.path.isfile(arg):  # a file of that name wins; a folder never is a rig
         return str(paths.bundled_rig(arg))
     return arg
 
@@ -141,8 +174,12 @@ def load_rig_from_args(args, *, whole_scene: bool = False):
     """Load the rig named by ``args.rig`` with the command line's solver overrides applied (``whole_scene``: a plain
     glTF shows every mesh node, for pictures; ``psd pose`` keeps the single-node contract)."""
     from viewer.io.rigs import load_rig
+    from viewer.paths import rig_display_name
 
-    return _with_overrides(load_rig(_resolve_rig_path(args.rig), whole_scene=whole_scene), args)
+    rig = _with_overrides(load_rig(_resolve_rig_path(args.rig), whole_scene=whole_scene), args)
+    for w in rig.warnings:  # the file's findings (psd info lists them on stdout)
+        warn(f"{rig_display_name(rig.source)}: {w}")
+    return rig
 
 
 def _with_overrides(rig, args):
@@ -159,36 +196,62 @@ def _with_overrides(rig, args):
 
 
 def pose_request(rig, args) -> dict:
-    """Keyword arguments for ``Rig.frame_inputs`` / ``Rig.deform`` from the pose options."""
+    """Keyword arguments for ``Rig.frame_inputs`` / ``Rig.deform`` from the pose options.
+
+    Contradictory input is refused (an axis given twice, ``--time`` without ``--animation``); values outside their
+    range are used as given (extrapolated) with one warning each, or clamped with ``--clamp``.
+    """
     pose: dict[str, float] = {}
     if args.example:
         pose.update(rig.example_pose(args.example))
+    given: dict[str, float] = {}
     for item in args.pose:
         name, sep, value = item.partition("=")
         if not sep:
             raise PsdError(f"--pose {item!r} is not AXIS=VALUE")
+        name = name.strip()
         try:
-            pose[name.strip()] = float(value)
+            number = float(value)
         except ValueError:
             raise PsdError(f"--pose {item!r}: {value!r} is not a number") from None
+        if name in given:
+            raise PsdError(f"--pose {name} is given twice ({given[name]:g} and {number:g}); expected each axis once")
+        given[name] = pose[name] = number
     if pose and rig.pose_space is None:
         raise PsdError("--pose/--example need a pose space (extras.psd); this file has none", file=rig.source,
                        pointer="/extras/psd")
     if rig.pose_space is not None:
         rig.pose_space.complete(pose)  # validate names and values now, with the axis list in the message
+        outside = rig.pose_space.outside(pose)
+        if getattr(args, "clamp", False):
+            pose = rig.pose_space.clamp(pose)
+        else:
+            for axis, value in outside:
+                warn(f"{axis.name} = {value:g} is outside its range [{axis.min:g}, {axis.max:g}]: extrapolated "
+                     "(docs/interpolation.md); --clamp keeps poses in range")
     weights = None
     if args.weights is not None:
         try:
             weights = [float(x) for x in args.weights.split(",") if x.strip()]
         except ValueError:
             raise PsdError(f"--weights {args.weights!r} is not a comma-separated list of numbers") from None
+        if not all(np.isfinite(weights)):
+            raise PsdError(f"--weights {args.weights!r}: expected finite numbers")
     animation = None
     if args.animation is not None:
         animation = _animation_index(rig, args.animation)
-    if not np.isfinite(args.time):
+    time = 0.0 if args.time is None else float(args.time)
+    if not np.isfinite(time):
         raise PsdError(f"--time {args.time} is not a finite number")
+    if args.time is not None and animation is None:
+        raise PsdError(f"--time {args.time:g} needs --animation NAME|INDEX (the rig is posed by its axes otherwise)")
+    if animation is not None:
+        duration = float(rig.scene.animations[animation].duration)
+        if not 0.0 <= time <= duration:
+            warn(f"--time {time:g} is outside animation {args.animation!r} ([0, {duration:g}] s): its first or last "
+                 "key holds")
     return {"pose": pose, "mode": rig.check_mode(args.mode), "weights": weights, "animation": animation,
-            "time": args.time}
+            "time": time}
 
 
 def _animation_index(rig, name_or_index: str) -> int:
@@ -239,6 +302,7 @@ def cmd_pose(args) -> int:
         positions = deform_gpu(rig, **request)
     else:
         positions = rig.deform(**request)
+    report_result(rig, request, positions)
     _save_npy_atomic(args.vertices, np.asarray(positions, dtype=np.float32))
     print(f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})")
     return EXIT_OK
@@ -247,16 +311,18 @@ def cmd_pose(args) -> int:
 def cmd_render(args) -> int:
     from viewer.gpu import jobs
     from viewer.gpu.renderer import DrawStyle
+    from viewer.io.images import image_format
     from viewer.options import parse_size
 
+    image_format(args.out)  # before any work: a name we cannot write is refused first
     rig = load_rig_from_args(args, whole_scene=True)
     size = parse_size(args.size) if args.size is not None else None
     style = DrawStyle(heatmap=args.heatmap, wireframe=args.wireframe)
     if args.sheet:
-        print(jobs.render_sheet_command(rig, out=args.out, cell=size, camera=args.camera, style=style))
+        print(jobs.render_sheet_command(rig, out=args.out, cell=size, camera=args.camera, style=style, warn=warn))
     else:
         print(jobs.render_command(rig, pose_request(rig, args), out=args.out, size=size, compare=args.compare,
-                                  camera=args.camera, style=style))
+                                  camera=args.camera, style=style, warn=warn))
     return EXIT_OK
 
 
@@ -278,14 +344,59 @@ def cmd_bench(args) -> int:
 COMMANDS = {"info": cmd_info, "pose": cmd_pose, "render": cmd_render, "view": cmd_view, "bench": cmd_bench}
 
 
+def _join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """``--camera -90,0,3`` as ``--camera=-90,0,3``: argparse reads a value that starts with ``-`` as an option
+    unless it is a plain number."""
+    takes_value = {opt for action in _all_actions(parser) if action.nargs != 0 for opt in action.option_strings}
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token in takes_value and i + 1 < len(argv) and re.match(r"^-[\d.]", argv[i + 1]):
+            out.append(f"{token}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(token)
+        i += 1
+    return out
+
+
+def _all_actions(parser: argparse.ArgumentParser):
+    for action in parser._actions:
+        yield action
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _all_actions(sub)
+
+
+#: What each command can do without OpenGL, appended to a GL failure.
+GL_ADVICE = {
+    "pose": "; psd pose --backend cpu deforms without OpenGL",
+    "render": "; psd render needs OpenGL (EGL); psd pose --backend cpu writes the deformed vertices without it",
+    "view": "; without a window, psd render draws pictures headless",
+    "bench": "; psd bench --no-gpu runs the CPU tables",
+}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
+    argv = _join_negative_values(parser, list(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help()
         return EXIT_BAD_INPUT
+    _said.clear()
     try:
-        return COMMANDS[args.command](args)
+        # Warnings are ours, worded and once (warn); numpy's floating-point RuntimeWarnings are not shown: every
+        # output is checked for what they would have meant (non-finite values) before it is written.
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            code = COMMANDS[args.command](args)
+        _flush_warnings()
+        return code
+    except GLBackendError as e:
+        print(f"psd: error: {e}{GL_ADVICE.get(args.command, '')}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except PsdError as e:
         print(f"psd: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

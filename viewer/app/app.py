@@ -446,9 +446,9 @@ class ViewerApp:
         self._capture_tags.clear()
         for path in self.state.screenshot_requests:
             try:
-                from viewer.io.images import save_png
+                from viewer.io.images import save_image
 
-                save_png(path, image)
+                save_image(path, image)
                 self.state.info(f"saved the window to {path} ({w}x{h})")
             except OSError as e:
                 self.state.report_error(f"could not save the screenshot {path}: {e}")

@@ -70,9 +70,10 @@ def _glfw_reason(message) -> str:
 def _fallback(rig, args) -> int:
     from viewer.gpu import jobs
 
-    out = args.fallback or os.path.join("out", f"{rig_display_name(rig.source)}_sheet.png")
+    # A requested screenshot gets the fallback picture at its own path: the caller asked for a file there.
+    out = args.fallback or args.screenshot or os.path.join("out", f"{rig_display_name(rig.source)}_sheet.png")
     jobs.render_sheet_file(rig, out)
-    print(f"psd view: rendered a contact sheet to {out} instead", flush=True)
+    print(f"psd view: rendered a contact sheet to {out} instead of the window", flush=True)
     return EXIT_OK
 
 
@@ -83,6 +84,7 @@ def run_view(args, rig_path: str) -> int:
     and ``fallback`` as ``viewer.cli`` parses them.
     """
     from viewer.app.settings import load_settings
+    from viewer.io.images import image_format
     from viewer.io.rigs import load_rig
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -94,6 +96,9 @@ def run_view(args, rig_path: str) -> int:
         size = parse_size(args.size) if args.size is not None else settings.window_size
         if args.frames is not None and args.frames < 1:
             raise PsdError(f"--frames {args.frames}: expected a positive number of frames")
+        for path in (args.screenshot, args.fallback):
+            if path:
+                image_format(path)  # a name Pillow cannot write is refused before the window opens
         rig = load_rig(rig_path, whole_scene=True)
         if getattr(args, "storage", None) is not None or getattr(args, "threshold", None) is not None:
             rig = rig.with_storage(precision=args.storage, threshold=args.threshold)

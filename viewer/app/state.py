@@ -81,7 +81,10 @@ class ViewerState:
         self.playing = False
         self.speed = 1.0
         modes = self.available_modes()
-        preferred = mode_of_settings(rig.solver)  # the file's own method: a weighted rig opens in weighted PSD
+        # A rig opens in the file's own method (a weighted rig in weighted PSD); a plain glTF in what psd render
+        # and psd pose show for it (Rig.default_mode: its morph weights blended, or skinning only), so a picture and
+        # the window say the same thing.
+        preferred = mode_of_settings(rig.solver) if rig.pose_space is not None else rig.default_mode
         self.mode = preferred if preferred in modes else ("psd" if "psd" in modes else modes[0])
         self.compare_mode = "ssd" if rig.is_skinned else "blend"
         if self.compare_mode not in modes:

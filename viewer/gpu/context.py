@@ -20,7 +20,7 @@ from viewer.errors import GLBackendError
 
 REQUIRED_VERSION = 330  # OpenGL 3.3 core: texelFetch, integer attributes, transform feedback, geometry shaders
 
-_INSTALL_HINT = "install libegl1 and Mesa (apt-get install libegl1 libgl1-mesa-dri) or run with --backend cpu"
+_INSTALL_HINT = "install libegl1 and Mesa (apt-get install libegl1 libgl1-mesa-dri)"
 
 
 def create_headless_context(*, backend: str = "egl") -> moderngl.Context:
@@ -67,7 +67,7 @@ def wrap_current_context() -> moderngl.Context:
                 "no display is set (DISPLAY / WAYLAND_DISPLAY): run under a desktop or xvfb-run, or use psd render")
         raise GLBackendError(
             f"could not use the window's OpenGL context (backend: glfw window, needs OpenGL 3.3 core): "
-            f"{str(error).strip() or type(error).__name__}; {hint}, or run with --backend cpu"
+            f"{str(error).strip() or type(error).__name__}; {hint}"
         ) from error
     _check_version(ctx, "the window's context")
     return ctx
@@ -105,8 +105,8 @@ def check_errors(ctx: moderngl.Context, what: str) -> None:
         clear_errors(ctx)
         raise GLBackendError(
             f"OpenGL reported {error} after {what} (renderer {ctx.info.get('GL_RENDERER', '?')}); the sizes were "
-            f"checked against this context's limits first, so the driver refused it: update the driver or run "
-            f"with --backend cpu (the loaded rig and its solve do not depend on GL)")
+            f"checked against this context's limits first, so the driver refused it (out of memory, or a driver "
+            f"limit): use smaller sizes or update the driver")
 
 
 def parking_framebuffer(ctx: moderngl.Context) -> moderngl.Framebuffer:

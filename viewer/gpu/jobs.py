@@ -7,7 +7,7 @@ Everything is solved on the CPU first (``Rig``); one headless context is made fo
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from viewer.errors import PsdError
 from viewer.gpu.context import create_headless_context
 from viewer.gpu.offscreen import render_with
 from viewer.gpu.renderer import DrawStyle, MeshRenderer
-from viewer.io.images import save_png
+from viewer.io.images import save_image
 from viewer.options import parse_camera
 
 FRAME_SIZE = (960, 720)  # default size of a psd render frame (pixels)
@@ -28,6 +28,8 @@ SHEET_MAX_COLUMNS = 5  # a sheet wraps into bands of at most this many poses (ea
 SHEET_BAND_GAP = 14  # pixels between bands, so a band's two rows read as one pair
 SHEET_BACKGROUND = (24, 25, 28, 255)
 SHEET_BAND_SEPARATOR = (48, 50, 56, 255)
+#: The largest contact sheet drawn (pixels of all panels together: 256 MiB of RGBA); beyond it the panels shrink.
+SHEET_MAX_PIXELS = 64_000_000
 
 
 def pose_label(rig, values: Mapping[str, float] | None, mode: str, *, animation: int | None = None,
@@ -85,11 +87,25 @@ def _job(rig, style: DrawStyle) -> Iterator[_Job]:
         job.close()
 
 
-def _deformed_points(rig, requests) -> np.ndarray:
-    """CPU-deformed vertices of every panel (subsampled), for one framing of every panel: panels stay comparable."""
-    return np.concatenate([framing_sample(rig.deform(r.get("pose"), mode=r["mode"], weights=r.get("weights"),
-                                                     animation=r.get("animation"), time=r.get("time", 0.0)))
-                           for r in requests])
+def _deformed_points(rig, requests, warn: Callable[[str], None] | None = None) -> np.ndarray:
+    """CPU-deformed vertices of every panel (subsampled), for one framing of every panel: panels stay comparable.
+
+    Each panel's result is checked first (``Rig.check_result``: an error when not finite, warnings to ``warn``), so
+    a picture is never drawn from garbage, and the solve's warnings are passed on once."""
+    clouds = []
+    for r in requests:
+        keywords = dict(pose=r.get("pose"), mode=r["mode"], weights=r.get("weights"), animation=r.get("animation"),
+                        time=r.get("time", 0.0))
+        points = rig.deform(**keywords)
+        problems = rig.check_result(points, **keywords)
+        if warn is not None:
+            mode_rig, kind = rig.for_mode(r["mode"])
+            for text in (mode_rig.solved.warnings if kind == "psd" else []):
+                warn(f"solve: {text}")
+            for text in problems:
+                warn(text)
+        clouds.append(framing_sample(points))
+    return np.concatenate(clouds)
 
 
 def _camera(camera_arg: str | None, points: np.ndarray, aspect: float) -> Camera:
@@ -114,7 +130,8 @@ def _with_legend(image: np.ndarray, job: _Job, mode: str) -> np.ndarray:
 
 
 def render_command(rig, request: Mapping, *, out, size: tuple[int, int] | None = None, compare: str | None = None,
-                   camera: str | None = None, style: DrawStyle | None = None) -> str:
+                   camera: str | None = None, style: DrawStyle | None = None,
+                   warn: Callable[[str], None] | None = None) -> str:
     """``psd render``: one frame of ``request`` (``Rig.frame_inputs`` keywords plus ``mode``), or a ``compare``
     pair with that mode on the left, written to ``out``. Returns what was written, for the user.
 
@@ -122,6 +139,7 @@ def render_command(rig, request: Mapping, *, out, size: tuple[int, int] | None =
     ----------
     size : (width, height) of a frame, :data:`FRAME_SIZE` when None; a pair splits the width
     camera : ``"AZIMUTH,ELEVATION,DISTANCE"`` or None (a tight framing of every panel's vertices)
+    warn : callable(str), optional: where the solve's and the result check's warnings go
     """
     style = style or DrawStyle()
     size = size or FRAME_SIZE
@@ -132,22 +150,22 @@ def render_command(rig, request: Mapping, *, out, size: tuple[int, int] | None =
             other["weights"] = None  # the file's own morph weights: plain shape interpolation as authored
         requests = [other, dict(request)]
     panel_size = size if len(requests) == 1 else (size[0] // 2, size[1])
-    view = _camera(camera, _deformed_points(rig, requests), panel_size[0] / panel_size[1])
+    view = _camera(camera, _deformed_points(rig, requests, warn), panel_size[0] / panel_size[1])
     with _job(rig, style) as job:
         panels = [_with_legend(job.panel(r, view, panel_size), job, r["mode"]) for r in requests]
     if len(panels) == 1:
         image = label_image(panels[0], _request_label(rig, request))
     else:
         image = side_by_side(panels, [_request_label(rig, r) for r in requests])
-    save_png(out, image)
+    save_image(out, image)
     return f"wrote {out}: {image.shape[1]}x{image.shape[0]}"
 
 
 def render_sheet_command(rig, *, out, cell: tuple[int, int] | None = None, camera: str | None = None,
-                         style: DrawStyle | None = None) -> str:
+                         style: DrawStyle | None = None, warn: Callable[[str], None] | None = None) -> str:
     """``psd render --sheet``: the contact sheet, each panel ``cell`` (:data:`SHEET_CELL` when None)."""
-    image = render_sheet(rig, cell=cell or SHEET_CELL, style=style, camera_arg=camera)
-    save_png(out, image)
+    image = render_sheet(rig, cell=cell or SHEET_CELL, style=style, camera_arg=camera, warn=warn)
+    save_image(out, image)
     return f"wrote {out}: contact sheet {image.shape[1]}x{image.shape[0]}"
 
 
@@ -175,8 +193,19 @@ def sheet_poses(rig) -> list[tuple[dict[str, float], int | None, tuple[int | Non
     return columns
 
 
+def check_sheet_size(columns: int, cell: tuple[int, int]) -> None:
+    """Refuse a contact sheet over :data:`SHEET_MAX_PIXELS` before anything is drawn, with the cell that fits."""
+    panels = 2 * columns
+    pixels = panels * cell[0] * cell[1]
+    if pixels > SHEET_MAX_PIXELS:
+        side = int((SHEET_MAX_PIXELS / panels) ** 0.5)
+        raise PsdError(f"a contact sheet of {panels} panels at {cell[0]}x{cell[1]} is {pixels / 1e6:.0f} Mpx, over "
+                       f"the limit of {SHEET_MAX_PIXELS / 1e6:.0f} Mpx: expected --size of at most {side}x{side} "
+                       "for this rig")
+
+
 def render_sheet(rig, *, cell: tuple[int, int] = SHEET_CELL, style: DrawStyle | None = None,
-                 camera_arg: str | None = None) -> np.ndarray:
+                 camera_arg: str | None = None, warn: Callable[[str], None] | None = None) -> np.ndarray:
     """Contact sheet: top row SSD (skinned rigs) or the keys blended directly (unskinned, e.g. a face), bottom row
     PSD, at each example and midway between consecutive examples; every panel labelled with its pose."""
     style = style or DrawStyle()
@@ -184,6 +213,7 @@ def render_sheet(rig, *, cell: tuple[int, int] = SHEET_CELL, style: DrawStyle | 
         raise PsdError("--sheet needs a rig with examples (extras.psd); this file has none", file=rig.source,
                        pointer="/extras/psd/examples")
     columns = sheet_poses(rig)
+    check_sheet_size(len(columns), cell)
     n_targets = len(rig.geometry.targets)
     top, bottom = [], []
     for pose, k, pair in columns:
@@ -197,7 +227,7 @@ def render_sheet(rig, *, cell: tuple[int, int] = SHEET_CELL, style: DrawStyle | 
                     w[rig.pose_space.examples[idx].target] += 1.0 if k is not None else 0.5
             top.append({"pose": pose, "mode": "blend", "weights": w})
         bottom.append({"pose": pose, "mode": "psd"})
-    camera = _camera(camera_arg, _deformed_points(rig, top + bottom), cell[0] / cell[1])
+    camera = _camera(camera_arg, _deformed_points(rig, top + bottom, warn), cell[0] / cell[1])
     with _job(rig, style) as job:
         top_images = [job.panel(r, camera, cell) for r in top]
         bottom_images = [job.panel(r, camera, cell) for r in bottom]
@@ -236,4 +266,4 @@ def _banded_sheet(top, top_labels, bottom, bottom_labels, *, max_columns: int = 
 
 def render_sheet_file(rig, out_path) -> None:
     """The no-display fallback of ``psd view``: write the rig's contact sheet as a PNG."""
-    save_png(out_path, render_sheet(rig))
+    save_image(out_path, render_sheet(rig))

@@ -13,6 +13,7 @@ import numpy as np
 
 from viewer.core.camera import Camera
 from viewer.core.frame import FrameInputs, StaticInputs
+from viewer.errors import GLBackendError
 from viewer.gpu.context import check_errors, clear_errors, release_framebuffer
 from viewer.gpu.shader_plan import GLLimits
 from viewer.gpu.renderer import DrawStyle, MeshRenderer, PassthroughRenderer
@@ -55,6 +56,11 @@ class Offscreen:
             if self._resolve_color is not None:
                 self._resolve = ctx.framebuffer([self._resolve_color])
             check_errors(ctx, f"creating a {self.size[0]}x{self.size[1]} offscreen framebuffer")
+        except moderngl.Error as e:  # the driver refused the allocation (out of memory, or over a limit)
+            self.release()
+            raise GLBackendError(f"OpenGL could not allocate a {self.size[0]}x{self.size[1]} offscreen framebuffer "
+                                 f"({self.samples or 1} sample(s) per pixel): {str(e).strip() or 'no reason given'}; "
+                                 "use a smaller --size") from None
         except BaseException:
             self.release()
             raise
@@ -76,7 +82,12 @@ class Offscreen:
 
     def read(self) -> np.ndarray:
         w, h = self.size
-        pixels = np.frombuffer(self.resolve().read(components=4, alignment=1), dtype=np.uint8).reshape(h, w, 4)
+        try:
+            data = self.resolve().read(components=4, alignment=1)
+        except moderngl.Error as e:
+            raise GLBackendError(f"OpenGL could not read back the {w}x{h} image: {str(e).strip() or 'no reason'}; "
+                                 "use a smaller --size") from None
+        pixels = np.frombuffer(data, dtype=np.uint8).reshape(h, w, 4)
         return np.ascontiguousarray(pixels[::-1])
 
     def release(self, restore: moderngl.Framebuffer | None = None) -> None:
