@@ -380,9 +380,15 @@ def reference_spreads(srcs: list[Path]) -> dict:
 def run(cases: int, seed: int, *, start: int = 0, echo=None) -> tuple[collections.Counter, list[dict]]:
     """Run cases ``start .. start + cases - 1`` of ``seed``; returns the counts by class and the failing cases
     (mutation, class, detail). Two runs with disjoint ranges use two cores."""
-    import viewer.cli  # noqa: F401 - imported once here, inherited by every forked child
+    # Every module a command imports lazily, imported once here and inherited by every forked child: the cases
+    # then run the code as it was when the campaign started (and start faster).
+    import viewer.cli
+    import viewer.gpu.jobs
+    import viewer.gpu.readback
+    import viewer.info
+    import viewer.io.rigs
 
-    assert viewer.cli.main
+    assert viewer.cli.main and viewer.gpu.jobs and viewer.gpu.readback and viewer.info and viewer.io.rigs
 
     srcs = sources()
     spreads = reference_spreads(srcs)

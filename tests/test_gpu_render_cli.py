@@ -43,12 +43,17 @@ def covered(image: np.ndarray) -> np.ndarray:
 
 
 def test_single_frame_size_label_and_framing(capsys, tmp_path):
+    """--size is the written image's size; the caption is drawn inside it, and only with --label."""
     code, out, stdout, err = render(capsys, tmp_path, "arm", "--pose", "elbow=120", "--size", "240x180")
-    assert code == 0 and err == "" and "240x" in stdout
-    image = load_png(out)
-    assert image.shape == (180 + LABEL_HEIGHT, 240, 4)
-    label, frame = image[:LABEL_HEIGHT], image[LABEL_HEIGHT:]
-    assert (label[..., :3].max(axis=2) > 180).sum() > 50, "the caption has text"
+    assert code == 0 and err == "" and "240x180" in stdout
+    frame = load_png(out)
+    assert frame.shape == (180, 240, 4)
+    code, labelled, _, _ = render(capsys, tmp_path, "arm", "--pose", "elbow=120", "--size", "240x180", "--label",
+                                  name="labelled.png")
+    image = load_png(labelled)
+    assert image.shape == (180, 240, 4)
+    changed = np.abs(image.astype(int) - frame.astype(int)).max(axis=2) > 0
+    assert changed[:LABEL_HEIGHT].sum() > 50 and not changed[LABEL_HEIGHT:].any(), "the caption band, nothing else"
     mesh = covered(frame)
     rows, cols = np.nonzero(mesh)
     # The camera frames the mesh: it fills the frame on its tighter side and is cut nowhere.
@@ -57,30 +62,30 @@ def test_single_frame_size_label_and_framing(capsys, tmp_path):
 
 
 def test_compare_puts_ssd_and_psd_side_by_side(capsys, tmp_path):
-    code, out, _, _ = render(capsys, tmp_path, "arm", "--pose", "elbow=135", "--compare", "ssd", "--size", "320x160")
+    code, out, _, _ = render(capsys, tmp_path, "arm", "--pose", "elbow=135", "--compare", "ssd", "--size", "321x160",
+                             "--label")
     assert code == 0
     image = load_png(out)
-    panel_w = 160
-    assert image.shape == (160 + LABEL_HEIGHT + 2 * PANEL_GAP, 2 * panel_w + 3 * PANEL_GAP, 4)
-    top = LABEL_HEIGHT + PANEL_GAP
-    left = image[top:top + 160, PANEL_GAP:PANEL_GAP + panel_w]
-    right = image[top:top + 160, 2 * PANEL_GAP + panel_w:2 * PANEL_GAP + 2 * panel_w]
+    assert image.shape == (160, 321, 4), "exactly --size, the left panel 160 wide and the right 161"
+    left, right = image[:, :159], image[:, 160:319]
     assert covered(left).mean() > 0.05 and covered(right).mean() > 0.05
     assert (np.abs(left.astype(int) - right.astype(int)).max(axis=2) > 20).mean() > 0.01, "PSD differs from SSD"
 
 
 def test_compare_blend_on_a_face(capsys, tmp_path):
     code, out, _, _ = render(capsys, tmp_path, "face", "--example", "joy", "--compare", "blend", "--size", "200x120")
-    assert code == 0 and load_png(out).shape[1] == 2 * 100 + 3 * PANEL_GAP
+    assert code == 0 and load_png(out).shape == (120, 200, 4)
 
 
 def test_heatmap_has_a_legend_and_hot_pixels(capsys, tmp_path):
     code, out, _, _ = render(capsys, tmp_path, "arm", "--pose", "elbow=135", "--heatmap", "--size", "200x200")
     assert code == 0
     image = load_png(out)
-    assert image.shape[0] > 200 + LABEL_HEIGHT, "a colour-scale strip below the frame"
-    frame = image[LABEL_HEIGHT:LABEL_HEIGHT + 200, :, :3].astype(int)
-    assert ((frame[..., 0] > frame[..., 2] + 60) & covered(image[LABEL_HEIGHT:LABEL_HEIGHT + 200])).sum() > 20
+    assert image.shape == (200, 200, 4), "the legend is drawn inside the frame"
+    legend = image[200 - 40:200 - 6, 6:200 - 6, :3].astype(int)
+    assert legend[..., 0].max() > 200 and legend[..., 2].max() > 100, "a blue-to-red colour bar"
+    frame = image[:150, :, :3].astype(int)
+    assert ((frame[..., 0] > frame[..., 2] + 60) & covered(image[:150])).sum() > 20
 
 
 def test_wireframe_darkens_edges(capsys, tmp_path):
@@ -95,12 +100,13 @@ def test_camera_option_moves_the_view(capsys, tmp_path):
     _, default, _, _ = render(capsys, tmp_path, "arm", "--size", "120x120", name="a.png")
     code, far, _, _ = render(capsys, tmp_path, "arm", "--size", "120x120", "--camera", "90,30,6", name="b.png")
     assert code == 0
-    assert covered(load_png(far)[LABEL_HEIGHT:]).mean() < 0.5 * covered(load_png(default)[LABEL_HEIGHT:]).mean()
+    assert covered(load_png(far)).mean() < 0.5 * covered(load_png(default)).mean()
 
 
 def test_animation_frame_is_labelled(capsys, tmp_path):
-    code, out, _, _ = render(capsys, tmp_path, ROBOT, "--animation", "0", "--time", "0.5", "--size", "96x96")
-    assert code == 0 and load_png(out).shape == (96 + LABEL_HEIGHT, 96, 4)
+    code, out, _, _ = render(capsys, tmp_path, ROBOT, "--animation", "0", "--time", "0.5", "--size", "96x96",
+                             "--label")
+    assert code == 0 and load_png(out).shape == (96, 96, 4)
     rig = load_rig(ROBOT)
     assert jobs.pose_label(rig, None, "blend", animation=0, time=0.5) == f"blend  {rig.scene.animations[0].name} t=0.5s"
 
@@ -111,7 +117,7 @@ def test_sheet_wraps_into_bands_of_pose_pairs(capsys, tmp_path):
     columns = len(jobs.sheet_poses(load_rig(paths.bundled_rig("arm"))))
     bands = -(-columns // jobs.SHEET_MAX_COLUMNS)
     image = load_png(out)
-    cell_h = 64 + LABEL_HEIGHT
+    cell_h = 64  # labels are drawn inside the panels
     band_h = 2 * cell_h + 3 * PANEL_GAP
     assert image.shape[1] == jobs.SHEET_MAX_COLUMNS * (64 + PANEL_GAP) + PANEL_GAP
     assert image.shape[0] == bands * band_h + (bands - 1) * jobs.SHEET_BAND_GAP
@@ -153,7 +159,7 @@ def test_an_explicit_sheet_size_is_the_panel_size_even_when_it_is_the_frame_defa
     default); without --size the panels are 300x300."""
     cells = []
 
-    def fake_sheet(rig, *, cell, style, camera_arg, warn=None):
+    def fake_sheet(rig, *, cell, style, camera_arg, warn=None, target=None):
         cells.append(cell)
         return np.zeros((16, 16, 4), np.uint8)
 

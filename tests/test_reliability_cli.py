@@ -272,8 +272,13 @@ def test_the_output_extension_names_the_format(tmp_path, capsys):
     assert code == 0, err
     with Image.open(tmp_path / "x.jpg") as im:
         assert im.format == "JPEG" and im.size[0] == 64
-    code, _, err = run(capsys, "render", "arm", "--out", tmp_path / "x.gif")
-    assert ".png, .jpg" in one_error(code, err) and not (tmp_path / "x.gif").exists()
+    code, _, err = run(capsys, "render", "arm", "--size", "64x64", "--out", tmp_path / "x.webp")
+    assert code == 0 and Image.open(tmp_path / "x.webp").format == "WEBP"
+    code, _, err = run(capsys, "render", "arm", "--out", tmp_path / "x.exr")
+    assert ".png, .jpg" in one_error(code, err) and not (tmp_path / "x.exr").exists()
+    assert int((tmp_path / "x.jpg").stat().st_size) > 0
+    with Image.open(tmp_path / "x.jpg") as im:
+        assert im.size == (64, 64), "--size is the written image's size"
 
 
 # ------------------------------------------------------------------------------ command-line habits

@@ -37,6 +37,9 @@ def _add_pose_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--pose", action="append", default=[], metavar="AXIS=VALUE",
                    help="set a pose-space axis (degrees for joint axes); repeatable")
     g.add_argument("--example", metavar="NAME", help="start from the pose of a named example")
+    g.add_argument("--joint", action="append", default=[], metavar="JOINT=RX,RY,RZ",
+                   help="set a joint's rotation directly: degrees about its local X, Y, Z (applied X first) on top "
+                        "of its rest rotation; repeatable")
     g.add_argument("--animation", metavar="NAME|INDEX", help="sample a glTF animation")
     g.add_argument("--time", type=float, default=None, metavar="SECONDS",
                    help="animation time (with --animation; default 0)")
@@ -88,10 +91,19 @@ def _build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="render a pose (or a contact sheet) to PNG, headless")
     p.add_argument("rig", metavar="RIG", help=RIG_HELP)
     _add_pose_options(p)
-    p.add_argument("--out", required=True, metavar="FRAME.png", help="PNG to write (atomically)")
+    p.add_argument("--out", required=True, metavar="FRAME.png",
+                   help="image to write (atomically), in the format of its extension (.png .jpg .webp .bmp .tif "
+                        ".gif .apng); with --fps, a numbered name (frames/walk_%%04d.png) or an animated .gif/.apng")
     p.add_argument("--size", default=None, metavar="WxH",
-                   help="image size (default 960x720); with --sheet, each panel's size (default 300x300)")
-    p.add_argument("--camera", metavar="AZIMUTH,ELEVATION,DISTANCE", help="degrees, degrees, metres")
+                   help="the written image's size, exactly (default 960x720; --compare halves it between the two "
+                        "panels); with --sheet, each panel's size (default 300x300)")
+    p.add_argument("--camera", metavar="AZIMUTH,ELEVATION,DISTANCE",
+                   help="degrees, degrees, scene units around the target (default: a tight framing, over the whole "
+                        "clip for --animation)")
+    p.add_argument("--target", metavar="X,Y,Z", help="the point the camera looks at (scene units), e.g. a joint")
+    p.add_argument("--label", action="store_true", help="draw each panel's mode and pose inside it")
+    p.add_argument("--fps", type=float, metavar="N",
+                   help="with --animation: render every frame of the clip at N frames per second")
     p.add_argument("--compare", choices=("ssd", "blend"), help="render the same pose side by side in this mode")
     p.add_argument("--heatmap", action="store_true", help="colour by corrective displacement magnitude")
     p.add_argument("--wireframe", action="store_true", help="overlay the mesh edges")
@@ -237,6 +249,20 @@ def pose_request(rig, args) -> dict:
             raise PsdError(f"--weights {args.weights!r} is not a comma-separated list of numbers") from None
         if not all(np.isfinite(weights)):
             raise PsdError(f"--weights {args.weights!r}: expected finite numbers")
+    joints: dict[str, tuple[float, ...]] = {}
+    for item in getattr(args, "joint", []) or []:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        try:
+            angles = tuple(float(x) for x in value.split(","))
+        except ValueError:
+            angles = ()
+        if not sep or len(angles) != 3 or not all(np.isfinite(angles)):
+            raise PsdError(f"--joint {item!r} is not JOINT=RX,RY,RZ (three finite angles in degrees)")
+        if name in joints:
+            raise PsdError(f"--joint {name} is given twice; expected each joint once")
+        joints[name] = angles
+    rig.joint_indices(joints)  # unknown names now, with the list of joints
     animation = None
     if args.animation is not None:
         animation = _animation_index(rig, args.animation)
@@ -251,7 +277,7 @@ def pose_request(rig, args) -> dict:
             warn(f"--time {time:g} is outside animation {args.animation!r} ([0, {duration:g}] s): its first or last "
                  "key holds")
     return {"pose": pose, "mode": rig.check_mode(args.mode), "weights": weights, "animation": animation,
-            "time": time}
+            "time": time, "joints": joints or None}
 
 
 def _animation_index(rig, name_or_index: str) -> int:
@@ -318,11 +344,14 @@ def cmd_render(args) -> int:
     rig = load_rig_from_args(args, whole_scene=True)
     size = parse_size(args.size) if args.size is not None else None
     style = DrawStyle(heatmap=args.heatmap, wireframe=args.wireframe)
+    target = jobs.parse_target(args.target)
     if args.sheet:
-        print(jobs.render_sheet_command(rig, out=args.out, cell=size, camera=args.camera, style=style, warn=warn))
+        print(jobs.render_sheet_command(rig, out=args.out, cell=size, camera=args.camera, style=style, warn=warn,
+                                        target=target))
     else:
         print(jobs.render_command(rig, pose_request(rig, args), out=args.out, size=size, compare=args.compare,
-                                  camera=args.camera, style=style, warn=warn))
+                                  camera=args.camera, style=style, warn=warn, label=args.label, target=target,
+                                  fps=args.fps))
     return EXIT_OK
 
 

@@ -1,4 +1,4 @@
-"""Composing pictures: caption strips, panels side by side, contact sheets, the heat-map legend.
+"""Composing pictures: captions and the heat-map legend drawn inside a picture, panels side by side, contact sheets.
 
 Pure numpy and Pillow (text): no GL. Images are ``(H, W, 4) uint8`` RGBA, top row first.
 """
@@ -33,6 +33,28 @@ def label_image(image: np.ndarray, text: str, *, height: int = LABEL_HEIGHT,
     return np.asarray(canvas)
 
 
+def overlay_label(image: np.ndarray, text: str, *, height: int = LABEL_HEIGHT, background=(24, 25, 28, 200),
+                  color=(230, 230, 230, 255)) -> np.ndarray:
+    """``image`` with a caption band drawn over its top ``height`` rows: the size stays what was asked for."""
+    h, w = image.shape[:2]
+    canvas = Image.fromarray(np.ascontiguousarray(image), "RGBA").copy()
+    band = Image.new("RGBA", (w, min(height, h)), tuple(background))
+    canvas.alpha_composite(band, (0, 0))
+    ImageDraw.Draw(canvas).text((6, min(height, h) // 2), text, fill=tuple(color), font=_font(), anchor="lm")
+    return np.asarray(canvas)
+
+
+def overlay_legend(image: np.ndarray, scale: float, *, unit: str = "", margin: int = 6) -> np.ndarray:
+    """``image`` with the heat-map legend (:func:`heat_legend`) drawn inside its bottom-left corner."""
+    h, w = image.shape[:2]
+    lw, lh = max(8, min(w - 2 * margin, 240)), min(34, max(8, h // 4))
+    if lw <= 8 or h < lh + 2 * margin:
+        return image
+    out = np.array(image, copy=True)
+    out[h - margin - lh:h - margin, margin:margin + lw] = heat_legend(lw, lh, scale, unit=unit)
+    return out
+
+
 def contact_sheet(images: Sequence[np.ndarray], labels: Sequence[str] | None = None, *, columns: int | None = None,
                   gap: int = PANEL_GAP, background=(24, 25, 28, 255)) -> np.ndarray:
     """Arrange images (each optionally captioned) in a grid of ``columns`` (default: all in one row).
@@ -44,7 +66,7 @@ def contact_sheet(images: Sequence[np.ndarray], labels: Sequence[str] | None = N
     if labels is not None:
         if len(labels) != len(images):
             raise ValueError(f"{len(labels)} labels for {len(images)} images")
-        images = [label_image(im, text) for im, text in zip(images, labels)]
+        images = [overlay_label(im, text) if text else im for im, text in zip(images, labels)]
     columns = len(images) if columns is None else max(1, int(columns))
     rows = -(-len(images) // columns)
     cell_h = max(im.shape[0] for im in images)
@@ -61,6 +83,16 @@ def contact_sheet(images: Sequence[np.ndarray], labels: Sequence[str] | None = N
 def side_by_side(images: Sequence[np.ndarray], labels: Sequence[str] | None = None, **kwargs) -> np.ndarray:
     """Panels in one row (a :func:`contact_sheet` with one row)."""
     return contact_sheet(images, labels, columns=len(images), **kwargs)
+
+
+def join_panels(images: Sequence[np.ndarray], *, divider=(12, 12, 14, 255)) -> np.ndarray:
+    """Panels of one height edge to edge, a 1-pixel divider drawn over each seam: the width is their sum."""
+    out = np.concatenate([np.ascontiguousarray(im) for im in images], axis=1)
+    x = 0
+    for im in images[:-1]:
+        x += im.shape[1]
+        out[:, x - 1] = divider
+    return out
 
 
 def heat_legend(width: int, height: int, scale: float, *, unit: str = "") -> np.ndarray:

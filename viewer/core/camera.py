@@ -230,7 +230,7 @@ def fit_camera(points: np.ndarray, *, aspect: float, azimuth_deg: float = FRAMIN
 
 
 def frame_points(points: np.ndarray, *, azimuth_deg: float = RENDER_AZIMUTH_DEG, elevation_deg: float = RENDER_ELEVATION_DEG,
-                 aspect: float = 1.0, margin: float = TIGHT_FRAMING_MARGIN) -> Camera:
+                 aspect: float = 1.0, margin: float = TIGHT_FRAMING_MARGIN, target: np.ndarray | None = None) -> Camera:
     """A camera at the given angles that frames ``points`` tightly in a viewport of ``aspect`` (width / height).
 
     The target is the centre of the points' extent in the view plane (and in depth); the distance is the smallest
@@ -240,15 +240,17 @@ def frame_points(points: np.ndarray, *, azimuth_deg: float = RENDER_AZIMUTH_DEG,
     Parameters
     ----------
     points : (P, 3) float
+    target : (3,) float, optional: look at this point instead (``psd render --target``, a close-up of a joint);
+        the distance still fits every point
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if not len(points):
-        return Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
+        return Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3) if target is None else np.asarray(target, float))
     probe = Camera(azimuth_deg, elevation_deg, 1.0, np.zeros(3))
     basis = np.stack(probe.basis())  # rows: right, up, back
     local = points @ basis.T
     lo, hi = local.min(axis=0), local.max(axis=0)
-    centre = 0.5 * (lo + hi)
+    centre = 0.5 * (lo + hi) if target is None else basis @ np.asarray(target, dtype=np.float64)
     rel = local - centre
     tan_y = math.tan(math.radians(probe.fov_deg) / 2.0)
     tan_x = tan_y * max(aspect, 1e-6)

@@ -18,8 +18,20 @@ from viewer.core.posespace import PoseSpace
 from viewer.core.skeleton import NodePose
 
 
+def joint_rotation(rest_q: np.ndarray, degrees) -> np.ndarray:
+    """A joint's local rotation for ``--joint NAME=RX,RY,RZ``: ``q_rest · q_z · q_y · q_x`` (degrees about the
+    joint's own local X, Y and Z axes, applied X first), CONVENTIONS.md."""
+    rx, ry, rz = (np.radians(float(a)) for a in degrees)
+    q = transforms.quat_multiply(transforms.quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), rz),
+                                 transforms.quat_multiply(
+                                     transforms.quat_from_axis_angle(np.array([0.0, 1.0, 0.0]), ry),
+                                     transforms.quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), rx)))
+    return transforms.quat_multiply(rest_q, q)
+
+
 def pose_nodes(scene: Scene, pose_space: PoseSpace | None, rest: NodePose, pose: Mapping[str, float] | None = None,
-               *, animation: int | None = None, time: float = 0.0) -> tuple[NodePose, dict[str, float]]:
+               *, animation: int | None = None, time: float = 0.0,
+               joints: Mapping[int, tuple[float, float, float]] | None = None) -> tuple[NodePose, dict[str, float]]:
     """Local transforms of every node, and the complete axis values, for a pose.
 
     Parameters
@@ -29,6 +41,9 @@ def pose_nodes(scene: Scene, pose_space: PoseSpace | None, rest: NodePose, pose:
     rest : NodePose, the scene's rest pose (not modified)
     pose : axis name -> value (its own units), a subset of the axes
     animation : int, optional; sampled at ``time`` seconds first
+    joints : node index -> (rx, ry, rz) degrees, optional: those joints' rotations set directly
+        (:func:`joint_rotation`) after the animation; a joint axis on such a joint that the pose does not name is
+        read back from it (as from an animation)
 
     Returns
     -------
@@ -38,6 +53,9 @@ def pose_nodes(scene: Scene, pose_space: PoseSpace | None, rest: NodePose, pose:
     pose = dict(pose or {})
     node_pose = (animation_sampling.sample_animation(scene, animation, time, base=rest)
                  if animation is not None else rest.copy())
+    joints = dict(joints or {})
+    for node, degrees in joints.items():
+        node_pose.rotation[node] = joint_rotation(rest.rotation[node], degrees)
     if pose_space is None:
         return node_pose, {}
     values = pose_space.complete(pose)
@@ -48,7 +66,7 @@ def pose_nodes(scene: Scene, pose_space: PoseSpace | None, rest: NodePose, pose:
         rest_q = rest.rotation[axis.joint]
         relative = transforms.quat_multiply(transforms.quat_conjugate(rest_q), node_pose.rotation[axis.joint])
         swing, _twist = transforms.swing_twist(relative, direction)
-        if axis.name in pose or animation is None:
+        if axis.name in pose or (animation is None and axis.joint not in joints):
             angle = np.radians(values[axis.name])
         else:
             angle = transforms.twist_angle(relative, direction)

@@ -102,6 +102,7 @@ class Rig:
         # geometry's warnings a second time.
         self._file_warnings = list(warnings)
         self.warnings: list[PsdWarning] = self._file_warnings + self._geometry_warnings
+        self._world_scale: float | None = None
         self.skin_index = scene.nodes[mesh_node].skin
         self._rest_pose = skeleton.NodePose.rest(scene)
         self._solve: Solve | None = None
@@ -304,9 +305,36 @@ class Rig:
         return rig._reports.get((kind, normals))
 
     def node_pose(self, pose: Mapping[str, float] | None = None, *, animation: int | None = None,
-                  time: float = 0.0) -> tuple[skeleton.NodePose, dict[str, float]]:
-        """Local transforms of every node, and the complete axis values, for a pose (``posing.pose_nodes``)."""
-        return posing.pose_nodes(self.scene, self.pose_space, self._rest_pose, pose, animation=animation, time=time)
+                  time: float = 0.0, joints: Mapping | None = None) -> tuple[skeleton.NodePose, dict[str, float]]:
+        """Local transforms of every node, and the complete axis values, for a pose (``posing.pose_nodes``);
+        ``joints`` maps joint names (or node indices) to (rx, ry, rz) degrees."""
+        return posing.pose_nodes(self.scene, self.pose_space, self._rest_pose, pose, animation=animation, time=time,
+                                 joints=self.joint_indices(joints))
+
+    def joint_indices(self, joints: Mapping | None) -> dict[int, tuple[float, float, float]]:
+        """``{"knee": (0, 60, 0)}`` → ``{node index: angles}``; unknown names are a PsdError listing the joints."""
+        out: dict[int, tuple[float, float, float]] = {}
+        for key, angles in (joints or {}).items():
+            index = key if isinstance(key, (int, np.integer)) else self.joint_index(str(key))
+            values = tuple(float(a) for a in angles)
+            if len(values) != 3 or not all(np.isfinite(values)):
+                raise PsdError(f"joint {key!r}: {list(angles)!r} is not three finite angles RX,RY,RZ in degrees")
+            out[int(index)] = values  # type: ignore[assignment]
+        return out
+
+    def joint_index(self, name: str) -> int:
+        """The node index of the joint (or any node) called ``name``."""
+        skins = [self.scene.skins[self.skin_index]] if self.skin_index is not None else self.scene.skins
+        joints = sorted({j for skin in skins for j in skin.joints})
+        for j in joints:
+            if self.scene.nodes[j].name == name:
+                return j
+        for i, node in enumerate(self.scene.nodes):
+            if node.name == name:
+                return i
+        listed = ", ".join(self.scene.nodes[j].name or f"node {j}" for j in joints[:40]) or "none"
+        raise PsdError(f"no joint named {name!r}; the joints are {listed}" + (" ..." if len(joints) > 40 else ""),
+                       file=self.source)
 
     def morph_weights(self, node_pose: skeleton.NodePose | None = None) -> np.ndarray:
         """The file's morph weights for the mesh node (every mesh node, concatenated, for a whole scene): animated,
@@ -316,12 +344,12 @@ class Rig:
 
     def frame_inputs(self, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
                      weights: Sequence[float] | None = None, animation: int | None = None,
-                     time: float = 0.0) -> FrameInputs:
+                     time: float = 0.0, joints: Mapping | None = None) -> FrameInputs:
         """Per-pose inputs: bone texels (or the model matrix) and activations."""
         rig, kind = self.for_mode(mode)
         if rig is not self:
-            return rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time)
-        node_pose, values = self.node_pose(pose, animation=animation, time=time)
+            return rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time, joints=joints)
+        node_pose, values = self.node_pose(pose, animation=animation, time=time, joints=joints)
         world = skeleton.world_matrices(self.scene, skeleton.local_matrices(self.scene, node_pose), self._traversal)
         if self.palette is not None:
             texels = bone_texture_data(self.palette.matrices(world))
@@ -365,35 +393,46 @@ class Rig:
 
     def deform(self, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
                weights: Sequence[float] | None = None, animation: int | None = None,
-               time: float = 0.0) -> np.ndarray:
+               time: float = 0.0, joints: Mapping | None = None) -> np.ndarray:
         """World-space deformed positions ``(V, 3) float32`` (primitives concatenated in file order)."""
         return self.deform_with_normals(pose, mode=mode, weights=weights, animation=animation, time=time,
-                                        normals=False)[0]
+                                        joints=joints, normals=False)[0]
 
-    def deform_with_normals(self, pose=None, *, mode=None, weights=None, animation=None, time=0.0, normals=True):
+    def deform_with_normals(self, pose=None, *, mode=None, weights=None, animation=None, time=0.0, joints=None,
+                            normals=True):
         """Positions and normals, ``(V, 3) float32`` each, from ``deform_cpu`` (``normals=False``: the rest normals
         are skinned without their deltas, which are then never derived)."""
         rig, kind = self.for_mode(mode)
-        frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time)
+        frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time, joints=joints)
         return deform.deform_cpu(rig.static_inputs(kind, normals=normals), frame)
 
     def corrective(self, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
                    weights: Sequence[float] | None = None, animation: int | None = None,
-                   time: float = 0.0) -> np.ndarray:
+                   time: float = 0.0, joints: Mapping | None = None) -> np.ndarray:
         """The rest-space corrective (or blend-shape displacement) of every vertex at a pose, before skinning:
         ``(V, 3) float32``, zero where a vertex has no row."""
         rig, kind = self.for_mode(mode)
         static = rig.static_inputs(kind, normals=False)
         out = np.zeros((self.vertex_count, 3), np.float32)
         if static.coefficients.shape[1] and len(static.coefficients):
-            frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time)
+            frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time, joints=joints)
             vertices, delta, _ = deform.corrective_displacement(static, frame)
             out[vertices] = delta
         return out
 
+    def world_scale(self) -> float:
+        """World units per mesh unit at the rest pose (the deformed mesh's size over the rest mesh's): what turns a
+        rest-space corrective length into the world's (the face's node scale 0.01 makes 4 mm read 0.4 m otherwise).
+        """
+        if self._world_scale is None:
+            rest = bbox_diagonal(self.geometry.positions)
+            world = bbox_diagonal(self.deform(mode="ssd" if self.is_skinned else None)) if rest > 0 else 0.0
+            self._world_scale = float(world / rest) if rest > 0 and world > 0 and np.isfinite(world) else 1.0
+        return self._world_scale
+
     def check_result(self, positions: np.ndarray, pose: Mapping[str, float] | None = None, *,
                      mode: str | None = None, weights: Sequence[float] | None = None, animation: int | None = None,
-                     time: float = 0.0) -> list[str]:
+                     time: float = 0.0, joints: Mapping | None = None) -> list[str]:
         """What a deformed result owes its user before it is written: finite, and not absurd.
 
         Raises :class:`PsdError` when ``positions`` holds non-finite values (saying which inputs could cause it).
@@ -421,7 +460,7 @@ class Rig:
                        "joint or node transform far from its bind pose (node transforms against the inverse bind "
                        "matrices), or a scale animation")
         if self.check_mode(mode) != "ssd":
-            d = self.corrective(pose, mode=mode, weights=weights, animation=animation, time=time)
+            d = self.corrective(pose, mode=mode, weights=weights, animation=animation, time=time, joints=joints)
             d = d.astype(np.float64)  # squares of a huge float32 delta overflow
             reach = float(np.sqrt(np.max(np.einsum("vi,vi->v", d, d), initial=0.0)))
             if reach > ABSURD_DISPLACEMENT * diagonal:

@@ -11,7 +11,7 @@ from collections.abc import Callable, Iterator, Mapping
 
 import numpy as np
 
-from viewer.compose import contact_sheet, heat_legend, label_image, side_by_side
+from viewer.compose import contact_sheet, join_panels, overlay_label, overlay_legend
 from viewer.core.camera import Camera, frame_points, framing_sample
 from viewer.core.geometry import bounding_box
 from viewer.core.modes import caption
@@ -19,7 +19,13 @@ from viewer.errors import PsdError
 from viewer.gpu.context import create_headless_context
 from viewer.gpu.offscreen import render_with
 from viewer.gpu.renderer import DrawStyle, MeshRenderer
-from viewer.io.images import save_image
+from viewer.io.images import (
+    is_animation_file,
+    save_animation,
+    save_image,
+    sequence_path,
+    sequence_pattern,
+)
 from viewer.options import parse_camera
 
 FRAME_SIZE = (960, 720)  # default size of a psd render frame (pixels)
@@ -33,7 +39,7 @@ SHEET_MAX_PIXELS = 64_000_000
 
 
 def pose_label(rig, values: Mapping[str, float] | None, mode: str, *, animation: int | None = None,
-               time: float = 0.0) -> str:
+               time: float = 0.0, joints: Mapping | None = None) -> str:
     """``"PSD  elbow=90 twist=0"``: the mode and the axis values, as a rigger reads them; with an animation its name
     and time, and the axis values read back from it (``Rig.node_pose``)."""
     text = caption(mode, rig.solver if rig.pose_space is not None else None)
@@ -44,12 +50,14 @@ def pose_label(rig, values: Mapping[str, float] | None, mode: str, *, animation:
         full = rig.node_pose(values, animation=animation, time=time)[1] if animation is not None else \
             rig.pose_space.complete(values)
         text += "  " + " ".join(f"{k}={v:.3g}" for k, v in full.items())
+    for name, angles in (joints or {}).items():
+        text += f"  {name}=({','.join(f'{a:.3g}' for a in angles)})"
     return text
 
 
 def _request_label(rig, request: Mapping) -> str:
     return pose_label(rig, request.get("pose"), request["mode"], animation=request.get("animation"),
-                      time=request.get("time", 0.0))
+                      time=request.get("time", 0.0), joints=request.get("joints"))
 
 
 class _Job:
@@ -69,7 +77,8 @@ class _Job:
     def panel(self, request: Mapping, camera: Camera, size: tuple[int, int]) -> np.ndarray:
         r = self.renderer(request["mode"])
         r.update(self.rig.frame_inputs(request.get("pose"), mode=request["mode"], weights=request.get("weights"),
-                                       animation=request.get("animation"), time=request.get("time", 0.0)))
+                                       animation=request.get("animation"), time=request.get("time", 0.0),
+                                       joints=request.get("joints")))
         return render_with(self.ctx, lambda vp: r.draw(camera, vp, style=self.style), size)
 
     def close(self) -> None:
@@ -87,84 +96,179 @@ def _job(rig, style: DrawStyle) -> Iterator[_Job]:
         job.close()
 
 
-def _deformed_points(rig, requests, warn: Callable[[str], None] | None = None) -> np.ndarray:
+#: An animated request is framed over this many times spread across its clip (plus its own), so the frames of a
+#: clip, and renders of it made one at a time, share one camera.
+CLIP_FRAMING_SAMPLES = 16
+
+
+def clip_times(rig, animation: int, fps: float) -> list[float]:
+    """The frame times of animation ``animation`` at ``fps``: 0, 1/fps, ... up to its duration (at least one)."""
+    duration = float(rig.scene.animations[animation].duration)
+    count = int(np.floor(duration * fps + 1e-9)) + 1
+    return [k / fps for k in range(max(1, count))]
+
+
+def _framing_requests(rig, requests) -> list[dict]:
+    """The requests a camera is fitted to: each one, and for an animated one its clip sampled end to end."""
+    out = []
+    for r in requests:
+        out.append(r)
+        if r.get("animation") is not None:
+            duration = float(rig.scene.animations[r["animation"]].duration)
+            out += [dict(r, time=float(t)) for t in np.linspace(0.0, duration, CLIP_FRAMING_SAMPLES)]
+    return out
+
+
+def _deformed_points(rig, requests, warn: Callable[[str], None] | None = None, *, check=None) -> np.ndarray:
     """CPU-deformed vertices of every panel (subsampled), for one framing of every panel: panels stay comparable.
 
-    Each panel's result is checked first (``Rig.check_result``: an error when not finite, warnings to ``warn``), so
-    a picture is never drawn from garbage, and the solve's warnings are passed on once."""
+    The results of ``check`` (default: every request) are checked first (``Rig.check_result``: an error when not
+    finite, warnings to ``warn``), so a picture is never drawn from garbage, and the solve's warnings are passed on
+    once."""
+    check = requests if check is None else check
     clouds = []
     for r in requests:
         keywords = dict(pose=r.get("pose"), mode=r["mode"], weights=r.get("weights"), animation=r.get("animation"),
-                        time=r.get("time", 0.0))
+                        time=r.get("time", 0.0), joints=r.get("joints"))
         points = rig.deform(**keywords)
-        problems = rig.check_result(points, **keywords)
-        if warn is not None:
-            mode_rig, kind = rig.for_mode(r["mode"])
-            for text in (mode_rig.solved.warnings if kind == "psd" else []):
-                warn(f"solve: {text}")
-            for text in problems:
-                warn(text)
+        if any(r is c for c in check):
+            problems = rig.check_result(points, **keywords)
+            if warn is not None:
+                mode_rig, kind = rig.for_mode(r["mode"])
+                for text in (mode_rig.solved.warnings if kind == "psd" else []):
+                    warn(f"solve: {text}")
+                for text in problems:
+                    warn(text)
         clouds.append(framing_sample(points))
     return np.concatenate(clouds)
 
 
-def _camera(camera_arg: str | None, points: np.ndarray, aspect: float) -> Camera:
-    """``--camera`` around the centre of the points' bounding box, else a tight default framing."""
+def parse_target(text: str | None) -> np.ndarray | None:
+    """``--target X,Y,Z`` (scene units), or None."""
+    if text is None:
+        return None
+    try:
+        values = np.array([float(v) for v in str(text).split(",")], dtype=np.float64)
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (3,) or not np.isfinite(values).all():
+        raise PsdError(f"--target {text!r} is not X,Y,Z (three finite numbers, scene units)")
+    return values
+
+
+def fit_view(camera_arg: str | None, points: np.ndarray, aspect: float, target: np.ndarray | None = None) -> Camera:
+    """``--camera AZ,EL,DIST`` around ``target`` (default: the centre of the points' bounding box); without
+    ``--camera``, a tight framing of the points from the default angles, looking at ``target`` when given."""
     if camera_arg:
         lo, hi = bounding_box(points)
-        return parse_camera(camera_arg, lo, hi)
-    return frame_points(points, aspect=aspect)
+        cam = parse_camera(camera_arg, lo, hi)
+        if target is not None:
+            cam.target = np.asarray(target, dtype=np.float64)
+        return cam
+    return frame_points(points, aspect=aspect, target=target)
 
 
-def _with_legend(image: np.ndarray, job: _Job, mode: str) -> np.ndarray:
-    """Heat-map images carry their colour scale (metres of rest-space displacement)."""
-    if not job.style.heatmap or mode == "ssd":
-        return image
-    scale = job.style.heatmap_scale or job.renderer(mode).auto_heatmap_scale()
-    legend = heat_legend(min(image.shape[1], 320), 34, scale, unit=" m")
-    out = np.empty((image.shape[0] + legend.shape[0], image.shape[1], 4), np.uint8)
-    out[:] = (24, 25, 28, 255)
-    out[: image.shape[0]] = image
-    out[image.shape[0]:, : legend.shape[1]] = legend
-    return out
+def _legend_scale(job: _Job, mode: str) -> float:
+    """The heat-map scale in world units: the renderer's (rest-space, mesh units) times the rig's world scale."""
+    return (job.style.heatmap_scale or job.renderer(mode).auto_heatmap_scale()) * job.rig.world_scale()
 
 
-def render_command(rig, request: Mapping, *, out, size: tuple[int, int] | None = None, compare: str | None = None,
-                   camera: str | None = None, style: DrawStyle | None = None,
-                   warn: Callable[[str], None] | None = None) -> str:
-    """``psd render``: one frame of ``request`` (``Rig.frame_inputs`` keywords plus ``mode``), or a ``compare``
-    pair with that mode on the left, written to ``out``. Returns what was written, for the user.
+def _panel_image(job: _Job, rig, request: Mapping, view: Camera, size: tuple[int, int], label: bool) -> np.ndarray:
+    image = job.panel(request, view, size)
+    if job.style.heatmap and request["mode"] != "ssd":
+        image = overlay_legend(image, _legend_scale(job, request["mode"]), unit=" m")
+    return overlay_label(image, _request_label(rig, request)) if label else image
 
-    Parameters
-    ----------
-    size : (width, height) of a frame, :data:`FRAME_SIZE` when None; a pair splits the width
-    camera : ``"AZIMUTH,ELEVATION,DISTANCE"`` or None (a tight framing of every panel's vertices)
-    warn : callable(str), optional: where the solve's and the result check's warnings go
-    """
-    style = style or DrawStyle()
-    size = size or FRAME_SIZE
+
+def _frame_image(job: _Job, rig, requests, view: Camera, size: tuple[int, int], label: bool) -> np.ndarray:
+    """One frame of exactly ``size``: one panel, or two of half the width each (the left one W // 2) edge to edge."""
+    if len(requests) == 1:
+        return _panel_image(job, rig, requests[0], view, size, label)
+    left = size[0] // 2
+    return join_panels([_panel_image(job, rig, requests[0], view, (left, size[1]), label),
+                        _panel_image(job, rig, requests[1], view, (size[0] - left, size[1]), label)])
+
+
+def frame_requests(rig, request: Mapping, compare: str | None) -> list[dict]:
+    """The panels of one ``psd render`` frame: ``request``, with ``compare``'s mode on its left when given."""
     requests = [dict(request)]
     if compare:
         other = dict(request, mode=rig.check_mode(compare))
         if compare == "blend" and other.get("weights") is None and rig.pose_space is not None:
             other["weights"] = None  # the file's own morph weights: plain shape interpolation as authored
         requests = [other, dict(request)]
-    panel_size = size if len(requests) == 1 else (size[0] // 2, size[1])
-    view = _camera(camera, _deformed_points(rig, requests, warn), panel_size[0] / panel_size[1])
-    with _job(rig, style) as job:
-        panels = [_with_legend(job.panel(r, view, panel_size), job, r["mode"]) for r in requests]
-    if len(panels) == 1:
-        image = label_image(panels[0], _request_label(rig, request))
+    return requests
+
+
+def render_command(rig, request: Mapping, *, out, size: tuple[int, int] | None = None, compare: str | None = None,
+                   camera: str | None = None, style: DrawStyle | None = None,
+                   warn: Callable[[str], None] | None = None, label: bool = False, target=None,
+                   fps: float | None = None) -> str:
+    """``psd render``: one frame of ``request`` (``Rig.frame_inputs`` keywords plus ``mode``), or a ``compare``
+    pair with that mode on the left, written to ``out``; with ``fps`` (an animated request) every frame of the clip,
+    as numbered files (``out`` holds ``%04d``) or one animated GIF / APNG. Returns what was written, for the user.
+
+    Parameters
+    ----------
+    size : (width, height) of the written image, :data:`FRAME_SIZE` when None; a compare pair splits the width
+    camera : ``"AZIMUTH,ELEVATION,DISTANCE"`` or None (a tight framing of every panel's vertices, over the whole
+        clip for an animated request)
+    label : draw each panel's caption (mode and pose) inside it
+    target : (3,) point the camera looks at (``--target``), or None
+    warn : callable(str), optional: where the solve's and the result check's warnings go
+    """
+    style = style or DrawStyle()
+    size = size or FRAME_SIZE
+    sequence = fps is not None
+    if sequence:
+        if request.get("animation") is None:
+            raise PsdError("--fps needs --animation NAME|INDEX (a clip to render frame by frame)")
+        if not (np.isfinite(fps) and 0 < fps <= 1000):
+            raise PsdError(f"--fps {fps:g}: expected a rate in (0, 1000] frames per second")
+        times = clip_times(rig, request["animation"], fps)
+        check_sequence_output(out, len(times))
+        frames = [frame_requests(rig, dict(request, time=t), compare) for t in times]
     else:
-        image = side_by_side(panels, [_request_label(rig, r) for r in requests])
-    save_image(out, image)
-    return f"wrote {out}: {image.shape[1]}x{image.shape[0]}"
+        frames = [frame_requests(rig, request, compare)]
+    panel_aspect = (size[0] // 2 if len(frames[0]) == 2 else size[0]) / size[1]
+    checked = frames[0] if not sequence else [r for f in frames for r in f]
+    framing = _framing_requests(rig, frames[0]) + ([r for f in frames[1:] for r in f] if sequence else [])
+    view = fit_view(camera, _deformed_points(rig, framing, warn, check=checked), panel_aspect, target)
+    with _job(rig, style) as job:
+        images = [_frame_image(job, rig, f, view, size, label) for f in frames]
+    if not sequence:
+        save_image(out, images[0])
+        return f"wrote {out}: {size[0]}x{size[1]}"
+    return write_sequence(out, images, fps)
+
+
+def check_sequence_output(out, count: int) -> None:
+    """A clip goes to numbered files (``%04d`` in the name) or one animated ``.gif`` / ``.apng``."""
+    name = str(out)
+    if is_animation_file(name):
+        return
+    if sequence_pattern(name) is None:
+        raise PsdError(f"--out {name!r}: a clip of {count} frames needs a numbered name such as frames/walk_%04d.png, "
+                       "or an animated .gif or .apng")
+
+
+def write_sequence(out, images: list[np.ndarray], fps: float) -> str:
+    name = str(out)
+    if is_animation_file(name):
+        save_animation(name, images, fps)
+        return f"wrote {name}: {len(images)} frames at {fps:g} fps, {images[0].shape[1]}x{images[0].shape[0]}"
+    paths = [sequence_path(name, k) for k in range(len(images))]
+    for path, image in zip(paths, images):
+        save_image(path, image)
+    return f"wrote {len(images)} frames {paths[0]} .. {paths[-1]}: {images[0].shape[1]}x{images[0].shape[0]}"
 
 
 def render_sheet_command(rig, *, out, cell: tuple[int, int] | None = None, camera: str | None = None,
-                         style: DrawStyle | None = None, warn: Callable[[str], None] | None = None) -> str:
-    """``psd render --sheet``: the contact sheet, each panel ``cell`` (:data:`SHEET_CELL` when None)."""
-    image = render_sheet(rig, cell=cell or SHEET_CELL, style=style, camera_arg=camera, warn=warn)
+                         style: DrawStyle | None = None, warn: Callable[[str], None] | None = None,
+                         target=None) -> str:
+    """``psd render --sheet``: the contact sheet, each panel ``cell`` (:data:`SHEET_CELL` when None), each labelled
+    inside its panel."""
+    image = render_sheet(rig, cell=cell or SHEET_CELL, style=style, camera_arg=camera, warn=warn, target=target)
     save_image(out, image)
     return f"wrote {out}: contact sheet {image.shape[1]}x{image.shape[0]}"
 
@@ -205,7 +309,8 @@ def check_sheet_size(columns: int, cell: tuple[int, int]) -> None:
 
 
 def render_sheet(rig, *, cell: tuple[int, int] = SHEET_CELL, style: DrawStyle | None = None,
-                 camera_arg: str | None = None, warn: Callable[[str], None] | None = None) -> np.ndarray:
+                 camera_arg: str | None = None, warn: Callable[[str], None] | None = None,
+                 target=None) -> np.ndarray:
     """Contact sheet: top row SSD (skinned rigs) or the keys blended directly (unskinned, e.g. a face), bottom row
     PSD, at each example and midway between consecutive examples; every panel labelled with its pose."""
     style = style or DrawStyle()
@@ -227,7 +332,7 @@ def render_sheet(rig, *, cell: tuple[int, int] = SHEET_CELL, style: DrawStyle | 
                     w[rig.pose_space.examples[idx].target] += 1.0 if k is not None else 0.5
             top.append({"pose": pose, "mode": "blend", "weights": w})
         bottom.append({"pose": pose, "mode": "psd"})
-    camera = _camera(camera_arg, _deformed_points(rig, top + bottom, warn), cell[0] / cell[1])
+    camera = fit_view(camera_arg, _deformed_points(rig, top + bottom, warn), cell[0] / cell[1], target)
     with _job(rig, style) as job:
         top_images = [job.panel(r, camera, cell) for r in top]
         bottom_images = [job.panel(r, camera, cell) for r in bottom]

@@ -17,13 +17,14 @@ from viewer.gpu.renderer import MeshRenderer
 
 def deform_gpu_with_normals(rig, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
                             weights: Sequence[float] | None = None, animation: int | None = None, time: float = 0.0,
+                            joints: Mapping | None = None,
                             ctx: moderngl.Context | None = None) -> tuple[np.ndarray, np.ndarray]:
     """GPU twin of ``Rig.deform_with_normals``: ``(V, 3) float32`` world positions and unit normals.
 
     Parameters
     ----------
     rig : viewer.core.rig.Rig
-    pose, mode, weights, animation, time
+    pose, mode, weights, animation, time, joints
         As ``Rig.frame_inputs``.
     ctx : moderngl.Context, optional
         A context to use; by default a headless one is created and released.
@@ -38,7 +39,8 @@ def deform_gpu_with_normals(rig, pose: Mapping[str, float] | None = None, *, mod
     renderer = None
     try:
         renderer = MeshRenderer(ctx, rig.static_inputs(mode))
-        renderer.update(rig.frame_inputs(pose, mode=mode, weights=weights, animation=animation, time=time))
+        renderer.update(rig.frame_inputs(pose, mode=mode, weights=weights, animation=animation, time=time,
+                                         joints=joints))
         return renderer.read_positions(), renderer.read_normals()
     finally:
         if renderer is not None:
@@ -49,6 +51,7 @@ def deform_gpu_with_normals(rig, pose: Mapping[str, float] | None = None, *, mod
 
 def deform_gpu(rig, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
                weights: Sequence[float] | None = None, animation: int | None = None, time: float = 0.0,
-               ctx: moderngl.Context | None = None) -> np.ndarray:
+               joints: Mapping | None = None, ctx: moderngl.Context | None = None) -> np.ndarray:
     """GPU twin of ``Rig.deform``: world-space deformed positions ``(V, 3) float32``."""
-    return deform_gpu_with_normals(rig, pose, mode=mode, weights=weights, animation=animation, time=time, ctx=ctx)[0]
+    return deform_gpu_with_normals(rig, pose, mode=mode, weights=weights, animation=animation, time=time,
+                                   joints=joints, ctx=ctx)[0]

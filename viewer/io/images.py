@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 
 import numpy as np
 from PIL import Image
@@ -20,7 +21,12 @@ IMAGE_FORMATS = {
     ".bmp": ("BMP", False, {}),
     ".tif": ("TIFF", True, {"compression": "tiff_lzw"}),
     ".tiff": ("TIFF", True, {"compression": "tiff_lzw"}),
+    ".gif": ("GIF", False, {}),
+    ".apng": ("PNG", True, {}),
 }
+#: Extensions that hold a whole clip (``psd render --fps``).
+ANIMATION_FORMATS = (".gif", ".apng")
+_SEQUENCE = re.compile(r"%0?(\d*)d")
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -67,3 +73,37 @@ def load_png(path: str | os.PathLike) -> np.ndarray:
     """Read a PNG as ``(H, W, 4) uint8``."""
     with Image.open(path) as im:
         return np.asarray(im.convert("RGBA"))
+
+
+def is_animation_file(path: str | os.PathLike) -> bool:
+    """True when ``path`` names an animated image (:data:`ANIMATION_FORMATS`)."""
+    return os.path.splitext(os.fspath(path))[1].lower() in ANIMATION_FORMATS
+
+
+def sequence_pattern(path: str | os.PathLike) -> re.Match | None:
+    """The one ``%d`` / ``%04d`` field of a numbered file name, or None (more than one is refused)."""
+    name = os.fspath(path)
+    found = list(_SEQUENCE.finditer(name))
+    if len(found) > 1:
+        raise PsdError(f"--out {name!r} has {len(found)} frame-number fields; expected one, such as %04d")
+    return found[0] if found else None
+
+
+def sequence_path(path: str | os.PathLike, index: int) -> str:
+    """``frames/walk_%04d.png``, 7 → ``frames/walk_0007.png``."""
+    name = os.fspath(path)
+    m = sequence_pattern(name)
+    width = int(m.group(1) or 0)
+    return name[:m.start()] + f"{index:0{width}d}" + name[m.end():]
+
+
+def save_animation(path: str | os.PathLike, images: list[np.ndarray], fps: float) -> None:
+    """An animated GIF (palette per frame) or APNG of ``images`` at ``fps``, looping, written atomically."""
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    frames = [Image.fromarray(np.ascontiguousarray(im, dtype=np.uint8), "RGBA") for im in images]
+    if ext == ".gif":
+        frames = [f.convert("RGB") for f in frames]
+    buffer = io.BytesIO()
+    frames[0].save(buffer, format="GIF" if ext == ".gif" else "PNG", save_all=True, append_images=frames[1:],
+                   duration=max(1, round(1000.0 / fps)), loop=0)
+    write_bytes_atomic(path, buffer.getvalue())
