@@ -1,4 +1,4 @@
-"""The ``psd`` command: ``info``, ``pose``, ``render``, ``view``, ``bench``.
+"""The ``psd`` command: ``info``, ``pose``, ``render``, ``view``, ``check``, ``bench``.
 
 Bad input of any kind exits with status 2 and one line on stderr naming the file and the field; never a traceback.
 """
@@ -122,6 +122,15 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fallback", metavar="SHEET.png", default=None,
                    help="where there is no display, render a contact sheet here instead (default out/<rig>_sheet.png)")
     _add_storage_options(p)
+
+    p = sub.add_parser("check", help="render regression tests of your rigs from a TOML manifest (docs/check.md)")
+    p.add_argument("manifest", metavar="MANIFEST", help="a .toml file of [defaults] and [[case]] tables")
+    p.add_argument("--update", action="store_true", help="write the references (images, vertices) and exit 0")
+    p.add_argument("--junit", metavar="REPORT.xml", help="also write a JUnit XML report, one testcase per case")
+    p.add_argument("--out", metavar="FAILURES_DIR",
+                   help="write NAME.actual.png, NAME.expected.png and NAME.diff.png of each failing case here")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="render in N processes (same results)")
+    p.add_argument("--case", action="append", metavar="NAME", help="check only this case (repeatable)")
 
     p = sub.add_parser("bench", help="measure the solve, the frame and the viewer against the floor and the peers")
     p.add_argument("--quick", action="store_true",
@@ -361,6 +370,13 @@ def cmd_view(args) -> int:
     return launch.run_view(args, _resolve_rig_path(args.rig))
 
 
+def cmd_check(args) -> int:
+    from viewer import check
+
+    return check.run_check(args.manifest, update=args.update, junit=args.junit, out_dir=args.out,
+                           jobs_count=args.jobs, only=args.case or (), echo=lambda s: print(s, flush=True), warn=warn)
+
+
 def cmd_bench(args) -> int:
     from viewer import bench
 
@@ -370,7 +386,8 @@ def cmd_bench(args) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"info": cmd_info, "pose": cmd_pose, "render": cmd_render, "view": cmd_view, "bench": cmd_bench}
+COMMANDS = {"info": cmd_info, "pose": cmd_pose, "render": cmd_render, "view": cmd_view, "check": cmd_check,
+            "bench": cmd_bench}
 
 
 def _join_negative_values(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
@@ -404,6 +421,7 @@ GL_ADVICE = {
     "render": "; psd render needs OpenGL (EGL); psd pose --backend cpu writes the deformed vertices without it",
     "view": "; without a window, psd render draws pictures headless",
     "bench": "; psd bench --no-gpu runs the CPU tables",
+    "check": "; psd check renders through OpenGL (EGL); psd pose --backend cpu compares vertices without it",
 }
 
 
