@@ -9,12 +9,18 @@ in Vertex {
     vec3 world_normal;
     float displacement;
     vec4 color;
+    vec2 uv;
 } fs_in;
 
 #if WIREFRAME
 noperspective in vec3 g_edge_distance;
 uniform vec4 u_wire_color;
 uniform float u_wire_width;  // pixels
+#endif
+
+#if HAS_TEXTURE
+uniform sampler2D u_base_texture;  // sRGB-encoded base colour (viewer.core.model.Texture), its glTF sampler
+uniform bool u_textured;           // this draw range's material has a texture (MeshRenderer draws per texture)
 #endif
 
 uniform vec3 u_eye;
@@ -37,6 +43,14 @@ void main() {
     vec3 v = normalize(u_eye - p);
     vec3 srgb = u_heatmap ? heat_ramp(fs_in.displacement / u_heatmap_scale) : fs_in.color.rgb;
     vec3 albedo = srgb_to_linear(srgb);
+    float alpha = fs_in.color.a;
+#if HAS_TEXTURE
+    if (u_textured && !u_heatmap) {
+        vec4 texel = texture(u_base_texture, fs_in.uv);
+        albedo *= srgb_to_linear(texel.rgb);
+        alpha *= texel.a;
+    }
+#endif
     vec3 color;
     if (u_lighting == 2) {
         color = srgb_to_linear(0.5 + 0.5 * n);
@@ -49,5 +63,5 @@ void main() {
 #if WIREFRAME
     color = mix(color, srgb_to_linear(u_wire_color.rgb), wire_coverage(g_edge_distance, u_wire_width) * u_wire_color.a);
 #endif
-    f_color = vec4(linear_to_srgb(color), fs_in.color.a);
+    f_color = vec4(linear_to_srgb(color), alpha);
 }

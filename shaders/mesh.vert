@@ -14,6 +14,9 @@ in int a_slot;       // the vertex's row of corrective data, -1 for none (viewer
 #if HAS_VERTEX_COLOR
 in vec4 a_color;
 #endif
+#if HAS_TEXTURE
+in vec2 a_uv;        // base-colour texture coordinates (viewer.core.frame.StaticInputs.uv)
+#endif
 #if HAS_SKIN
 in uvec4 a_joints0;
 in vec4 a_weights0;
@@ -42,6 +45,7 @@ out Vertex {
     vec3 world_normal;
     float displacement;  // |pose-space corrective| in rest space (heat map)
     vec4 color;
+    vec2 uv;
 } vs_out;
 
 void main() {
@@ -92,6 +96,11 @@ void main() {
     vs_out.color = a_color;
 #else
     vs_out.color = u_base_color;
+#endif
+#if HAS_TEXTURE
+    vs_out.uv = a_uv;
+#else
+    vs_out.uv = vec2(0.0);
 #endif
     gl_Position = u_view_projection * vec4(vs_out.world_position, 1.0);
 }

@@ -8,6 +8,9 @@ in float a_displacement;  // |corrective| in rest space
 #if HAS_VERTEX_COLOR
 in vec4 a_color;
 #endif
+#if HAS_TEXTURE
+in vec2 a_uv;             // base-colour texture coordinates
+#endif
 
 uniform mat4 u_view_projection;
 uniform vec4 u_base_color;
@@ -17,6 +20,7 @@ out Vertex {
     vec3 world_normal;
     float displacement;
     vec4 color;
+    vec2 uv;
 } vs_out;
 
 void main() {
@@ -27,6 +31,11 @@ void main() {
     vs_out.color = a_color;
 #else
     vs_out.color = u_base_color;
+#endif
+#if HAS_TEXTURE
+    vs_out.uv = a_uv;
+#else
+    vs_out.uv = vec2(0.0);
 #endif
     gl_Position = u_view_projection * vec4(a_position, 1.0);
 }

@@ -12,6 +12,7 @@ in Vertex {
     vec3 world_normal;
     float displacement;
     vec4 color;
+    vec2 uv;
 } gs_in[];
 
 out Vertex {
@@ -19,6 +20,7 @@ out Vertex {
     vec3 world_normal;
     float displacement;
     vec4 color;
+    vec2 uv;
 } gs_out;
 
 noperspective out vec3 g_edge_distance;
@@ -38,6 +40,7 @@ void main() {
         gs_out.world_normal = gs_in[i].world_normal;
         gs_out.displacement = gs_in[i].displacement;
         gs_out.color = gs_in[i].color;
+        gs_out.uv = gs_in[i].uv;
         g_edge_distance = vec3(0.0);
         g_edge_distance[i] = heights[i];
         gl_Position = gl_in[i].gl_Position;

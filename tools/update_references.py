@@ -42,7 +42,17 @@ def scenes() -> dict[str, dict]:
     for emotion in FACE_EMOTIONS:
         out[f"face_{emotion}"] = dict(rig="face", mode="psd", example=emotion, azimuth=0.0, elevation=0.0,
                                       heatmap=False)
+    # a textured sample (its uv_texture.jpg tinted by two material colours), at the file's morph weights
+    out["morph_primitives_textured"] = dict(rig="samples/MorphPrimitivesTest/glTF-Binary/MorphPrimitivesTest.glb",
+                                            mode="blend", pose={}, azimuth=0.0, elevation=55.0, heatmap=False)
     return out
+
+
+def _load(rig_name: str):
+    """A bundled rig by name, or a file under assets/ by its relative path."""
+    if "/" in rig_name:
+        return load_rig(str(paths.assets_dir() / rig_name), whole_scene=True)
+    return load_rig(paths.bundled_rig(rig_name))
 
 
 _RIGS: dict = {}
@@ -57,7 +67,7 @@ def _bounds(rig_name: str):
         for scene in scenes().values():
             if scene["rig"] == rig_name:
                 pose = rig.example_pose(scene["example"]) if "example" in scene else scene["pose"]
-                points.append(rig.deform(pose, mode=scene["mode"]))
+                points.append(rig.deform(pose or None, mode=scene["mode"]))
         points = np.concatenate(points)
         _BOUNDS[rig_name] = points.min(axis=0), points.max(axis=0)
     return _BOUNDS[rig_name]
@@ -70,14 +80,14 @@ def render_scene(ctx, name: str):
 
     scene = scenes()[name]
     if scene["rig"] not in _RIGS:
-        _RIGS[scene["rig"]] = load_rig(paths.bundled_rig(scene["rig"]))
+        _RIGS[scene["rig"]] = _load(scene["rig"])
     rig = _RIGS[scene["rig"]]
     pose = rig.example_pose(scene["example"]) if "example" in scene else scene["pose"]
     lo, hi = _bounds(scene["rig"])
     camera = Camera.framing(lo, hi, azimuth_deg=scene["azimuth"], elevation_deg=scene["elevation"])
     style = DrawStyle(heatmap=scene["heatmap"])
-    return render_image(ctx, rig.static_inputs(scene["mode"]), rig.frame_inputs(pose, mode=scene["mode"]), camera,
-                        SIZE, style=style)
+    return render_image(ctx, rig.static_inputs(scene["mode"]), rig.frame_inputs(pose or None, mode=scene["mode"]),
+                        camera, SIZE, style=style)
 
 
 def main(argv: list[str]) -> int:

@@ -50,6 +50,9 @@ class StaticInputs:
     weighted: WeightedParams | None = None
     base_color: np.ndarray | None = None  # (V, 4) float32 per-vertex colour from materials, optional
     slots: np.ndarray | None = None  # (V,) int32 row of each vertex in the coefficients, −1 for none; None: row v
+    uv: np.ndarray | None = None  # (V, 2) float32 base-colour texture coordinates (None: nothing textured)
+    texture_ids: np.ndarray | None = None  # (V,) int16 into ``textures``, −1 untextured
+    textures: list | None = None  # viewer.core.model.Texture: (H, W, 4) uint8 sRGB images and their samplers
 
     @property
     def vertex_count(self) -> int:

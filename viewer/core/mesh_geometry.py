@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse
 
 from viewer.core import geometry
+from viewer.core.shading import linear_to_srgb
 from viewer.core.model import Scene
 from viewer.errors import PsdWarning
 
@@ -63,10 +64,14 @@ class MeshGeometry:
     primitive_offsets: list[int]  # first vertex of each primitive
     palette: BonePalette | None = None  # whole scenes: joints index this palette instead of one skin
     parts: SceneParts | None = None  # whole scenes: where each mesh node is
+    uv: np.ndarray | None = None  # (V, 2) float32 base-colour texture coordinates; None when nothing is textured
+    texture_ids: np.ndarray | None = None  # (V,) int16 index into ``textures`` (-1: untextured vertex)
+    textures: list = dataclasses.field(default_factory=list)  # viewer.core.model.Texture of the scene
 
     def __post_init__(self) -> None:
         self._derived_normals: np.ndarray | None = None
-        for f in ("positions", "normals", "indices", "joints", "weights", "targets", "target_normals", "base_color"):
+        for f in ("positions", "normals", "indices", "joints", "weights", "targets", "target_normals", "base_color",
+                  "uv", "texture_ids"):
             a = getattr(self, f)
             if isinstance(a, np.ndarray):
                 a.flags.writeable = False
@@ -251,7 +256,7 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
     mesh = scene.meshes[node.mesh]
     warnings: list[PsdWarning] = []
     skinned = node.skin is not None
-    pos, nrm, idx, jnt, wgt, col = [], [], [], [], [], []
+    pos, nrm, idx, jnt, wgt, col, uv, tex = [], [], [], [], [], [], [], []
     n_targets = len(mesh.primitives[0].targets) if mesh.primitives else 0
     v_total = sum(len(p.positions) for p in mesh.primitives)
     tpos = [[] for _ in range(n_targets)]
@@ -275,7 +280,9 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
                 j, w = p.joints, p.weights
             jnt.append(j)
             wgt.append(w)
-        col.append(np.tile(np.asarray(p.base_color, np.float32), (v, 1)))
+        col.append(vertex_colors(p))
+        uv.append(p.texcoords if p.texcoords is not None else np.zeros((v, 2), np.float32))
+        tex.append(np.full(v, -1 if p.texture is None else p.texture, np.int16))
         for k, t in enumerate(p.targets):
             tpos[k].append(t.position)
             if has_target_normals:
@@ -302,5 +309,26 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
         joints=np.concatenate(jnt).astype(np.uint16) if skinned else None,
         weights=np.concatenate(wgt).astype(np.float32) if skinned else None,
         targets=targets, target_normals=target_normals, target_names=list(mesh.target_names),
-        base_color=np.concatenate(col), primitive_offsets=offsets)
+        base_color=np.concatenate(col), primitive_offsets=offsets, **texturing(uv, tex, scene))
     return geom, warnings
+
+
+def vertex_colors(p) -> np.ndarray:
+    """A primitive's per-vertex base colour, ``(V, 4) float32``: the material's factor times COLOR_0 (glTF's
+    linear vertex colours, brought to the sRGB encoding the shaders decode base colours from)."""
+    factor = np.asarray(p.base_color, np.float32)
+    if p.colors is None:
+        return np.tile(factor, (len(p.positions), 1))
+    c = np.asarray(p.colors, np.float32)
+    out = np.empty((len(c), 4), np.float32)
+    out[:, :3] = factor[:3] * linear_to_srgb(c[:, :3])
+    out[:, 3] = factor[3] * c[:, 3]
+    return out
+
+
+def texturing(uv: list, tex: list, scene: Scene) -> dict:
+    """The ``uv`` / ``texture_ids`` / ``textures`` fields of a geometry (all empty when nothing is textured)."""
+    ids = np.concatenate(tex) if tex else np.zeros(0, np.int16)
+    if not len(ids) or ids.max(initial=-1) < 0:
+        return {}
+    return {"uv": np.concatenate(uv).astype(np.float32), "texture_ids": ids, "textures": list(scene.textures)}

@@ -57,6 +57,21 @@ class Primitive:
     targets: list[MorphTarget] = field(default_factory=list)
     material: int | None = None
     base_color: tuple[float, float, float, float] = (0.8, 0.8, 0.8, 1.0)
+    colors: np.ndarray | None = None  # (V, 4) float32 COLOR_0 (linear, alpha 1 for VEC3), multiplies base_color
+    texcoords: np.ndarray | None = None  # (V, 2) float32, the set the base-colour texture reads (its texCoord)
+    texture: int | None = None  # index into Scene.textures of the base-colour texture, None when untextured
+
+
+@dataclasses.dataclass
+class Texture:
+    """A decoded base-colour texture with its sampler (glTF ``textures[i]`` → ``images`` + ``samplers``)."""
+
+    image: np.ndarray  # (H, W, 4) uint8 RGBA, sRGB-encoded colour, top row first (as glTF's UV origin)
+    wrap_s: int = 10497  # REPEAT (33071 CLAMP_TO_EDGE, 33648 MIRRORED_REPEAT)
+    wrap_t: int = 10497
+    mag_filter: int = 9729  # LINEAR (9728 NEAREST)
+    min_filter: int = 9987  # LINEAR_MIPMAP_LINEAR
+    name: str = ""
 
 
 @dataclasses.dataclass
@@ -114,6 +129,7 @@ class Scene:
     roots: list[int]
     extras: dict = field(default_factory=dict)
     warnings: list[PsdWarning] = field(default_factory=list)
+    textures: list[Texture] = field(default_factory=list)  # the base-colour textures primitives use
 
     def mesh_nodes(self) -> list[int]:
         """Indices of nodes carrying a mesh, in file order."""

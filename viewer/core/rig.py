@@ -292,7 +292,8 @@ class Rig:
                 a.flags.writeable = False
         return StaticInputs(rest_positions=g.positions, rest_normals=g.normals, indices=g.indices, joints=g.joints,
                             weights=g.weights, coefficients=coeffs, normal_coefficients=ncoeffs, weighted=weighted,
-                            base_color=g.base_color, slots=slots)
+                            base_color=g.base_color, slots=slots, uv=g.uv, texture_ids=g.texture_ids,
+                            textures=g.textures or None)
 
     def storage_report(self, mode: str | None = None, *, normals: bool = True) -> StorageReport | None:
         """What storing ``mode``'s rows cost (``psd info``); None for skinning only."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from viewer.core import skeleton
-from viewer.core.mesh_geometry import BonePalette, MeshGeometry, SceneParts, collect_geometry
+from viewer.core.mesh_geometry import BonePalette, MeshGeometry, SceneParts, collect_geometry, texturing
 from viewer.core.model import Scene
 from viewer.errors import PsdWarning
 
@@ -70,7 +70,7 @@ def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]
     target_normals = np.zeros((t_total, v_total, 3), np.float32) if file_normals else None
     v0 = t0 = 0
     parts = SceneParts([], [], [])
-    pos, nrm, idx, jnt, wgt, col, names, offsets = [], [], [], [], [], [], [], []
+    pos, nrm, idx, jnt, wgt, col, names, offsets, uv, tex = [], [], [], [], [], [], [], [], [], []
     for n, g, joints, weights in pieces:
         v, t = len(g.positions), len(g.targets)
         pos.append(g.positions)
@@ -79,6 +79,8 @@ def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]
         jnt.append(np.pad(joints, ((0, 0), (0, k - joints.shape[1]))))
         wgt.append(np.pad(weights, ((0, 0), (0, k - weights.shape[1]))))
         col.append(g.base_color)
+        uv.append(g.uv if g.uv is not None else np.zeros((v, 2), np.float32))
+        tex.append(g.texture_ids if g.texture_ids is not None else np.full(v, -1, np.int16))
         targets[t0:t0 + t, v0:v0 + v] = g.targets
         if target_normals is not None:
             target_normals[t0:t0 + t, v0:v0 + v] = g.target_normals
@@ -93,5 +95,5 @@ def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]
         positions=np.concatenate(pos), normals=np.concatenate(nrm), indices=np.concatenate(idx),
         joints=np.concatenate(jnt).astype(np.uint16), weights=np.concatenate(wgt).astype(np.float32),
         targets=targets, target_normals=target_normals, target_names=names, base_color=np.concatenate(col),
-        primitive_offsets=offsets, palette=palette, parts=parts)
+        primitive_offsets=offsets, palette=palette, parts=parts, **texturing(uv, tex, scene))
     return geometry, warnings

@@ -149,7 +149,8 @@ def headlight_lighting(n, v, albedo) -> np.ndarray:
     return albedo * 0.15 + directional(n, v, v, np.full(3, 1.15), albedo, 32.0, 0.15)
 
 
-def shade(n, v, srgb, *, lighting: str = "studio", key_dir=None, fill_dir=None, rim_dir=None) -> np.ndarray:
+def shade(n, v, srgb, *, lighting: str = "studio", key_dir=None, fill_dir=None, rim_dir=None,
+          texel=None) -> np.ndarray:
     """Final sRGB colour of a fragment, as ``mesh.frag`` computes it (no heat map, no wireframe).
     GLSL twin: ``main`` of mesh.frag.
 
@@ -159,12 +160,15 @@ def shade(n, v, srgb, *, lighting: str = "studio", key_dir=None, fill_dir=None, 
     srgb : (..., 3) base colour
     lighting : "studio" | "headlight" | "normals"
     key_dir, fill_dir, rim_dir : (3,) studio light directions (``viewer.gpu.renderer.light_directions``)
+    texel : (..., 3) sRGB base-colour texture sample (``u_base_texture`` at the fragment's uv), optional
 
     Returns
     -------
     (..., 3) float64 sRGB in [0, 1]
     """
     albedo = srgb_to_linear(srgb)
+    if texel is not None:
+        albedo = albedo * srgb_to_linear(np.asarray(texel, np.float64)[..., :3])
     if lighting == "normals":
         color = srgb_to_linear(0.5 + 0.5 * np.asarray(n, np.float64))
     elif lighting == "headlight":

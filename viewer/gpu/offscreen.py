@@ -140,9 +140,12 @@ def render_image(ctx: moderngl.Context, static: StaticInputs, frame: FrameInputs
 def render_positions_image(ctx: moderngl.Context, positions: np.ndarray, normals: np.ndarray, indices: np.ndarray,
                            camera: Camera, size: tuple[int, int], *, displacement: np.ndarray | None = None,
                            base_color: np.ndarray | None = None, style: DrawStyle | None = None,
-                           samples: int = MSAA_SAMPLES) -> np.ndarray:
-    """Already-deformed geometry (e.g. ``deform_cpu`` output) through ``passthrough.vert`` and the same shading."""
-    renderer = PassthroughRenderer(ctx, indices, base_color=base_color)
+                           samples: int = MSAA_SAMPLES, uv: np.ndarray | None = None,
+                           texture_ids: np.ndarray | None = None, textures=None) -> np.ndarray:
+    """Already-deformed geometry (e.g. ``deform_cpu`` output) through ``passthrough.vert`` and the same shading
+    (textured when ``uv``, ``texture_ids`` and ``textures`` are given, as ``StaticInputs`` carries them)."""
+    renderer = PassthroughRenderer(ctx, indices, base_color=base_color, uv=uv, texture_ids=texture_ids,
+                                   textures=textures)
     try:
         renderer.update(positions, normals, displacement)
         return render_with(ctx, lambda vp: renderer.draw(camera, vp, style=style), size, samples=samples)

@@ -91,6 +91,60 @@ def light_directions(camera: Camera) -> dict[str, np.ndarray]:
     }
 
 
+def texture_order(triangles: np.ndarray, texture_ids: np.ndarray | None) -> tuple[np.ndarray, list[tuple]]:
+    """Triangles grouped by their base-colour texture (each group in :func:`vertex_cache_order`), and the draw
+    ranges ``(first index, index count, texture id or -1)``: one draw call per texture."""
+    tri = np.asarray(triangles).reshape(-1, 3)
+    if texture_ids is None or not len(tri):
+        return vertex_cache_order(tri), [(0, 3 * len(tri), -1)]
+    of_triangle = np.asarray(texture_ids)[tri[:, 0]]
+    order = np.lexsort((tri.min(axis=1), of_triangle))
+    tri, of_triangle = tri[order], of_triangle[order]
+    starts = np.flatnonzero(np.r_[True, of_triangle[1:] != of_triangle[:-1]])
+    ends = np.r_[starts[1:], len(tri)]
+    return tri, [(3 * int(a), 3 * int(b - a), int(of_triangle[a])) for a, b in zip(starts, ends)]
+
+
+#: glTF sampler enums → moderngl (MIRRORED_REPEAT, which moderngl's repeat flags cannot say, repeats).
+_MIPMAP_FILTERS = {9984: moderngl.NEAREST_MIPMAP_NEAREST, 9985: moderngl.LINEAR_MIPMAP_NEAREST,
+                   9986: moderngl.NEAREST_MIPMAP_LINEAR, 9987: moderngl.LINEAR_MIPMAP_LINEAR,
+                   9728: moderngl.NEAREST, 9729: moderngl.LINEAR}
+
+
+def upload_base_textures(ctx: moderngl.Context, textures) -> list[moderngl.Texture]:
+    """Each ``viewer.core.model.Texture`` as an RGBA8 texture with its sampler's wrap and filters (mipmaps when the
+    minification filter uses them). Rows go up top first: glTF's uv (0, 0) is the image's first row."""
+    out = []
+    clear_errors(ctx)
+    for t in textures or []:
+        image = np.ascontiguousarray(t.image, dtype=np.uint8)
+        tex = ctx.texture((image.shape[1], image.shape[0]), 4, image.tobytes())
+        tex.repeat_x = t.wrap_s != 33071
+        tex.repeat_y = t.wrap_t != 33071
+        minf = _MIPMAP_FILTERS.get(t.min_filter, moderngl.LINEAR_MIPMAP_LINEAR)
+        tex.filter = (minf, moderngl.NEAREST if t.mag_filter == 9728 else moderngl.LINEAR)
+        if t.min_filter in (9984, 9985, 9986, 9987):
+            tex.build_mipmaps()
+        out.append(tex)
+    check_errors(ctx, f"uploading {len(out)} base-colour texture(s)")
+    return out
+
+
+def _draw_ranges(ctx, program, vao, ranges, textures, unit: int) -> None:
+    """One draw per range, its texture bound (``u_textured`` says whether it has one)."""
+    if len(ranges) == 1 and ranges[0][2] < 0:
+        _set(program, "u_textured", False)
+        vao.render(moderngl.TRIANGLES)
+        return
+    _set(program, "u_base_texture", unit)
+    for first, count, texture in ranges:
+        textured = 0 <= texture < len(textures)
+        if textured:
+            textures[texture].use(unit)
+        _set(program, "u_textured", textured)
+        vao.render(moderngl.TRIANGLES, vertices=count, first=first)
+
+
 def vertex_cache_order(triangles: np.ndarray) -> np.ndarray:
     """The triangles reordered for the post-transform vertex cache: sorted by their smallest vertex index, so that
     triangles sharing vertices are drawn near each other and a shared vertex is shaded fewer times (the face's
@@ -122,7 +176,7 @@ def _matrix_bytes(m: np.ndarray) -> bytes:
 
 def _shade(ctx: moderngl.Context, program: moderngl.Program, vao: moderngl.VertexArray, camera: Camera,
            viewport: tuple[int, int, int, int], style: DrawStyle, heatmap_scale: float, clear: bool,
-           has_triangles: bool = True) -> None:
+           has_triangles: bool = True, ranges=None, textures=(), texture_unit: int = 0) -> None:
     """The fragment-side uniforms and state shared by both renderers, then the draw (a mesh without triangles,
     e.g. a point primitive, still gets its viewport cleared)."""
     x, y, w, h = (int(v) for v in viewport)
@@ -146,7 +200,7 @@ def _shade(ctx: moderngl.Context, program: moderngl.Program, vao: moderngl.Verte
         _set(program, name, direction)
     ctx.enable(moderngl.DEPTH_TEST)
     ctx.disable(moderngl.CULL_FACE)  # two-sided
-    vao.render(moderngl.TRIANGLES)
+    _draw_ranges(ctx, program, vao, ranges or [(0, 0, -1)], textures, texture_unit)
     ctx.disable(moderngl.DEPTH_TEST)
 
 
@@ -194,6 +248,9 @@ class MeshRenderer:
         self._heat_scale: tuple[int, float] | None = None
         self._diagonal = bbox_diagonal(static.rest_positions) or 1.0
         self._centers_bytes = b""
+        self._base_textures: list[moderngl.Texture] = []
+        self._ranges: list[tuple] = []
+        self._texture_unit = max(self.plan.samplers.values(), default=BONE_UNIT) + 1
         try:
             self._upload(static)
         except BaseException:
@@ -228,7 +285,12 @@ class MeshRenderer:
             for s in range(plan.skin_sets):
                 self._skin_content.append((self._buffer(joints[:, 4 * s:4 * s + 4]), "4u4", f"a_joints{s}"))
                 self._skin_content.append((self._buffer(weights[:, 4 * s:4 * s + 4]), "4f", f"a_weights{s}"))
-        indices = vertex_cache_order(np.asarray(static.indices, dtype=np.uint32)).reshape(-1)
+        if d["HAS_TEXTURE"]:
+            self._content.append((self._buffer(np.asarray(static.uv, dtype=np.float32)), "2f", "a_uv"))
+            self._base_textures = upload_base_textures(ctx, static.textures)
+        triangles, self._ranges = texture_order(np.asarray(static.indices, dtype=np.uint32),
+                                                static.texture_ids if d["HAS_TEXTURE"] else None)
+        indices = triangles.reshape(-1)
         self._index_count = len(indices)
         self._index_buffer = self._buffer(indices)
         check_errors(ctx, "uploading the vertex buffers")
@@ -350,7 +412,8 @@ class MeshRenderer:
         self._bind(program)
         scale = style.heatmap_scale if style.heatmap_scale is not None else (
             self.auto_heatmap_scale() if style.heatmap else 1.0)
-        _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, self._index_count > 0)
+        _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, self._index_count > 0,
+               self._ranges, self._base_textures, self._texture_unit)
 
     def auto_heatmap_scale(self) -> float:
         """The automatic heat-map scale of the current frame (``viewer.core.shading.heatmap_scale``)."""
@@ -403,10 +466,10 @@ class MeshRenderer:
             textures.release()
         for buffer in self._buffers:
             buffer.release()
-        for obj in (self._bones, self._feedback_buffer):
+        for obj in (self._bones, self._feedback_buffer, *self._base_textures):
             if obj is not None:
                 obj.release()
-        self._vaos, self._programs, self._textures, self._buffers = {}, {}, [], []
+        self._vaos, self._programs, self._textures, self._buffers, self._base_textures = {}, {}, [], [], []
         self._bones = self._feedback_buffer = None
 
 
@@ -420,10 +483,16 @@ class PassthroughRenderer:
     base_color : (V, 4) float32 sRGB, optional
     """
 
-    def __init__(self, ctx: moderngl.Context, indices: np.ndarray, *, base_color: np.ndarray | None = None):
+    def __init__(self, ctx: moderngl.Context, indices: np.ndarray, *, base_color: np.ndarray | None = None,
+                 uv: np.ndarray | None = None, texture_ids: np.ndarray | None = None, textures=None):
         self.ctx = ctx
-        self._indices = vertex_cache_order(np.asarray(indices, dtype=np.uint32)).reshape(-1)
+        self._textured = uv is not None and texture_ids is not None and bool(textures)
+        triangles, self._ranges = texture_order(np.asarray(indices, dtype=np.uint32),
+                                                texture_ids if self._textured else None)
+        self._indices = triangles.reshape(-1)
         self._base_color = None if base_color is None else np.asarray(base_color, dtype=np.float32)
+        self._uv = np.asarray(uv, dtype=np.float32) if self._textured else None
+        self._base_textures = upload_base_textures(ctx, textures) if self._textured else []
         self._programs: dict[bool, moderngl.Program] = {}
         self._vaos: dict[bool, moderngl.VertexArray] = {}
         self._buffers: list[moderngl.Buffer] = []
@@ -441,20 +510,22 @@ class PassthroughRenderer:
         for vao in self._vaos.values():
             vao.release()
         for buffer in self._buffers:
-            buffer.release()
+            if buffer is not None:
+                buffer.release()
         self._vaos = {}
         clear_errors(self.ctx)
         self._buffers = [self.ctx.buffer(a.tobytes()) for a in
                          (positions, np.asarray(normals, dtype=np.float32), displacement)]
-        if self._base_color is not None:
-            self._buffers.append(self.ctx.buffer(self._base_color.tobytes()))
+        self._buffers.append(self.ctx.buffer(self._base_color.tobytes()) if self._base_color is not None else None)
+        self._buffers.append(self.ctx.buffer(self._uv.tobytes()) if self._uv is not None else None)
         check_errors(self.ctx, "uploading the deformed vertex buffers")
         self._diagonal = bbox_diagonal(positions) or 1.0
         self._heat_scale = heatmap_scale(displacement[heatmap_sample(len(displacement))], self._diagonal)
 
     def _program(self, wire: bool) -> tuple[moderngl.Program, moderngl.VertexArray]:
         if wire not in self._programs:
-            defines = {"HAS_VERTEX_COLOR": int(self._base_color is not None), "WIREFRAME": int(wire)}
+            defines = {"HAS_VERTEX_COLOR": int(self._base_color is not None), "WIREFRAME": int(wire),
+                       "HAS_TEXTURE": int(self._textured)}
             self._programs[wire] = build_program(self.ctx, "passthrough.vert", "mesh.frag", defines=defines,
                                                  geometry="wireframe.geom" if wire else None)
         if wire not in self._vaos:
@@ -462,6 +533,8 @@ class PassthroughRenderer:
                        (self._buffers[2], "f", "a_displacement")]
             if self._base_color is not None:
                 content.append((self._buffers[3], "4f", "a_color"))
+            if self._uv is not None:
+                content.append((self._buffers[4], "2f", "a_uv"))
             self._vaos[wire] = self.ctx.vertex_array(self._programs[wire], content, self._index_buffer,
                                                      index_element_size=4, skip_errors=True)
         return self._programs[wire], self._vaos[wire]
@@ -475,9 +548,13 @@ class PassthroughRenderer:
         program, vao = self._program(style.wireframe)
         _set(program, "u_base_color", DEFAULT_COLOR)
         scale = style.heatmap_scale if style.heatmap_scale is not None else self._heat_scale
-        _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, len(self._indices) > 0)
+        _shade(self.ctx, program, vao, camera, viewport, style, scale, clear, len(self._indices) > 0,
+               self._ranges, self._base_textures, 0)
 
     def release(self) -> None:
-        for obj in [*self._vaos.values(), *self._programs.values(), *self._buffers, self._index_buffer]:
-            obj.release()
+        for obj in [*self._vaos.values(), *self._programs.values(), *self._buffers, self._index_buffer,
+                    *self._base_textures]:
+            if obj is not None:
+                obj.release()
+        self._base_textures = []
         self._vaos, self._programs, self._buffers = {}, {}, []

@@ -127,7 +127,7 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
     c = coefficients.shape[1]
     groups = activation_groups(c)
     d = {k: 0 for k in ("HAS_CORRECTIVE", "HAS_NORMAL_COEFFICIENTS", "COEFF_TEXTURES", "WEIGHTED", "KERNEL",
-                        "EXAMPLE_COUNT", "AXIS_COUNT", "AXIS_WIDTH", "HAS_VERTEX_COLOR", "SPARSE")}
+                        "EXAMPLE_COUNT", "AXIS_COUNT", "AXIS_WIDTH", "HAS_VERTEX_COLOR", "SPARSE", "HAS_TEXTURE")}
     d.update(COEFF_STRIDE=1, COEFF_WIDTH=1, COEFF_VPT=1, ACTIVATION_GROUPS=groups, POLYNOMIAL=-1, AXIS_VEC4S=1,
              CENTER_VEC4S=1, SKIN_SETS=1)
     sets: list[TextureSet] = []
@@ -188,5 +188,10 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
         max_joint = int(np.max(static.joints)) if np.size(static.joints) else -1
     if static.base_color is not None:
         d["HAS_VERTEX_COLOR"] = 1
+    if static.uv is not None and static.textures and static.texture_ids is not None:
+        if np.shape(static.uv) != (v, 2) or np.shape(static.texture_ids) != (v,):
+            raise PsdError(f"uv {np.shape(static.uv)} and texture ids {np.shape(static.texture_ids)}: expected "
+                           f"({v}, 2) and ({v},)")
+        d["HAS_TEXTURE"] = 1
     return ShaderPlan(defines=d, vertex_count=v, row_count=rows, coefficient_count=c, texture_sets=tuple(sets), skin_sets=skin_sets,
                       max_joint=max_joint, uniform_vectors=uniform_vectors, texture_units=unit)

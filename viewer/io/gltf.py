@@ -6,7 +6,9 @@ escapes; no traceback, no recursion, no read outside the asset's folder, no allo
 to exist (sizes are checked against :class:`Limits` and the real data first).
 
 What is read: nodes (TRS or matrix), meshes (triangles, strips and fans triangulated; points and lines kept with no
-triangles), skins, morph targets, animations and the base colour factor. Images and textures are never decoded.
+triangles), skins, morph targets, animations, the base colour factor, COLOR_0, and the base-colour texture with its
+sampler and uv set (``viewer.io.gltf_images``; an image that cannot be used is a TEXTURE_IGNORED warning). Other
+material textures (normal, metallic-roughness, emissive) are not read.
 
 Choices where the spec leaves room or files are commonly broken:
 
@@ -36,6 +38,7 @@ from viewer.core.model import Animation, Channel, Mesh, MorphTarget, Node, Primi
 from viewer.core.transforms import decompose_matrix
 from viewer.errors import InternalError, PsdError, PsdWarning, json_pointer
 from viewer.io.gltf_accessors import FLOAT, INDEX_COMPONENTS, AccessorReader, Json
+from viewer.io.gltf_images import TextureReader
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
 
 __all__ = ["Limits", "load_scene", "resolve_uri", "WEIGHT_SUM_TOLERANCE"]
@@ -135,6 +138,7 @@ class _Loader:
                                   max_unbacked_elements=self.limits.max_unbacked_elements,
                                   max_referenced_elements=self.limits.max_referenced_elements)
         self.acc.validate_all()
+        self.textures = TextureReader(self.js, self.acc, self.file, self.limits.max_file_bytes, self.warnings)
         meshes = self._read_meshes()
         nodes = self._read_nodes(meshes)
         skins = self._read_skins(nodes)
@@ -143,7 +147,8 @@ class _Loader:
         animations = self._read_animations(nodes, meshes)
         extras = doc.get("extras", {})
         return Scene(source=self.file, nodes=nodes, meshes=meshes, skins=skins, animations=animations, roots=roots,
-                     extras=extras if isinstance(extras, dict) else {}, warnings=self.warnings)
+                     extras=extras if isinstance(extras, dict) else {}, warnings=self.warnings,
+                     textures=self.textures.textures)
 
     def _check_root(self, doc: dict) -> None:
         js = self.js
@@ -250,10 +255,54 @@ class _Loader:
         targets = self._targets(prim, attrs, v, p, positions)
         material = js.index(prim, "material", "materials", *p)
         base_color = (0.8, 0.8, 0.8, 1.0)
+        texture = texcoords = None
         if material is not None:
             base_color = self._base_color(material)
+            texture, texcoords = self._base_texture(material, attrs, v, ap)
+        colors = self._colors(attrs, ap) if "COLOR_0" in attrs else None
         return Primitive(positions=positions, normals=normals, indices=indices, joints=joints, weights=weights,
-                         targets=targets, material=material, base_color=base_color)
+                         targets=targets, material=material, base_color=base_color, colors=colors,
+                         texcoords=texcoords, texture=texture)
+
+    def _base_texture(self, m: int, attrs: dict, v: int, ap: tuple) -> tuple[int | None, np.ndarray | None]:
+        """The material's base-colour texture (an index into the scene's textures) and the UV set it reads."""
+        js = self.js
+        pbr = js.obj(js.doc["materials"][m], "pbrMetallicRoughness", "materials", m)
+        info = pbr.get("baseColorTexture") if pbr is not None else None
+        if not isinstance(info, dict):
+            return None, None
+        tp = ("materials", m, "pbrMetallicRoughness", "baseColorTexture")
+        index = info.get("index")
+        if isinstance(index, bool) or not isinstance(index, int):
+            self.warn("TEXTURE_IGNORED", f"material {m} baseColorTexture has no integer index", json_pointer(*tp))
+            return None, None
+        uv_set = info.get("texCoord", 0)
+        key = f"TEXCOORD_{uv_set}" if isinstance(uv_set, int) and not isinstance(uv_set, bool) else None
+        if key is None or key not in attrs:
+            self.warn("TEXTURE_IGNORED", f"material {m} reads {key or uv_set!r}, which the primitive does not have; "
+                      "its colour alone is used", json_pointer(*tp, "texCoord"))
+            return None, None
+        ti = int(attrs[key])
+        typ, comp, norm = self.acc.describe(ti)
+        if typ != "VEC2" or not (comp == FLOAT or norm):
+            raise PsdError(f"accessor {ti} is {typ} componentType {comp}, expected VEC2 floats (or normalized "
+                           "integers) for texture coordinates", file=self.file, pointer=json_pointer(*ap, key))
+        texture = self.textures.texture(index)
+        if texture is None:
+            return None, None
+        return texture, self.acc.floats32(ti, json_pointer(*ap, key))
+
+    def _colors(self, attrs: dict, ap: tuple) -> np.ndarray:
+        """COLOR_0 as ``(V, 4) float32`` (VEC3 gets alpha 1)."""
+        ci = int(attrs["COLOR_0"])
+        typ, comp, norm = self.acc.describe(ci)
+        if typ not in ("VEC3", "VEC4") or not (comp == FLOAT or norm):
+            raise PsdError(f"accessor {ci} is {typ} componentType {comp}, expected VEC3/VEC4 floats (or normalized "
+                           "integers) for COLOR_0", file=self.file, pointer=json_pointer(*ap, "COLOR_0"))
+        c = np.asarray(self.acc.floats32(ci, json_pointer(*ap, "COLOR_0")), dtype=np.float32)
+        if c.shape[1] == 3:
+            c = np.concatenate([c, np.ones((len(c), 1), np.float32)], axis=1)
+        return np.clip(c, 0.0, 1.0)
 
     def _vec3(self, i: int, used_by: str) -> np.ndarray:
         typ, _, _ = self.acc.describe(i)
