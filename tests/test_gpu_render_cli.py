@@ -167,3 +167,52 @@ def test_an_explicit_sheet_size_is_the_panel_size_even_when_it_is_the_frame_defa
     assert render(capsys, tmp_path, "arm", "--sheet", "--size", "960x720")[0] == 0
     assert render(capsys, tmp_path, "arm", "--sheet")[0] == 0
     assert cells == [(960, 720), jobs.SHEET_CELL]
+
+
+ANIMATED = paths.assets_dir() / "samples" / "RiggedFigure" / "glTF-Binary" / "RiggedFigure.glb"
+
+
+def test_a_clip_renders_every_frame_at_the_size_with_one_camera(capsys, tmp_path):
+    """--fps: numbered files, or one animated GIF / APNG, every frame exactly --size; a single frame rendered on
+    its own is the same picture as that frame of the sequence (one camera per clip)."""
+    from PIL import Image
+
+    pattern = tmp_path / "frames" / "walk_%03d.png"
+    code, _, stdout, err = render(capsys, tmp_path, ANIMATED, "--animation", "0", "--fps", "4", "--size", "80x60",
+                                  name=str(pattern.relative_to(tmp_path)))
+    assert code == 0, err
+    duration = load_rig(ANIMATED).scene.animations[0].duration
+    frames = sorted((tmp_path / "frames").iterdir())
+    assert len(frames) == int(duration * 4 + 1e-9) + 1 and frames[0].name == "walk_000.png"
+    assert all(load_png(f).shape == (60, 80, 4) for f in frames)
+    code, single, _, _ = render(capsys, tmp_path, ANIMATED, "--animation", "0", "--time", "0.5", "--size", "80x60",
+                                name="t05.png")
+    assert load_png(single).tobytes() == load_png(frames[2]).tobytes(), "t = 0.5 s is frame 2 at 4 fps"
+    for ext in ("gif", "apng"):
+        code, clip, stdout, _ = render(capsys, tmp_path, ANIMATED, "--animation", "0", "--fps", "4", "--size",
+                                       "80x60", name=f"clip.{ext}")
+        assert code == 0 and f"{len(frames)} frames" in stdout
+        with Image.open(clip) as im:
+            assert im.size == (80, 60) and getattr(im, "n_frames", 1) == len(frames)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--fps", "4"], "--fps needs --animation"),
+    (["--animation", "0", "--fps", "4"], "needs a numbered name"),
+    (["--animation", "0", "--fps", "0"], "expected a rate"),
+])
+def test_bad_clip_options_are_one_line(capsys, tmp_path, argv, needle):
+    code, out, _, err = render(capsys, tmp_path, ANIMATED, *argv)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_target_looks_at_the_given_point(capsys, tmp_path):
+    rig = load_rig(paths.bundled_rig("arm"))
+    tip = rig.deform({"elbow": 90.0}).max(axis=0)
+    _, centred, _, _ = render(capsys, tmp_path, "arm", "--pose", "elbow=90", "--size", "96x96", name="c.png")
+    code, aimed, _, err = render(capsys, tmp_path, "arm", "--pose", "elbow=90", "--size", "96x96", "--target",
+                                 ",".join(f"{v:.4f}" for v in tip), "--camera", "20,12,0.3", name="t.png")
+    assert code == 0, err
+    assert covered(load_png(aimed)).mean() != covered(load_png(centred)).mean()
+    code, _, _, err = render(capsys, tmp_path, "arm", "--target", "1,2", name="bad.png")
+    assert code == 2 and "--target '1,2' is not X,Y,Z" in err
