@@ -1,4 +1,5 @@
-"""The ``psd`` command: ``info``, ``pose``, ``render``, ``view``, ``check``, ``bench``.
+"""The ``psd`` command: ``info``, ``pose``, ``render``, ``view``, ``check``, ``bench``, and the authoring commands
+``joints``, ``axis``, ``example``, ``mirror``, ``tune`` (``viewer.authoring``).
 
 Bad input of any kind exits with status 2 and one line on stderr naming the file and the field; never a traceback.
 """
@@ -71,6 +72,7 @@ def _add_storage_options(p: argparse.ArgumentParser) -> None:
 
 
 RIG_HELP = "a .glb/.gltf file, or arm / face for the bundled rigs"
+KERNEL_CHOICES = ("gaussian", "linear", "cubic", "thin_plate", "multiquadric", "inverse_multiquadric")
 BUNDLED_RIGS = ("arm", "face")
 
 
@@ -86,7 +88,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("rig", metavar="RIG", help=RIG_HELP)
     _add_pose_options(p)
     p.add_argument("--backend", choices=("cpu", "gpu"), default="cpu")
-    p.add_argument("--vertices", required=True, metavar="OUT.npy", help="float32 (V, 3) world positions")
+    p.add_argument("--vertices", metavar="OUT.npy", help="float32 (V, 3) world positions")
+    p.add_argument("--obj", metavar="OUT.obj", help="the posed mesh as OBJ (vertices in order, never welded): "
+                                                   "the mesh to sculpt on")
 
     p = sub.add_parser("render", help="render a pose (or a contact sheet) to PNG, headless")
     p.add_argument("rig", metavar="RIG", help=RIG_HELP)
@@ -122,6 +126,55 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fallback", metavar="SHEET.png", default=None,
                    help="where there is no display, render a contact sheet here instead (default out/<rig>_sheet.png)")
     _add_storage_options(p)
+
+    p = sub.add_parser("joints", help="every node as a tree: joints, parents, skins, rest rotations, positions")
+    p.add_argument("rig", metavar="RIG", help=RIG_HELP)
+
+    p = sub.add_parser("axis", help="add or remove a pose-space axis (joint-driven or abstract)")
+    axis = p.add_subparsers(dest="action", metavar="add|remove", parser_class=_Parser, required=True)
+    a = axis.add_parser("add", help="add an axis; a plain glTF becomes a rig")
+    a.add_argument("rig", metavar="RIG", help="a .glb/.gltf file (edited in place unless -o)")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("--joint", metavar="JOINT", help="node name or index: the axis turns this joint (degrees)")
+    a.add_argument("--rotation-axis", metavar="X,Y,Z", help="in the joint's local frame (default 0,0,1)")
+    a.add_argument("--min", type=float, required=True, metavar="A")
+    a.add_argument("--max", type=float, required=True, metavar="B")
+    a.add_argument("--default", type=float, metavar="D", help="the rest value (default 0 if in range, else min)")
+    a.add_argument("-o", "--out", metavar="OUT", help="write here instead of editing RIG")
+    a = axis.add_parser("remove", help="remove an axis no example uses")
+    a.add_argument("rig", metavar="RIG")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("-o", "--out", metavar="OUT")
+
+    p = sub.add_parser("example", help="add an example from a sculpt, or remove one")
+    ex = p.add_subparsers(dest="action", metavar="add|remove", parser_class=_Parser, required=True)
+    a = ex.add_parser("add", help="the sculpt at a pose becomes an example (a new morph target)")
+    a.add_argument("rig", metavar="RIG")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("--pose", action="append", default=[], metavar="AXIS=VALUE", help="the example's pose")
+    a.add_argument("--sculpt", required=True, metavar="FILE",
+                   help=".obj, .glb/.gltf or .npy, vertices in psd pose --obj's order")
+    a.add_argument("--space", choices=("posed", "rest"), default="posed",
+                   help="posed (default): the sculpt as seen at the pose, skinning inverted; rest: as is")
+    a.add_argument("-o", "--out", metavar="OUT")
+    a = ex.add_parser("remove", help="remove an example and its morph target")
+    a.add_argument("rig", metavar="RIG")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("-o", "--out", metavar="OUT")
+
+    p = sub.add_parser("mirror", help="mirror each one-sided example to the other side")
+    p.add_argument("rig", metavar="RIG")
+    p.add_argument("--plane", choices=("x", "y", "z"), default="x", help="the symmetry plane's normal (default x)")
+    p.add_argument("--map", action="append", default=[], metavar="LEFT=RIGHT",
+                   help="a name pair (defaults: _L=_R, Left=Right, .L=.R)")
+    p.add_argument("-o", "--out", metavar="OUT")
+
+    p = sub.add_parser("tune", help="leave-one-out error of each kernel over sigma and smoothing")
+    p.add_argument("rig", metavar="RIG")
+    p.add_argument("--kernel", action="append", choices=KERNEL_CHOICES, metavar="K",
+                   help="only this kernel (repeatable; default all)")
+    p.add_argument("--write", action="store_true", help="store the best setting in extras.psd.solver")
+    p.add_argument("-o", "--out", metavar="OUT")
 
     p = sub.add_parser("check", help="render regression tests of your rigs from a TOML manifest (docs/check.md)")
     p.add_argument("manifest", metavar="MANIFEST", help="a .toml file of [defaults] and [[case]] tables")
@@ -271,7 +324,12 @@ def pose_request(rig, args) -> dict:
         if name in joints:
             raise PsdError(f"--joint {name} is given twice; expected each joint once")
         joints[name] = angles
-    rig.joint_indices(joints)  # unknown names now, with the list of joints
+    overridden = rig.joint_indices(joints)  # unknown names now, with the list of joints
+    if rig.pose_space is not None:
+        for axis in rig.pose_space.axes:
+            if axis.joint is not None and axis.joint in overridden and axis.name in given:
+                raise PsdError(f"--pose {axis.name} and --joint set the same joint "
+                               f"({rig.scene.nodes[axis.joint].name or axis.joint}); give one of them")
     animation = None
     if args.animation is not None:
         animation = _animation_index(rig, args.animation)
@@ -329,6 +387,8 @@ def cmd_info(args) -> int:
 
 
 def cmd_pose(args) -> int:
+    if not args.vertices and not args.obj:
+        raise PsdError("psd pose needs --vertices OUT.npy or --obj OUT.obj (or both)")
     rig = load_rig_from_args(args)
     request = pose_request(rig, args)
     if args.backend == "gpu":
@@ -338,8 +398,16 @@ def cmd_pose(args) -> int:
     else:
         positions = rig.deform(**request)
     report_result(rig, request, positions)
-    _save_npy_atomic(args.vertices, np.asarray(positions, dtype=np.float32))
-    print(f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})")
+    if args.vertices:
+        _save_npy_atomic(args.vertices, np.asarray(positions, dtype=np.float32))
+        print(f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})")
+    if args.obj:
+        from viewer.io.sculpts import write_obj
+
+        write_obj(args.obj, positions, rig.geometry.indices,
+                  comment=f"{rig.source} posed by psd pose ({request['mode']}): {len(positions)} vertices in the "
+                          "mesh's order; sculpt without welding or reordering, then psd example add")
+        print(f"wrote {args.obj}: {len(positions)} vertices, {len(rig.geometry.indices)} triangles")
     return EXIT_OK
 
 
@@ -370,6 +438,84 @@ def cmd_view(args) -> int:
     return launch.run_view(args, _resolve_rig_path(args.rig))
 
 
+def _triple(text: str | None, option: str):
+    if text is None:
+        return None
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise PsdError(f"{option} {text!r} is not X,Y,Z (three finite numbers)")
+    return values
+
+
+def _pose_items(items) -> dict[str, float]:
+    pose: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = float("nan")
+        if not sep or not np.isfinite(number):
+            raise PsdError(f"--pose {item!r} is not AXIS=VALUE with a finite number")
+        if name.strip() in pose:
+            raise PsdError(f"--pose {name.strip()} is given twice; expected each axis once")
+        pose[name.strip()] = number
+    return pose
+
+
+def cmd_joints(args) -> int:
+    from viewer import authoring
+
+    print(authoring.joints_text(_resolve_rig_path(args.rig)))
+    return EXIT_OK
+
+
+def cmd_axis(args) -> int:
+    from viewer import authoring
+
+    if args.action == "add":
+        print(authoring.axis_add(args.rig, args.name, joint=args.joint,
+                                 rotation_axis=_triple(args.rotation_axis, "--rotation-axis"), minimum=args.min,
+                                 maximum=args.max, default=args.default, out=args.out))
+    else:
+        print(authoring.axis_remove(args.rig, args.name, out=args.out))
+    return EXIT_OK
+
+
+def cmd_example(args) -> int:
+    from viewer import authoring
+
+    if args.action == "add":
+        print(authoring.example_add(args.rig, args.name, _pose_items(args.pose), args.sculpt, space=args.space,
+                                    out=args.out, warn=warn))
+    else:
+        print(authoring.example_remove(args.rig, args.name, out=args.out))
+    return EXIT_OK
+
+
+def cmd_mirror(args) -> int:
+    from viewer import authoring
+
+    maps = []
+    for item in args.map:
+        left, sep, right = item.partition("=")
+        if not sep or not left or not right:
+            raise PsdError(f"--map {item!r} is not LEFT=RIGHT")
+        maps.append((left, right))
+    print(authoring.mirror(args.rig, plane=args.plane, maps=maps, out=args.out, warn=warn))
+    return EXIT_OK
+
+
+def cmd_tune(args) -> int:
+    from viewer import authoring
+
+    print(authoring.tune_text(args.rig, kernels=args.kernel, write=args.write, out=args.out))
+    return EXIT_OK
+
+
 def cmd_check(args) -> int:
     from viewer import check
 
@@ -387,6 +533,7 @@ def cmd_bench(args) -> int:
 
 
 COMMANDS = {"info": cmd_info, "pose": cmd_pose, "render": cmd_render, "view": cmd_view, "check": cmd_check,
+            "joints": cmd_joints, "axis": cmd_axis, "example": cmd_example, "mirror": cmd_mirror, "tune": cmd_tune,
             "bench": cmd_bench}
 
 

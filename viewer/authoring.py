@@ -1,0 +1,473 @@
+"""Making a rig: ``psd joints``, ``psd axis add|remove``, ``psd example add|remove``, ``psd mirror``, ``psd tune``.
+
+Every edit loads the file losslessly (``viewer.io.gltf_document``), changes what it must — ``extras.psd``, the
+deformed mesh's morph targets on every primitive, ``mesh.weights``, ``mesh.extras.targetNames``, node weights and
+weight animations that must grow or shrink with them — and writes it back atomically, after the loader (and, for
+examples, the solve) accepted the result. The math lives in ``viewer.core`` (``inverse_skinning``, ``symmetry``,
+``tuning``); the viewer's authoring actions call these same functions.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from viewer.errors import PsdError
+
+Warn = Callable[[str], None]
+
+
+# ------------------------------------------------------------------------------------------------ reading
+def _scene(path):
+    from viewer.io.gltf import load_scene
+
+    return load_scene(str(path))
+
+
+def _joint_index(scene, joint) -> int:
+    """A node index from a name or an index (as text or int)."""
+    if isinstance(joint, (int, np.integer)) or (isinstance(joint, str) and joint.strip().lstrip("-").isdigit()):
+        i = int(joint)
+        if not 0 <= i < len(scene.nodes):
+            raise PsdError(f"joint {joint}: the file has nodes 0..{len(scene.nodes) - 1}", file=scene.source)
+        return i
+    matches = [i for i, n in enumerate(scene.nodes) if n.name == joint]
+    if not matches:
+        skin_joints = sorted({j for s in scene.skins for j in s.joints})
+        names = ", ".join(scene.nodes[j].name or f"node {j}" for j in skin_joints[:40]) or "none"
+        raise PsdError(f"no node named {joint!r}; the skin joints are {names}", file=scene.source)
+    if len(matches) > 1:
+        raise PsdError(f"{len(matches)} nodes are named {joint!r} ({', '.join(map(str, matches))}): give the index",
+                       file=scene.source)
+    return matches[0]
+
+
+def joints_text(path) -> str:
+    """``psd joints``: the node tree, each joint with index, name, parent, skins, rest rotation (quaternion and XYZ
+    Euler degrees, the ``--joint`` convention) and world position."""
+    from scipy.spatial.transform import Rotation
+
+    from viewer.core import skeleton
+
+    scene = _scene(path)
+    world = skeleton.world_matrices(scene, skeleton.local_matrices(scene))
+    skins_of: dict[int, list[int]] = {}
+    for s, skin in enumerate(scene.skins):
+        for j in skin.joints:
+            skins_of.setdefault(j, []).append(s)
+    parent = {c: i for i, n in enumerate(scene.nodes) for c in n.children}
+    lines = [f"file: {scene.source}", f"{len(scene.nodes)} nodes, {len(skins_of)} joints in {len(scene.skins)} "
+             f"skin(s); rotations: quaternion (x, y, z, w) and XYZ Euler degrees (X applied first: q = qz qy qx, as "
+             "--joint)"]
+
+    def visit(i: int, depth: int) -> None:
+        node = scene.nodes[i]
+        q = np.asarray(node.rotation, np.float64)
+        euler = Rotation.from_quat(q).as_euler("xyz", degrees=True) if np.linalg.norm(q) > 0 else np.zeros(3)
+        pos = world[i][:3, 3]
+        kind = f"joint of skin {','.join(map(str, skins_of[i]))}" if i in skins_of else \
+            ("mesh" if node.mesh is not None else "node")
+        p = parent.get(i)
+        lines.append(f"{'  ' * depth}[{i}] {node.name or '(unnamed)'}  {kind}  parent {p if p is not None else '-'}  "
+                     f"rotation ({', '.join(f'{x:.4g}' for x in q)}) = XYZ ({', '.join(f'{x:.4g}' for x in euler)})"
+                     f" deg  world ({', '.join(f'{x:.4g}' for x in pos)})")
+        for c in node.children:
+            visit(c, depth + 1)
+
+    roots = [i for i in range(len(scene.nodes)) if i not in parent]
+    for r in roots:
+        visit(r, 0)
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------ the document
+def _open(path):
+    from viewer.io.gltf_document import GltfDocument
+
+    return GltfDocument(path)
+
+
+def _psd(doc, scene, *, create: bool) -> dict:
+    from viewer.io.rig_format import default_mesh_node
+
+    extras = doc.doc.setdefault("extras", {})
+    if not isinstance(extras, dict):
+        raise PsdError("the root 'extras' is not an object", file=str(doc.path), pointer="/extras")
+    psd = extras.get("psd")
+    if psd is None:
+        if not create:
+            raise PsdError("this file has no pose space (extras.psd): add an axis first (psd axis add)",
+                           file=str(doc.path), pointer="/extras/psd")
+        node = default_mesh_node(scene)
+        if node is None:
+            raise PsdError("this file has no mesh node to deform", file=str(doc.path), pointer="/nodes")
+        psd = extras["psd"] = {"version": 1, "mesh_node": node, "axes": [], "examples": [],
+                               "solver": {"method": "rbf", "kernel": "gaussian", "sigma": 0.35, "smoothing": 0.0,
+                                          "polynomial": -1, "weighted": False}}
+    psd.setdefault("axes", [])
+    psd.setdefault("examples", [])
+    return psd
+
+
+def _save(doc, out, check: Callable[[Path], None] | None = None) -> Path:
+    """Save through a probe file when ``check`` (e.g. a solve) must accept the result first."""
+    target = Path(out) if out else doc.path
+    if check is not None:
+        fd, probe = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=str(target.parent))
+        os.close(fd)
+        probe = Path(probe)
+        try:
+            data, side = doc.to_bytes(probe)
+            from viewer.io.gltf_document import _probe_bytes
+
+            probe.write_bytes(_probe_bytes(data, side, probe))
+            check(probe)
+        finally:
+            probe.unlink(missing_ok=True)
+    return doc.save(target)
+
+
+def _mesh_index(doc, psd) -> int:
+    node = psd.get("mesh_node")
+    nodes = doc.doc.get("nodes", [])
+    if not isinstance(node, int) or not 0 <= node < len(nodes) or "mesh" not in nodes[node]:
+        raise PsdError(f"extras.psd.mesh_node {node!r} is not a mesh node", file=str(doc.path),
+                       pointer="/extras/psd/mesh_node")
+    return int(nodes[node]["mesh"])
+
+
+# ------------------------------------------------------------------------------------------------ axes
+def axis_add(path, name: str, *, joint=None, rotation_axis=None, minimum: float, maximum: float,
+             default: float | None = None, out=None) -> str:
+    """``psd axis add``: a joint-driven axis (``joint``, ``rotation_axis`` in the joint's local frame) or an
+    abstract one. A plain glTF becomes a rig (its first skinned or morphed mesh node)."""
+    scene = _scene(path)
+    doc = _open(path)
+    psd = _psd(doc, scene, create=True)
+    if any(isinstance(a, dict) and a.get("name") == name for a in psd["axes"]):
+        raise PsdError(f"axis {name!r} exists already", file=str(path), pointer="/extras/psd/axes")
+    if not (math.isfinite(minimum) and math.isfinite(maximum) and maximum > minimum):
+        raise PsdError(f"--min {minimum:g} --max {maximum:g}: expected finite numbers with max > min")
+    axis: dict = {"name": name, "min": float(minimum), "max": float(maximum)}
+    if default is not None:
+        if not minimum <= default <= maximum:
+            raise PsdError(f"--default {default:g} is outside [{minimum:g}, {maximum:g}]")
+        axis["default"] = float(default)
+    if joint is not None:
+        index = _joint_index(scene, joint)
+        direction = np.asarray(rotation_axis if rotation_axis is not None else (0.0, 0.0, 1.0), np.float64)
+        if direction.shape != (3,) or not np.isfinite(direction).all() or np.linalg.norm(direction) == 0:
+            raise PsdError(f"--rotation-axis {rotation_axis!r}: expected X,Y,Z, not all zero")
+        axis["joint"] = index
+        axis["rotation_axis"] = [float(x) for x in direction / np.linalg.norm(direction)]
+        taken = [a.get("name") for a in psd["axes"] if isinstance(a, dict) and a.get("joint") == index and
+                 np.allclose(a.get("rotation_axis", [0, 0, 1]), axis["rotation_axis"])]
+        if taken:
+            raise PsdError(f"axis {taken[0]!r} already turns joint {index} about that axis")
+    elif rotation_axis is not None:
+        raise PsdError("--rotation-axis needs --joint (an abstract axis turns nothing)")
+    psd["axes"].append(axis)
+    written = _save(doc, out)
+    kind = f"joint {axis['joint']} ({scene.nodes[axis['joint']].name}) about {axis['rotation_axis']}" \
+        if joint is not None else "abstract"
+    return f"wrote {written}: axis {name!r} [{minimum:g}, {maximum:g}], {kind}"
+
+
+def axis_remove(path, name: str, *, out=None) -> str:
+    """``psd axis remove``: refused while an example's pose names the axis."""
+    scene = _scene(path)
+    doc = _open(path)
+    psd = _psd(doc, scene, create=False)
+    names = [a.get("name") for a in psd["axes"] if isinstance(a, dict)]
+    if name not in names:
+        raise PsdError(f"no axis {name!r}; the rig has {', '.join(map(str, names)) or 'none'}", file=str(path),
+                       pointer="/extras/psd/axes")
+    users = [e.get("name") for e in psd["examples"] if isinstance(e, dict) and name in (e.get("pose") or {})]
+    if users:
+        raise PsdError(f"axis {name!r} is used by example(s) {', '.join(map(str, users))}: remove them first",
+                       file=str(path), pointer="/extras/psd/examples")
+    psd["axes"] = [a for a in psd["axes"] if not (isinstance(a, dict) and a.get("name") == name)]
+    return f"wrote {_save(doc, out)}: axis {name!r} removed"
+
+
+# ------------------------------------------------------------------------------------------------ targets
+def _target_names(mesh: dict, count: int) -> list[str]:
+    names = (mesh.get("extras") or {}).get("targetNames")
+    if isinstance(names, list) and len(names) == count and all(isinstance(n, str) for n in names):
+        return list(names)
+    return [f"target_{k}" for k in range(count)]
+
+
+def _weight_channels(doc, mesh_index: int):
+    """(sampler dict, interpolation) of every animation channel animating the weights of a node of this mesh."""
+    nodes = doc.doc.get("nodes", [])
+    users = {i for i, n in enumerate(nodes) if isinstance(n, dict) and n.get("mesh") == mesh_index}
+    for anim in doc.doc.get("animations", []):
+        for ch in anim.get("channels", []):
+            t = ch.get("target", {})
+            if t.get("path") == "weights" and t.get("node") in users:
+                sampler = anim["samplers"][ch["sampler"]]
+                yield sampler, sampler.get("interpolation", "LINEAR")
+
+
+def add_target(doc, mesh_index: int, name: str, deltas: np.ndarray, normal_deltas: np.ndarray | None) -> int:
+    """Append a morph target to every primitive of the mesh (its slice of ``deltas``, in file order); grow
+    ``mesh.weights``, ``targetNames``, node weights and weight animations. Returns the target's index."""
+    mesh = doc.doc["meshes"][mesh_index]
+    prims = mesh["primitives"]
+    count = len(prims[0].get("targets", []))
+    names = _target_names(mesh, count)
+    offset = 0
+    for p in prims:
+        v = doc.doc["accessors"][p["attributes"]["POSITION"]]["count"]
+        target = {"POSITION": doc.append_accessor(np.asarray(deltas[offset:offset + v], np.float32))}
+        others = p.get("targets", [])
+        if others and all("NORMAL" in t for t in others) and "NORMAL" in p["attributes"]:
+            n = normal_deltas[offset:offset + v] if normal_deltas is not None else np.zeros((v, 3), np.float32)
+            target["NORMAL"] = doc.append_accessor(np.asarray(n, np.float32), bounds=False)
+        p.setdefault("targets", []).append(target)
+        offset += v
+    if "weights" in mesh:
+        mesh["weights"] = list(mesh["weights"]) + [0.0]
+    mesh.setdefault("extras", {})["targetNames"] = names + [name]
+    for node in doc.doc.get("nodes", []):
+        if isinstance(node, dict) and node.get("mesh") == mesh_index and "weights" in node:
+            node["weights"] = list(node["weights"]) + [0.0]
+    for sampler, interp in _weight_channels(doc, mesh_index):
+        values = doc.read_floats(sampler["output"]).reshape(-1, count)
+        grown = np.concatenate([values, np.zeros((len(values), 1))], axis=1)
+        sampler["output"] = doc.append_accessor(grown.reshape(-1, 1).astype(np.float32), target=None, bounds=False)
+    return count
+
+
+def remove_target(doc, mesh_index: int, index: int) -> None:
+    """Remove morph target ``index`` from every primitive and everything that counts targets."""
+    mesh = doc.doc["meshes"][mesh_index]
+    count = len(mesh["primitives"][0].get("targets", []))
+    names = _target_names(mesh, count)
+    for p in mesh["primitives"]:
+        del p["targets"][index]
+        if not p["targets"]:
+            del p["targets"]
+    if "weights" in mesh:
+        mesh["weights"] = [w for k, w in enumerate(mesh["weights"]) if k != index]
+    mesh.setdefault("extras", {})["targetNames"] = [n for k, n in enumerate(names) if k != index]
+    for node in doc.doc.get("nodes", []):
+        if isinstance(node, dict) and node.get("mesh") == mesh_index and "weights" in node:
+            node["weights"] = [w for k, w in enumerate(node["weights"]) if k != index]
+    for sampler, _ in _weight_channels(doc, mesh_index):
+        values = np.delete(doc.read_floats(sampler["output"]).reshape(-1, count), index, axis=1)
+        sampler["output"] = doc.append_accessor(values.reshape(-1, 1).astype(np.float32), target=None, bounds=False)
+
+
+# ------------------------------------------------------------------------------------------------ examples
+def sculpt_to_delta(rig, pose: Mapping[str, float], sculpt: np.ndarray, space: str = "posed"):
+    """The corrective (rest-frame delta) of a sculpt made at ``pose``: inverse skinning for ``posed`` (world space
+    as shown at the pose), the sculpt as is for ``rest``. Returns ``(delta (V, 3) float32, InverseReport|None)``."""
+    from viewer.core import skeleton
+    from viewer.core.inverse_skinning import blended_skin_matrices, invert_skinning
+
+    rest = rig.geometry.positions.astype(np.float64)
+    if space == "rest":
+        return (np.asarray(sculpt, np.float64) - rest).astype(np.float32), None
+    if space != "posed":
+        raise PsdError(f"--space {space!r}: expected posed or rest")
+    node_pose, _ = rig.node_pose(pose)
+    world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
+    if rig.palette is not None:
+        matrices = blended_skin_matrices(rig.geometry.joints, rig.geometry.weights, rig.palette.matrices(world))
+    elif rig.skin_index is not None:
+        bones = skeleton.skin_joint_matrices(rig.scene, rig.skin_index, world)
+        matrices = blended_skin_matrices(rig.geometry.joints, rig.geometry.weights, bones)
+    else:
+        matrices = world[rig.mesh_node]
+    rest_new, report = invert_skinning(sculpt, rest, matrices)
+    return (rest_new - rest).astype(np.float32), report
+
+
+def _derived_normals(rig, delta: np.ndarray) -> np.ndarray:
+    from viewer.core.geometry import vertex_normals
+
+    g = rig.geometry
+    return (vertex_normals(g.positions + delta, g.indices) - g.normals).astype(np.float32)
+
+
+def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, space: str = "posed", out=None,
+                warn: Warn | None = None) -> str:
+    """``psd example add``: the sculpt at ``pose`` becomes example ``name`` (a new morph target on the mesh)."""
+    from viewer.io.rigs import load_rig
+    from viewer.io.sculpts import read_sculpt
+
+    rig = load_rig(str(path))
+    if rig.pose_space is None or not rig.pose_space.axes:
+        raise PsdError("this file has no pose-space axes: add one first (psd axis add)", file=str(path),
+                       pointer="/extras/psd/axes")
+    if name in rig.example_names:
+        raise PsdError(f"example {name!r} exists already (psd example remove it first)", file=str(path),
+                       pointer="/extras/psd/examples")
+    full = rig.pose_space.complete(pose)
+    sculpt = read_sculpt(sculpt_path, rig.vertex_count)
+    delta, report = sculpt_to_delta(rig, full, sculpt, space)
+    if report is not None and report.ill_conditioned and warn is not None:
+        warn(report.describe())
+    doc = _open(path)
+    psd = _psd(doc, rig.scene, create=False)
+    mesh_index = _mesh_index(doc, psd)
+    target = add_target(doc, mesh_index, name, delta, _derived_normals(rig, delta))
+    psd["examples"].append({"name": name, "target": target, "pose": {k: float(v) for k, v in dict(pose).items()}})
+    posed = None
+
+    def check(probe: Path) -> None:
+        nonlocal posed
+        checked = load_rig(str(probe))
+        checked.solved  # a meaningless solve is refused here, before anything is written
+        posed = checked.deform(full, mode="psd")
+
+    written = _save(doc, out, check)
+    err = ""
+    if space == "posed" and posed is not None:
+        diag = float(np.linalg.norm(np.ptp(sculpt, axis=0))) or 1.0
+        err = f"; PSD at the pose matches the sculpt to {np.abs(posed - sculpt).max() / diag:.2g} of its size"
+    return f"wrote {written}: example {name!r} (target {target}) at {_pose_text(full)}{err}"
+
+
+def _pose_text(pose: Mapping[str, float]) -> str:
+    return " ".join(f"{k}={v:g}" for k, v in pose.items()) or "the default pose"
+
+
+def example_remove(path, name: str, *, out=None) -> str:
+    """``psd example remove``: its morph target goes too, and the later targets are renumbered."""
+    scene = _scene(path)
+    doc = _open(path)
+    psd = _psd(doc, scene, create=False)
+    found = [k for k, e in enumerate(psd["examples"]) if isinstance(e, dict) and e.get("name") == name]
+    if not found:
+        names = [e.get("name") for e in psd["examples"] if isinstance(e, dict)]
+        raise PsdError(f"no example {name!r}; the rig has {', '.join(map(str, names)) or 'none'}", file=str(path),
+                       pointer="/extras/psd/examples")
+    example = psd["examples"].pop(found[0])
+    target = int(example["target"])
+    shared = [e.get("name") for e in psd["examples"] if e.get("target") == target]
+    if not shared:  # another example using the same target keeps it
+        remove_target(doc, _mesh_index(doc, psd), target)
+        for e in psd["examples"]:
+            if isinstance(e.get("target"), int) and e["target"] > target:
+                e["target"] -= 1
+    return f"wrote {_save(doc, out)}: example {name!r} removed" + ("" if shared else f" with target {target}")
+
+
+# ------------------------------------------------------------------------------------------------ mirroring
+def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=None, warn: Warn | None = None) -> str:
+    """``psd mirror``: for each example on one side, its mirror on the other (names through the map, joint axes
+    through the plane, correctives through the vertex symmetry map)."""
+    from viewer.core import skeleton, symmetry
+    from viewer.io.rigs import load_rig
+
+    if plane not in symmetry.PLANES:
+        raise PsdError(f"--plane {plane!r}: expected x, y or z")
+    pairs = tuple(maps) + symmetry.DEFAULT_MAP
+    rig = load_rig(str(path))
+    if rig.pose_space is None or not rig.pose_space.examples:
+        raise PsdError("this rig has no examples to mirror", file=str(path), pointer="/extras/psd/examples")
+    ps = rig.pose_space
+    mapping, unmatched = symmetry.symmetry_map(rig.geometry.positions, plane)
+    if unmatched and warn is not None:
+        warn(f"{unmatched} of {rig.vertex_count} vertices have no mirror vertex within "
+             f"{symmetry.MATCH_TOLERANCE:g} of the bounding-box diagonal; their mirrored deltas are zero")
+    scene = rig.scene
+    world = skeleton.world_matrices(scene, skeleton.local_matrices(scene))
+    doc = _open(path)
+    psd = _psd(doc, scene, create=False)
+    mesh_index = _mesh_index(doc, psd)
+    axis_names = [a.name for a in ps.axes]
+    added, skipped = [], []
+    for e in ps.examples:
+        new_name = symmetry.mirror_name(e.name, pairs)
+        new_pose = {symmetry.mirror_name(a, pairs): v for a, v in e.pose.items()}
+        if new_name == e.name and new_pose == dict(e.pose):
+            continue  # on the plane (an abstract expression): nothing to mirror
+        if new_name == e.name:
+            new_name = f"{e.name}_mirrored"
+        if new_name in rig.example_names or any(x.get("name") == new_name for x in psd["examples"]):
+            skipped.append(new_name)
+            continue
+        for a_name in new_pose:
+            if a_name in axis_names:
+                continue
+            src = ps.axis(next(k for k in e.pose if symmetry.mirror_name(k, pairs) == a_name))
+            axis = {"name": a_name, "min": src.min, "max": src.max, "default": src.default}
+            if src.joint is not None:
+                joint_name = symmetry.mirror_name(scene.nodes[src.joint].name or "", pairs)
+                other = _joint_index(scene, joint_name)
+                a_world = world[src.joint][:3, :3] @ np.asarray(src.rotation_axis, np.float64)
+                a_local = np.linalg.solve(world[other][:3, :3], symmetry.reflect_axial(a_world, plane))
+                axis.update(joint=other, rotation_axis=[float(x) for x in a_local / np.linalg.norm(a_local)])
+            psd["axes"].append(axis)
+            axis_names.append(a_name)
+        delta = symmetry.mirror_deltas(rig.geometry.targets[e.target], mapping, plane).astype(np.float32)
+        target = add_target(doc, mesh_index, new_name, delta, _derived_normals(rig, delta))
+        psd["examples"].append({"name": new_name, "target": target, "pose": new_pose})
+        added.append(new_name)
+    if not added:
+        return "nothing to mirror" + (f" (mirrors exist already: {', '.join(skipped)})" if skipped else "")
+
+    def check(probe: Path) -> None:
+        load_rig(str(probe)).solved
+
+    written = _save(doc, out, check)
+    return f"wrote {written}: mirrored {', '.join(added)}" + (f"; kept existing {', '.join(skipped)}" if skipped
+                                                              else "")
+
+
+# ------------------------------------------------------------------------------------------------ tuning
+def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
+    """``psd tune``: the leave-one-out table per kernel, the per-example errors, the best setting (``--write``
+    stores it)."""
+    from viewer.core.solve import basis_examples, example_gram
+    from viewer.core.tuning import SMOOTHINGS, tune
+    from viewer.io.rigs import load_rig
+
+    rig = load_rig(str(path))
+    if rig.pose_space is None or not rig.pose_space.examples:
+        raise PsdError("this rig has no examples to tune", file=str(path), pointer="/extras/psd/examples")
+    centers, names, targets = basis_examples(rig.pose_space)
+    gram, m = example_gram(rig.geometry, targets)
+    lo, hi = rig.pose_space.box()
+    result = tune(centers, names, gram, m, kernels=kernels,
+                  box=(np.minimum(lo, centers.min(axis=0)), np.maximum(hi, centers.max(axis=0))))
+    lines = [f"leave-one-out RMS error (scene units, every vertex coordinate) of {len(names)} examples "
+             f"(with the default pose); columns: smoothing; condition number at smoothing 0 in brackets"]
+    for kernel in dict.fromkeys(r.kernel for r in result.rows):
+        rows = [r for r in result.rows if r.kernel == kernel]
+        lines.append(f"{kernel} (polynomial {rows[0].polynomial}):")
+        lines.append("  sigma      " + "".join(f"{s:>12g}" for s in SMOOTHINGS))
+        for sigma in dict.fromkeys(r.sigma for r in rows):
+            cells = [r for r in rows if r.sigma == sigma]
+            text = "".join(f"{'refused' if c.refused else ('-' if not np.isfinite(c.loo_rms) else f'{c.loo_rms:.4g}'):>12}"
+                           for c in cells)
+            cond = cells[0].condition
+            label = "-" if sigma is None else f"{sigma:.4g}"
+            lines.append(f"  {label:<10} {text}   ({cond:.2g})" if np.isfinite(cond) else f"  {label:<10} {text}")
+    if result.best is None:
+        lines.append("no setting gives a defined leave-one-out error")
+        return "\n".join(lines)
+    b = result.best
+    lines.append(f"best: kernel {b.kernel}, sigma {b.sigma if b.sigma is not None else '-'}, smoothing "
+                 f"{b.smoothing:g}, polynomial {b.polynomial}: LOO RMS {b.loo_rms:.4g} (condition {b.condition:.3g})")
+    lines.append("per example at the best setting (the error of predicting it from the others), worst first:")
+    lines += [f"  {n}: {e:.4g}" for n, e in result.per_example]
+    if write:
+        doc = _open(path)
+        psd = _psd(doc, rig.scene, create=False)
+        solver = dict(psd.get("solver") or {})
+        solver.update(method="rbf", kernel=b.kernel, smoothing=b.smoothing, polynomial=b.polynomial)
+        if b.sigma is not None:
+            solver["sigma"] = b.sigma
+        psd["solver"] = solver
+        lines.append(f"wrote {_save(doc, out, lambda probe: load_rig(str(probe)).solved)}: extras.psd.solver")
+    return "\n".join(lines)
