@@ -387,7 +387,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_pose(args) -> int:
-    if not args.vertices and not args.obj:
+    if args.vertices is None and args.obj is None:
         raise PsdError("psd pose needs --vertices OUT.npy or --obj OUT.obj (or both)")
     rig = load_rig_from_args(args)
     request = pose_request(rig, args)
@@ -398,10 +398,10 @@ def cmd_pose(args) -> int:
     else:
         positions = rig.deform(**request)
     report_result(rig, request, positions)
-    if args.vertices:
+    if args.vertices is not None:
         _save_npy_atomic(args.vertices, np.asarray(positions, dtype=np.float32))
         print(f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})")
-    if args.obj:
+    if args.obj is not None:
         from viewer.io.sculpts import write_obj
 
         write_obj(args.obj, positions, rig.geometry.indices,
