@@ -438,18 +438,6 @@ def cmd_view(args) -> int:
     return launch.run_view(args, _resolve_rig_path(args.rig))
 
 
-def _triple(text: str | None, option: str):
-    if text is None:
-        return None
-    try:
-        values = tuple(float(x) for x in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not all(np.isfinite(values)):
-        raise PsdError(f"{option} {text!r} is not X,Y,Z (three finite numbers)")
-    return values
-
-
 def _pose_items(items) -> dict[str, float]:
     pose: dict[str, float] = {}
     for item in items:
@@ -475,10 +463,11 @@ def cmd_joints(args) -> int:
 
 def cmd_axis(args) -> int:
     from viewer import authoring
+    from viewer.options import parse_triple
 
     if args.action == "add":
         print(authoring.axis_add(args.rig, args.name, joint=args.joint,
-                                 rotation_axis=_triple(args.rotation_axis, "--rotation-axis"), minimum=args.min,
+                                 rotation_axis=parse_triple(args.rotation_axis, "--rotation-axis"), minimum=args.min,
                                  maximum=args.max, default=args.default, out=args.out))
     else:
         print(authoring.axis_remove(args.rig, args.name, out=args.out))

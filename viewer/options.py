@@ -39,3 +39,16 @@ def parse_camera(text: str, lo: np.ndarray, hi: np.ndarray) -> Camera:
     if not all(np.isfinite([az, el, dist])) or dist <= 0:
         raise PsdError(f"--camera {text!r}: expected finite angles and a distance > 0")
     return Camera(az, el, dist, (np.asarray(lo) + np.asarray(hi)) / 2)
+
+
+def parse_triple(text: str | None, option: str) -> tuple[float, float, float] | None:
+    """``"X,Y,Z"`` → three finite floats (``--target``, ``--rotation-axis``), or None for None."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(x) for x in str(text).split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise PsdError(f"{option} {text!r} is not X,Y,Z (three finite numbers)")
+    return values  # type: ignore[return-value]

@@ -26,7 +26,7 @@ from viewer.io.images import (
     sequence_path,
     sequence_pattern,
 )
-from viewer.options import parse_camera
+from viewer.options import parse_camera, parse_triple
 
 FRAME_SIZE = (960, 720)  # default size of a psd render frame (pixels)
 SHEET_CELL = (300, 300)  # default panel size of a contact sheet (pixels)
@@ -145,15 +145,8 @@ def _deformed_points(rig, requests, warn: Callable[[str], None] | None = None, *
 
 def parse_target(text: str | None) -> np.ndarray | None:
     """``--target X,Y,Z`` (scene units), or None."""
-    if text is None:
-        return None
-    try:
-        values = np.array([float(v) for v in str(text).split(",")], dtype=np.float64)
-    except ValueError:
-        values = np.zeros(0)
-    if values.shape != (3,) or not np.isfinite(values).all():
-        raise PsdError(f"--target {text!r} is not X,Y,Z (three finite numbers, scene units)")
-    return values
+    values = parse_triple(text, "--target")
+    return None if values is None else np.array(values, dtype=np.float64)
 
 
 def fit_view(camera_arg: str | None, points: np.ndarray, aspect: float, target: np.ndarray | None = None) -> Camera:
