@@ -34,3 +34,21 @@ if [ ! -e "$stamp" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
   touch "$stamp"
 fi
+
+# The Khronos glTF-Validator (npm gltf-validator, pinned in tools/gltf_validator/package-lock.json) for the tests
+# that check edited files (tests/gltf_validator.py). Optional: without npm, or when the install fails, setup goes
+# on and those tests say how to get it.
+validator=tools/gltf_validator
+if command -v npm >/dev/null 2>&1; then
+  vstamp=$validator/node_modules/.installed-$(sha1sum "$validator/package-lock.json" | cut -c1-12)
+  if [ ! -e "$vstamp" ]; then
+    echo "setup: installing the glTF validator into $validator/node_modules"
+    if npm ci --no-audit --no-fund --prefix "$validator" >/dev/null 2>&1; then
+      touch "$vstamp"
+    else
+      echo "setup: warning: npm ci in $validator failed; the glTF validator tests will fail until it installs" >&2
+    fi
+  fi
+else
+  echo "setup: npm not found; skipping the glTF validator (tests that need it are skipped without node)" >&2
+fi

@@ -48,3 +48,222 @@ def test_a_posed_sculpt_becomes_an_example_that_reproduces_it(tmp_path, capsys):
     assert len(after["accessors"]) > len(before["accessors"])
     run(capsys, "example", "remove", rig_path, "knee_90")
     assert "targets" not in split_glb(rig_path.read_bytes())[0]["meshes"][0]["primitives"][0]
+
+
+# ------------------------------------------------------------------------------------------------ helpers
+ARM = paths.assets_dir() / "rigs" / "arm.glb"
+
+
+def posed_vertices(capsys, rig_path, tmp_path, *argv, name="posed.npy"):
+    """What ``psd pose --vertices`` writes at a pose (the mesh an artist sculpts on)."""
+    out = tmp_path / name
+    run(capsys, "pose", rig_path, *argv, "--vertices", out)
+    return np.load(out).astype(np.float64)
+
+
+def bump(points, centre, radius, height, axis=2):
+    """A smooth sculpted bulge: the artist's stroke, reproducible in a test."""
+    shaped = points.copy()
+    d2 = ((points - np.asarray(centre)) ** 2).sum(axis=1)
+    shaped[:, axis] += height * np.exp(-d2 / radius ** 2)
+    return shaped
+
+
+def diagonal_of(points):
+    return float(np.linalg.norm(np.ptp(points, axis=0)))
+
+
+# ------------------------------------------------------------------------------------------------ the arm
+def test_arm_sculpt_at_a_new_pose_is_reproduced_there_and_nothing_moves_at_the_default(tmp_path, capsys):
+    """The arm already has four examples; a fifth sculpted at elbow 100, twist 45 (between them) is inverted
+    through the blended skin matrices and reproduced at its pose; the default pose and the other examples' poses
+    keep their shapes (cardinal weights 1 there, 0 elsewhere)."""
+    rig_path = tmp_path / "arm.glb"
+    shutil.copy(ARM, rig_path)
+    before = load_rig(str(ARM))
+    pose = {"elbow": 100.0, "twist": 45.0}
+    posed = posed_vertices(capsys, rig_path, tmp_path, "--pose", "elbow=100", "--pose", "twist=45")
+    centre = posed[np.argmax(posed[:, 1])]  # the inside of the bend
+    sculpt = bump(posed, centre, 0.15 * diagonal_of(posed), 0.03 * diagonal_of(posed), axis=1)
+    np.save(tmp_path / "sculpt.npy", sculpt)
+    out = run(capsys, "example", "add", rig_path, "elbow_100_twist_45", "--pose", "elbow=100", "--pose", "twist=45",
+              "--sculpt", tmp_path / "sculpt.npy")
+    assert "matches the sculpt" in out
+
+    after = load_rig(str(rig_path))
+    diagonal = diagonal_of(sculpt)
+    assert np.abs(after.deform(pose, mode="psd") - sculpt).max() <= 1e-5 * diagonal
+    np.testing.assert_allclose(after.deform(None, mode="psd"), before.deform(None, mode="psd"), atol=1e-6 * diagonal)
+    for e in before.pose_space.examples:
+        np.testing.assert_allclose(after.deform(dict(e.pose), mode="psd"), before.deform(dict(e.pose), mode="psd"),
+                                   atol=1e-5 * diagonal, err_msg=e.name)
+    # The stored delta is the inverse-skinned difference: re-skinning rest + delta with SSD gives the sculpt.
+    rest = after.geometry.positions.astype(np.float64)
+    k = after.example_names.index("elbow_100_twist_45")
+    target = after.geometry.targets[after.pose_space.examples[k].target].astype(np.float64)
+    reskinned = after.deform(pose, mode="ssd") + _skinned_delta(after, pose, target)
+    np.testing.assert_allclose(reskinned, sculpt, atol=1e-5 * diagonal)
+    assert np.abs(target).max() > 0.01 * diagonal_of(rest)
+
+
+# ------------------------------------------------------------------------------------------------ layering
+def test_three_layered_examples_each_reproduced_at_its_pose(tmp_path, capsys):
+    """Iterative refinement: each sculpt starts from what PSD shows at its pose (earlier examples acting there),
+    and after each add every example so far is reproduced exactly at its own pose."""
+    rig_path = tmp_path / "figure.glb"
+    shutil.copy(FIGURE, rig_path)
+    run(capsys, "axis", "add", rig_path, "knee_L", "--joint", "leg_joint_L_2", "--rotation-axis", "0,0,1",
+        "--min", "0", "--max", "120")
+    run(capsys, "axis", "add", rig_path, "tension", "--min", "0", "--max", "1")
+    layers = [("knee_60", {"knee_L": 60.0}), ("knee_110", {"knee_L": 110.0}),
+              ("knee_110_tense", {"knee_L": 110.0, "tension": 1.0})]
+    sculpts = {}
+    for n, (name, pose) in enumerate(layers):
+        args = [a for k, v in pose.items() for a in ("--pose", f"{k}={v:g}")]
+        shown = posed_vertices(capsys, rig_path, tmp_path, *args, name=f"shown_{n}.npy")
+        centre = shown[np.argsort(shown[:, 1])[len(shown) // 4 + 40 * n]]
+        sculpt = bump(shown, centre, 0.08 * diagonal_of(shown), 0.01 * (n + 1) * diagonal_of(shown), axis=n % 3)
+        np.save(tmp_path / f"{name}.npy", sculpt)
+        run(capsys, "example", "add", rig_path, name, *args, "--sculpt", tmp_path / f"{name}.npy")
+        sculpts[name] = (pose, sculpt)
+        rig = load_rig(str(rig_path))
+        for done, (p, s) in sculpts.items():
+            full = rig.pose_space.complete(p)
+            assert np.abs(rig.deform(full, mode="psd") - s).max() <= 1e-5 * diagonal_of(s), (name, done)
+    # The third layer sits at the same knee angle as the second: its stored corrective is the whole correction
+    # from the skinned mesh (not a difference from the second layer's sculpt).
+    rig = load_rig(str(rig_path))
+    ssd = rig.deform({"knee_L": 110.0, "tension": 1.0}, mode="ssd")
+    assert np.abs(ssd - sculpts["knee_110_tense"][1]).max() > 0.01 * diagonal_of(ssd)
+    original = load_rig(str(FIGURE))
+    np.testing.assert_allclose(rig.deform(None, mode="psd"), original.deform(None), atol=1e-6 * diagonal_of(ssd))
+
+
+# ------------------------------------------------------------------------------------------------ rest space
+def test_a_rest_space_sculpt_is_stored_as_it_is(tmp_path, capsys):
+    """--space rest: the sculpt is the rest-frame shape; the target is sculpt - rest with no inversion, and at
+    the pose PSD is the skinning of that shape."""
+    rig_path = tmp_path / "arm.glb"
+    shutil.copy(ARM, rig_path)
+    rest = load_rig(str(ARM)).geometry.positions.astype(np.float64)
+    sculpt = bump(rest, rest[np.argmax(rest[:, 1])], 0.2 * diagonal_of(rest), 0.02 * diagonal_of(rest), axis=1)
+    obj = tmp_path / "rest_sculpt.obj"
+    obj.write_text("".join(f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in sculpt) + "f 1 2 3\n")
+    run(capsys, "example", "add", rig_path, "elbow_120", "--pose", "elbow=120", "--sculpt", obj, "--space", "rest")
+    rig = load_rig(str(rig_path))
+    k = rig.example_names.index("elbow_120")
+    target = rig.geometry.targets[rig.pose_space.examples[k].target].astype(np.float64)
+    np.testing.assert_allclose(target, sculpt - rest, atol=1e-6)
+    # At the pose, the corrected mesh is the SSD of the rest-space sculpt: compare with a rig whose rest
+    # positions are the sculpt (same file, the sculpt's deltas applied through psd mode at weight 1).
+    pose = {"elbow": 120.0, "twist": 0.0}
+    ssd_of_sculpt = rig.deform(pose, mode="ssd") + _skinned_delta(rig, pose, target)
+    np.testing.assert_allclose(rig.deform(pose, mode="psd"), ssd_of_sculpt, atol=1e-5 * diagonal_of(rest))
+
+
+def _skinned_delta(rig, pose, delta):
+    """Σ_j w_j M_j applied to a rest-frame delta (linear part only): what skinning does to a corrective."""
+    from viewer.core import skeleton
+    from viewer.core.inverse_skinning import blended_skin_matrices
+
+    node_pose, _ = rig.node_pose(pose)
+    world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
+    bones = skeleton.skin_joint_matrices(rig.scene, rig.skin_index, world) if rig.palette is None \
+        else rig.palette.matrices(world)
+    m = blended_skin_matrices(rig.geometry.joints, rig.geometry.weights, bones)
+    return np.einsum("vij,vj->vi", np.asarray(m)[:, :3, :3], delta)
+
+
+# ------------------------------------------------------------------------------------------------ readers
+def test_sculpt_readers_agree_obj_glb_npy(tmp_path, capsys):
+    """The same sculpt as OBJ (from psd pose --obj, faces kept), GLB (a node transform applied: world space)
+    and .npy gives the same example."""
+    from viewer.io.gltf_builder import ARRAY_BUFFER, GltfBuilder
+    from viewer.io.sculpts import read_sculpt
+
+    rig_path = tmp_path / "arm.glb"
+    shutil.copy(ARM, rig_path)
+    run(capsys, "pose", rig_path, "--pose", "elbow=90", "--obj", tmp_path / "posed.obj",
+        "--vertices", tmp_path / "posed.npy")
+    posed = np.load(tmp_path / "posed.npy").astype(np.float64)
+    from_obj = read_sculpt(tmp_path / "posed.obj", len(posed))
+    np.testing.assert_allclose(from_obj, posed, atol=1e-6 * diagonal_of(posed))
+    faces = [ln for ln in (tmp_path / "posed.obj").read_text().splitlines() if ln.startswith("f ")]
+    assert len(faces) == len(load_rig(str(ARM)).geometry.indices) // 3 or len(faces) == len(
+        load_rig(str(ARM)).geometry.indices)
+
+    # A GLB whose node is translated and scaled: the reader applies the node's world transform.
+    b = GltfBuilder()
+    local = (posed - [1.0, 2.0, 3.0]) / 2.0
+    b.json["meshes"] = [{"primitives": [{"attributes": {"POSITION": b.add_accessor(local.astype(np.float32),
+                                                                                    target=ARRAY_BUFFER)}, "mode": 0}]}]
+    b.json["nodes"] = [{"name": "decoy", "mesh": 1}, {"mesh": 0, "translation": [1.0, 2.0, 3.0],
+                                                      "scale": [2.0, 2.0, 2.0]}]
+    b.json["meshes"].append({"primitives": [{"attributes": {
+        "POSITION": b.add_accessor(np.eye(3, dtype=np.float32), target=ARRAY_BUFFER)}, "mode": 0}]})
+    b.json["scenes"] = [{"nodes": [0, 1]}]
+    b.json["scene"] = 0
+    b.write(tmp_path / "sculpt.glb")
+    from_glb = read_sculpt(tmp_path / "sculpt.glb", len(posed))  # the node whose vertex count matches
+    np.testing.assert_allclose(from_glb, posed, atol=1e-5 * diagonal_of(posed))
+
+    sculpt = bump(posed, posed[0], 0.2 * diagonal_of(posed), 0.02 * diagonal_of(posed))
+    np.save(tmp_path / "s.npy", sculpt)
+    (tmp_path / "s.obj").write_text("".join(f"v {x:.12g} {y:.12g} {z:.12g}\n" for x, y, z in sculpt))
+    for ext in ("npy", "obj"):
+        out = tmp_path / f"rig_{ext}.glb"
+        run(capsys, "example", "add", rig_path, "elbow_90", "--pose", "elbow=90", "--sculpt", tmp_path / f"s.{ext}",
+            "-o", out)
+    a, b2 = load_rig(str(tmp_path / "rig_npy.glb")), load_rig(str(tmp_path / "rig_obj.glb"))
+    np.testing.assert_allclose(a.geometry.targets[-1], b2.geometry.targets[-1], atol=1e-6)
+    assert rig_path.read_bytes() == ARM.read_bytes()  # -o leaves the input alone
+
+
+def refused(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert code != 0, out
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert len(lines) >= 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_bad_sculpts_are_refused_in_one_line_and_the_rig_is_untouched(tmp_path, capsys):
+    rig_path = tmp_path / "arm.glb"
+    shutil.copy(ARM, rig_path)
+    v = load_rig(str(ARM)).vertex_count
+    posed = posed_vertices(capsys, rig_path, tmp_path, "--pose", "elbow=90")
+    cases = {}
+    np.save(tmp_path / "welded.npy", posed[: v - 17])
+    cases["welded.npy"] = [str(v - 17), str(v)]
+    (tmp_path / "welded.obj").write_text("".join(f"v {x} {y} {z}\n" for x, y, z in posed[:100]))
+    cases["welded.obj"] = ["100", str(v)]
+    nan = posed.copy()
+    nan[123, 1] = np.nan
+    np.save(tmp_path / "nan.npy", nan)
+    cases["nan.npy"] = ["123", "not finite"]
+    (tmp_path / "inf.obj").write_text("".join(f"v {x} {y} {z}\n" for x, y, z in posed).replace(
+        f"v {posed[5, 0]} ", "v inf ", 1))
+    cases["inf.obj"] = ["not finite"]
+    np.save(tmp_path / "flat.npy", np.ones((v, 3)))
+    cases["flat.npy"] = ["degenerate"]
+    np.save(tmp_path / "shape.npy", np.ones((v, 2)))
+    cases["shape.npy"] = ["(V, 3)"]
+    (tmp_path / "garbage.obj").write_text("v 1 2\n")
+    cases["garbage.obj"] = ["line 1"]
+    (tmp_path / "empty.obj").write_text("# nothing\n")
+    cases["empty.obj"] = ["no 'v' lines"]
+    (tmp_path / "text.npy").write_text("not numpy")
+    cases["text.npy"] = [".npy"]
+    (tmp_path / "bad.glb").write_bytes(b"glTF\x02\x00\x00\x00garbage")
+    cases["bad.glb"] = ["bad.glb"]
+    (tmp_path / "sculpt.fbx").write_text("")
+    cases["sculpt.fbx"] = [".fbx"]
+    cases["missing.obj"] = ["not found"]
+    original = rig_path.read_bytes()
+    for name, expected in cases.items():
+        line = refused(capsys, "example", "add", rig_path, "e", "--pose", "elbow=90", "--sculpt", tmp_path / name)
+        assert name in line, line
+        for text in expected:
+            assert text in line, (name, line)
+        assert rig_path.read_bytes() == original, name

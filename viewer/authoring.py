@@ -125,7 +125,7 @@ def _save(doc, out, check: Callable[[Path], None] | None = None) -> Path:
             data, side = doc.to_bytes(probe)
             from viewer.io.gltf_document import _probe_bytes
 
-            probe.write_bytes(_probe_bytes(data, side, probe))
+            probe.write_bytes(_probe_bytes(data, side, probe, base=doc.path.parent))  # loads wherever it is
             check(probe)
         finally:
             probe.unlink(missing_ok=True)
@@ -245,6 +245,25 @@ def add_target(doc, mesh_index: int, name: str, deltas: np.ndarray, normal_delta
     return count
 
 
+def set_target(doc, mesh_index: int, index: int, deltas: np.ndarray, normal_deltas: np.ndarray | None) -> None:
+    """Replace morph target ``index``'s deltas on every primitive: over its accessors' bytes where they are its
+    own (as :func:`add_target` makes them), else in new accessors. Used when a live-linked sculpt is saved again,
+    so the file does not grow with every save."""
+    mesh = doc.doc["meshes"][mesh_index]
+    offset = 0
+    for p in mesh["primitives"]:
+        v = doc.doc["accessors"][p["attributes"]["POSITION"]]["count"]
+        target = p["targets"][index]
+        d = np.asarray(deltas[offset:offset + v], np.float32)
+        if not doc.overwrite_accessor(target["POSITION"], d):
+            target["POSITION"] = doc.append_accessor(d)
+        if "NORMAL" in target:
+            n = normal_deltas[offset:offset + v] if normal_deltas is not None else np.zeros((v, 3), np.float32)
+            if not doc.overwrite_accessor(target["NORMAL"], n):
+                target["NORMAL"] = doc.append_accessor(np.asarray(n, np.float32), bounds=False)
+        offset += v
+
+
 def remove_target(doc, mesh_index: int, index: int) -> None:
     """Remove morph target ``index`` from every primitive and everything that counts targets."""
     mesh = doc.doc["meshes"][mesh_index]
@@ -298,8 +317,11 @@ def _derived_normals(rig, delta: np.ndarray) -> np.ndarray:
 
 
 def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, space: str = "posed", out=None,
-                warn: Warn | None = None) -> str:
-    """``psd example add``: the sculpt at ``pose`` becomes example ``name`` (a new morph target on the mesh)."""
+                warn: Warn | None = None, replace: bool = False) -> str:
+    """``psd example add``: the sculpt at ``pose`` becomes example ``name`` (a new morph target on the mesh).
+
+    ``replace`` (the viewer's live link): an existing example of that name at the same pose gets the sculpt's
+    corrective in place of its own (same target index), instead of being refused."""
     from viewer.io.rigs import load_rig
     from viewer.io.sculpts import read_sculpt
 
@@ -307,10 +329,16 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
     if rig.pose_space is None or not rig.pose_space.axes:
         raise PsdError("this file has no pose-space axes: add one first (psd axis add)", file=str(path),
                        pointer="/extras/psd/axes")
-    if name in rig.example_names:
-        raise PsdError(f"example {name!r} exists already (psd example remove it first)", file=str(path),
-                       pointer="/extras/psd/examples")
     full = rig.pose_space.complete(pose)
+    if name in rig.example_names:
+        existing = rig.pose_space.examples[rig.example_names.index(name)]
+        if not replace:
+            raise PsdError(f"example {name!r} exists already (psd example remove it first)", file=str(path),
+                           pointer="/extras/psd/examples")
+        if rig.pose_space.complete(dict(existing.pose)) != full:
+            raise PsdError(f"example {name!r} is at {_pose_text(rig.pose_space.complete(dict(existing.pose)))}, "
+                           f"not {_pose_text(full)}: remove it or pick another name", file=str(path),
+                           pointer="/extras/psd/examples")
     sculpt = read_sculpt(sculpt_path, rig.vertex_count)
     delta, report = sculpt_to_delta(rig, full, sculpt, space)
     if report is not None and report.ill_conditioned and warn is not None:
@@ -318,8 +346,12 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
     doc = _open(path)
     psd = _psd(doc, rig.scene, create=False)
     mesh_index = _mesh_index(doc, psd)
-    target = add_target(doc, mesh_index, name, delta, _derived_normals(rig, delta))
-    psd["examples"].append({"name": name, "target": target, "pose": {k: float(v) for k, v in dict(pose).items()}})
+    if name in rig.example_names:
+        target = int(next(e["target"] for e in psd["examples"] if isinstance(e, dict) and e.get("name") == name))
+        set_target(doc, mesh_index, target, delta, _derived_normals(rig, delta))
+    else:
+        target = add_target(doc, mesh_index, name, delta, _derived_normals(rig, delta))
+        psd["examples"].append({"name": name, "target": target, "pose": {k: float(v) for k, v in dict(pose).items()}})
     posed = None
 
     def check(probe: Path) -> None:
@@ -334,6 +366,17 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
         diag = float(np.linalg.norm(np.ptp(sculpt, axis=0))) or 1.0
         err = f"; PSD at the pose matches the sculpt to {np.abs(posed - sculpt).max() / diag:.2g} of its size"
     return f"wrote {written}: example {name!r} (target {target}) at {_pose_text(full)}{err}"
+
+
+def write_posed_obj(path, rig, positions: np.ndarray, mode: str) -> str:
+    """``psd pose --obj`` and the viewer's "export posed mesh": the posed vertices in the mesh's order (never
+    welded) with its triangles, to sculpt on and bring back with ``psd example add``."""
+    from viewer.io.sculpts import write_obj
+
+    write_obj(path, positions, rig.geometry.indices,
+              comment=f"{rig.source} posed by psd ({mode}): {len(positions)} vertices in the mesh's order; sculpt "
+                      "without welding or reordering, then psd example add")
+    return f"wrote {path}: {len(positions)} vertices, {len(rig.geometry.indices)} triangles"
 
 
 def _pose_text(pose: Mapping[str, float]) -> str:
@@ -457,10 +500,18 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
         lines.append("no setting gives a defined leave-one-out error")
         return "\n".join(lines)
     b = result.best
-    lines.append(f"best: kernel {b.kernel}, sigma {b.sigma if b.sigma is not None else '-'}, smoothing "
+    lines.append(f"predicting zero (no interpolation): LOO RMS {result.zero_rms:.4g}")
+    lines.append(f"lowest: kernel {b.kernel}, sigma {b.sigma if b.sigma is not None else '-'}, smoothing "
                  f"{b.smoothing:g}, polynomial {b.polynomial}: LOO RMS {b.loo_rms:.4g} (condition {b.condition:.3g})")
-    lines.append("per example at the best setting (the error of predicting it from the others), worst first:")
+    lines.append("per example at that setting (the error of predicting it from the others), worst first:")
     lines += [f"  {n}: {e:.4g}" for n, e in result.per_example]
+    if not result.informative:
+        lines.append("no setting predicts a left-out example clearly better than zero: the examples do not predict "
+                     "one another (too few, or independent shapes), so leave-one-out cannot choose a setting; keep "
+                     "the current one" + (" (nothing written)" if write else ""))
+        return "\n".join(lines)
+    lines.append(f"best: kernel {b.kernel}, sigma {b.sigma if b.sigma is not None else '-'}, smoothing "
+                 f"{b.smoothing:g}, polynomial {b.polynomial}")
     if write:
         doc = _open(path)
         psd = _psd(doc, rig.scene, create=False)

@@ -402,12 +402,9 @@ def cmd_pose(args) -> int:
         _save_npy_atomic(args.vertices, np.asarray(positions, dtype=np.float32))
         print(f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})")
     if args.obj is not None:
-        from viewer.io.sculpts import write_obj
+        from viewer import authoring
 
-        write_obj(args.obj, positions, rig.geometry.indices,
-                  comment=f"{rig.source} posed by psd pose ({request['mode']}): {len(positions)} vertices in the "
-                          "mesh's order; sculpt without welding or reordering, then psd example add")
-        print(f"wrote {args.obj}: {len(positions)} vertices, {len(rig.geometry.indices)} triangles")
+        print(authoring.write_posed_obj(args.obj, rig, positions, request["mode"]))
     return EXIT_OK
 
 

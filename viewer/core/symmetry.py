@@ -42,11 +42,13 @@ def symmetry_map(positions: np.ndarray, plane: str, tolerance: float = MATCH_TOL
 
 def mirror_deltas(deltas: np.ndarray, mapping: np.ndarray, plane: str) -> np.ndarray:
     """Deltas ``(V, 3)`` of one side moved to the mirror vertices, the plane's normal component negated; vertices
-    without a mirror get zero."""
+    without a mirror get zero. Each vertex reads its mirror's delta (a gather): where seams duplicate a vertex,
+    the nearest-neighbour map sends every copy to one copy on the other side, so a scatter would leave the other
+    copies there at zero."""
     d = np.asarray(deltas, np.float64)
     out = np.zeros_like(d)
     ok = mapping >= 0
-    out[mapping[ok]] = reflect(d[ok], plane)
+    out[ok] = reflect(d[mapping[ok]], plane)
     return out
 
 

@@ -6,6 +6,11 @@ For each kernel: the σ grid ``sigma="auto"`` searches (``rbf.AUTO_SIGMA_GRID`` 
 Gram matrix of the example deltas: O(N³) whatever the mesh), the condition number, and whether the solve would be
 refused. The best setting is the smallest error among the ones the solve accepts; per example, the error of
 predicting it from the others at that setting says which example the rest predict worst.
+
+The baseline is predicting zero (no interpolation at all): its leave-one-out error is the RMS of the deltas
+themselves. A best setting that does not beat it by :data:`INFORMATIVE_GAIN` means the examples do not predict one
+another (independent shapes, as a face's expressions often are): leave-one-out cannot choose a setting then, and
+``psd tune --write`` keeps the file's.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ from viewer.core.posespace import SolverSettings
 from viewer.errors import PsdError
 
 SMOOTHINGS = (0.0, 1e-6, 1e-4, 1e-2)
+#: The best setting must predict left-out examples this much better than zero to be worth choosing.
+INFORMATIVE_GAIN = 0.95
 
 
 @dataclasses.dataclass
@@ -38,6 +45,12 @@ class TuneResult:
     rows: list[TuneRow]
     best: TuneRow | None
     per_example: list[tuple[str, float]]  # (example, LOO RMS when left out) at the best setting, worst first
+    zero_rms: float = np.inf  # the LOO RMS of predicting zero (the deltas' own RMS): the baseline
+
+    @property
+    def informative(self) -> bool:
+        """True when the best setting predicts left-out examples clearly better than zero."""
+        return self.best is not None and self.best.loo_rms < INFORMATIVE_GAIN * self.zero_rms
 
     def settings(self, base: SolverSettings) -> SolverSettings:
         b = self.best
@@ -89,4 +102,6 @@ def tune(centers: np.ndarray, names: list[str], gram: np.ndarray, m: int, *, ker
                               polynomial=best.polynomial)
         errs = np.sqrt(np.maximum(per_example_loo(a, n, gram, m), 0.0))
         per_example = sorted(zip(names, map(float, errs)), key=lambda t: -t[1])
-    return TuneResult(rows, best, per_example)
+    n_m = n * m
+    zero = float(np.sqrt(max(float(np.trace(gram)), 0.0) / n_m)) if n_m else np.inf
+    return TuneResult(rows, best, per_example, zero)

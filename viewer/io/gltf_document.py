@@ -85,6 +85,31 @@ class GltfDocument:
         buffers[0]["byteLength"] = len(blob)
         return len(accessors) - 1
 
+    def overwrite_accessor(self, index: int, array: np.ndarray) -> bool:
+        """Write ``array`` over accessor ``index``'s bytes in place when that is safe: a float32 accessor of the same
+        shape, tightly packed in buffer 0, alone in its bufferView, not sparse (what :meth:`append_accessor`
+        makes). Returns False (nothing changed) otherwise; the caller then appends. Keeps a file that is edited
+        again and again (the viewer's live link) from growing."""
+        accessors = self.doc.get("accessors", [])
+        acc = accessors[index] if 0 <= index < len(accessors) else None
+        a = np.ascontiguousarray(np.asarray(array, np.float32)).reshape(len(array), -1)
+        if not isinstance(acc, dict) or "sparse" in acc or acc.get("componentType") != 5126 or \
+                acc.get("count") != len(a) or acc.get("type") != _TYPE.get(a.shape[1]) or "bufferView" not in acc:
+            return False
+        view_index = acc["bufferView"]
+        if sum(1 for x in accessors if isinstance(x, dict) and x.get("bufferView") == view_index) != 1:
+            return False
+        view = self.doc["bufferViews"][view_index]
+        if view.get("buffer") != 0 or view.get("byteStride") not in (None, 4 * a.shape[1]) or \
+                self.buffers[0] is None or view.get("byteLength", 0) - acc.get("byteOffset", 0) < a.nbytes:
+            return False
+        start = int(view.get("byteOffset", 0)) + int(acc.get("byteOffset", 0))
+        self.buffers[0][start:start + a.nbytes] = a.tobytes()
+        if "min" in acc or "max" in acc:
+            acc["min"] = [float(x) for x in a.min(axis=0)] if len(a) else acc.get("min")
+            acc["max"] = [float(x) for x in a.max(axis=0)] if len(a) else acc.get("max")
+        return True
+
     def read_floats(self, accessor: int) -> np.ndarray:
         """Accessor ``accessor`` decoded as float64 ``(count, n)`` (through the loader's accessor reader)."""
         from viewer.io.gltf_accessors import AccessorReader, Json
@@ -175,13 +200,41 @@ class GltfDocument:
         return out
 
 
-def _probe_bytes(data: bytes, side: dict[Path, bytes], out: Path) -> bytes:
-    """The main file as written, with its side ``.bin`` inlined as a data URI so the probe needs no side file."""
-    if not side:
+def _probe_bytes(data: bytes, side: dict[Path, bytes], out: Path, base: Path | None = None) -> bytes:
+    """The main file as written, with its side ``.bin`` inlined as a data URI so the probe needs no side file.
+
+    With ``base`` (the folder the document was read from), the other files it names (buffers after the first,
+    images) are inlined from there too, so that a probe written where they are not (``-o`` into another folder,
+    before :meth:`GltfDocument.save` copies them) still loads."""
+    if not side and base is None:
         return data
-    doc = json.loads(data)
+    glb = data[:4] == b"glTF"
+    if glb:
+        n = struct.unpack_from("<I", data, 12)[0]
+        doc, rest = json.loads(data[20:20 + n]), data[20 + n:]
+    else:
+        doc, rest = json.loads(data), b""
     for b in doc.get("buffers", []):
         for path, blob in side.items():
             if b.get("uri") == path.name:
                 b["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode("ascii")
-    return json.dumps(doc).encode("utf-8")
+    if base is not None:
+        for kind in ("buffers", "images"):
+            for i, item in enumerate(doc.get(kind, [])):
+                uri = item.get("uri") if isinstance(item, dict) else None
+                if not isinstance(uri, str) or not uri or uri.startswith("data:"):
+                    continue
+                blob = Path(resolve_uri(uri, str(base), file=str(out), pointer=f"/{kind}/{i}/uri")).read_bytes()
+                mime = "application/octet-stream"
+                if kind == "images":
+                    mime = "image/png" if blob[:4] == b"\x89PNG" else \
+                        "image/jpeg" if blob[:3] == b"\xff\xd8\xff" else item.get("mimeType")
+                    if mime not in ("image/png", "image/jpeg"):
+                        continue  # left as it is: the loader says what it makes of it
+                item["uri"] = f"data:{mime};base64," + base64.b64encode(blob).decode("ascii")
+    if not glb:
+        return json.dumps(doc).encode("utf-8")
+    text = json.dumps(doc).encode("utf-8")
+    text += b" " * (-len(text) % 4)
+    body = struct.pack("<I4s", len(text), b"JSON") + text + rest
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
