@@ -230,7 +230,86 @@ def _remember(path: str) -> int:
     return app.run()
 
 
+SKELETON_JOINTS = {"leg_joint_L_2": (0.0, 0.0, 70.0), "arm_joint_R_1": (20.0, -30.0, 45.0)}
+
+
+def _skeleton(path: str, out: str) -> int:
+    """Driver: the Skeleton and Sculpt sections open, two joints turned through the skeleton sliders' state
+    methods, the window captured."""
+    from viewer.app.app import ViewerApp
+    from viewer.app.state import ViewerState
+    from viewer.io.rigs import load_rig
+
+    state = ViewerState(load_rig(path, whole_scene=True), path)
+    state.open_sections = {"Skeleton", "Sculpt"}
+
+    def script(app, frame):
+        s = app.state
+        if frame == 0:
+            s.set_display(overlay=False)
+            names = {name: i for i, _, name in s.joint_tree()}
+            for name, angles in SKELETON_JOINTS.items():
+                s.select_joint(names[name])
+                s.set_joint_rotation(names[name], angles)
+        elif frame == 4:
+            app.capture("joints")
+        elif frame == 5:
+            app.exit()
+
+    app = ViewerApp(state, size=WINDOW, script=script)
+    status = app.run()
+    c = app.captures["joints"]
+    np.savez(out, image=c["image"], viewport=np.asarray(c["viewport"]), camera=json.dumps(_camera_list(c["camera"])),
+             style=json.dumps([state.lighting, list(state.background)]), mode=state.mode, status=status,
+             error=str(state.error))
+    return status
+
+
+@pytest.mark.display
+@pytest.mark.gl
+def test_skeleton_sliders_in_the_window_equal_the_joint_option(tmp_path, gl):
+    """The viewport with joints turned through the Skeleton panel equals the headless render of psd --joint."""
+    _needs_display()
+    import shutil
+
+    from viewer import paths
+    from viewer.cli import main
+    from viewer.core.camera import Camera
+    from viewer.gpu.offscreen import render_image
+    from viewer.gpu.renderer import DrawStyle
+    from viewer.io.images import save_png
+    from viewer.io.rigs import load_rig
+
+    rig_path = tmp_path / "figure.glb"
+    shutil.copy(paths.assets_dir() / "samples" / "RiggedFigure" / "glTF-Binary" / "RiggedFigure.glb", rig_path)
+    assert main(["axis", "add", str(rig_path), "tension", "--min", "0", "--max", "1"]) == 0  # Sculpt section shown
+    out = tmp_path / "skeleton.npz"
+    env = dict(os.environ, XDG_CONFIG_HOME=str(tmp_path / "config"), PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, __file__, "--skeleton", str(rig_path), str(out)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT)
+    assert done.returncode == 0, f"viewer driver failed:\n{done.stdout}\n{done.stderr}"
+    data = np.load(out)
+    assert str(data["error"]) == "None"
+    save_png(tmp_path / "window.png", data["image"])
+    viewport = _region(data["image"], data["viewport"])
+    h, w = viewport.shape[:2]
+    rig = load_rig(str(rig_path))
+    az, el, dist, target, fov = json.loads(str(data["camera"]))
+    lighting, background = json.loads(str(data["style"]))
+    kind = str(data["mode"])
+    frame = rig.frame_inputs(None, mode=kind, joints=SKELETON_JOINTS)
+    expected = render_image(gl, rig.static_inputs(kind), frame, Camera(az, el, dist, np.asarray(target), fov), (w, h),
+                            style=DrawStyle(lighting=lighting, background=tuple(background)))[:, :, :3].astype(np.int16)
+    _assert_images_match(viewport, expected, "skeleton_viewport", tmp_path)
+    rest = render_image(gl, rig.static_inputs(kind), rig.frame_inputs(None, mode=kind),
+                        Camera(az, el, dist, np.asarray(target), fov), (w, h),
+                        style=DrawStyle(lighting=lighting, background=tuple(background)))[:, :, :3].astype(np.int16)
+    assert np.any(np.abs(rest - viewport) > CHANNEL_TOLERANCE, axis=-1).mean() > 0.002  # the joints really moved
+
+
 if __name__ == "__main__":
     if sys.argv[1] == "--remember":
         sys.exit(_remember(sys.argv[2]))
+    if sys.argv[1] == "--skeleton":
+        sys.exit(_skeleton(sys.argv[2], sys.argv[3]))
     sys.exit(_drive(sys.argv[1], sys.argv[2]))

@@ -65,11 +65,21 @@ def controls_panel(state: ViewerState) -> None:
         tune_section(state)
     if state.base_rig.scene.animations and imgui.collapsing_header("Animation", imgui.TreeNodeFlags_.default_open):
         animation_section(state)
-    if MODES[state.mode].kind == "blend" or (state.split and MODES[state.compare_mode].kind == "blend"):
-        if imgui.collapsing_header("Keys (morph weights)"):
-            weights_section(state)
+    if len(state.base_rig.geometry.targets) and _header(state, "Keys (morph weights)"):
+        weights_section(state)
+    if state.base_rig.scene.nodes and _header(state, "Skeleton"):
+        skeleton_section(state)
+    if state.base_rig.pose_space is not None and state.axes and _header(state, "Sculpt"):
+        sculpt_section(state)
     if imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
         view_section(state)
+
+
+def _header(state: ViewerState, name: str) -> bool:
+    """A closed-by-default section; ``state.open_sections`` opens it (scripted runs and screenshots)."""
+    if name in state.open_sections:
+        imgui.set_next_item_open(True, imgui.Cond_.once)
+    return imgui.collapsing_header(name)
 
 
 def pose_section(state: ViewerState) -> None:
@@ -319,6 +329,13 @@ def animation_section(state: ViewerState) -> None:
 
 def weights_section(state: ViewerState) -> None:
     g = state.base_rig.geometry
+    if not (MODES[state.mode].kind == "blend" or (state.split and MODES[state.compare_mode].kind == "blend")):
+        if "blend" in state.available_modes():
+            if imgui.button("show keys (blend mode)"):
+                state.set_mode("blend")
+        else:
+            imgui.text_colored(DIM_COLOR, "this rig's targets are pose-space correctives (Examples panel)")
+            return
     weights = state.blend_weights if state.blend_weights is not None else list(state.base_rig.morph_weights())
     if imgui.button("use the file's weights"):
         state.use_file_weights()
@@ -328,6 +345,78 @@ def weights_section(state: ViewerState) -> None:
         changed, v = imgui.slider_float(f"{name}##w{i}", value, 0.0, 1.0, "%.2f")
         if changed:
             state.set_blend_weight(i, v)
+
+
+def skeleton_section(state: ViewerState) -> None:
+    """The node tree; the selected joint gets three rotation sliders (degrees about its local X, Y, Z on top of
+    its rest rotation, X applied first: psd --joint)."""
+    imgui.begin_child("##skeleton", imgui.ImVec2(0, 160), imgui.ChildFlags_.borders)
+    skin_joints = {j for skin in state.base_rig.scene.skins for j in skin.joints}
+    for index, depth, name in state.joint_tree():
+        imgui.indent(12 * depth + 1)
+        moved = "*" if index in state.joint_rotations else ""
+        label = f"{name}{moved}" + ("" if index in skin_joints else "  (node)")
+        if imgui.selectable(f"{label}##n{index}", state.selected_joint == index)[0]:
+            state.select_joint(index)
+        imgui.unindent(12 * depth + 1)
+    imgui.end_child()
+    j = state.selected_joint
+    if j is None:
+        imgui.text_colored(DIM_COLOR, "select a joint to rotate it")
+    else:
+        driver = state.axis_driving(j)
+        if driver is not None:
+            imgui.text_colored(DIM_COLOR, f"driven by axis {driver!r}: use its Pose slider")
+        else:
+            angles = list(state.joint_rotations.get(j, (0.0, 0.0, 0.0)))
+            for k, axis in enumerate("XYZ"):
+                changed, v = imgui.slider_float(f"{axis}##j{j}", float(angles[k]), -180.0, 180.0, "%.1f°")
+                if changed:
+                    angles[k] = v
+                    state.set_joint_rotation(j, angles)
+            if imgui.is_item_hovered():
+                imgui.set_tooltip("degrees about the joint's local axes on top of its rest rotation, X applied "
+                                  "first (psd --joint NAME=RX,RY,RZ)")
+    if state.joint_rotations:
+        if imgui.button("reset joints"):
+            state.reset_joints()
+        imgui.same_line()
+        imgui.text_colored(DIM_COLOR, "--joint " + " --joint ".join(
+            f"{state.base_rig.scene.nodes[i].name or i}={','.join(f'{x:g}' for x in a)}"
+            for i, a in state.joint_rotations.items()))
+
+
+def sculpt_section(state: ViewerState) -> None:
+    """Export the posed mesh, add an example at this pose from a sculpt file, and the live links."""
+    sc = state.sculpting
+    if not sc.obj_path:
+        sc.obj_path = sc.default_obj_path()
+    imgui.set_next_item_width(-90)
+    _, sc.obj_path = imgui.input_text("##obj", sc.obj_path)
+    imgui.same_line()
+    if imgui.button("Export OBJ"):
+        sc.export_obj(sc.obj_path)
+    if imgui.is_item_hovered():
+        imgui.set_tooltip("the mesh as shown, vertices in the mesh's order (psd pose --obj): sculpt on it")
+    imgui.separator()
+    imgui.set_next_item_width(-90)
+    _, sc.example_name = imgui.input_text("name", sc.example_name)
+    imgui.set_next_item_width(-90)
+    _, sc.sculpt_path = imgui.input_text("sculpt file", sc.sculpt_path)
+    imgui.set_next_item_width(-90)
+    _, sc.space = imgui.combo("space", sc.space, ["posed (as seen)", "rest"])
+    if imgui.button("Add example at this pose"):
+        sc.add_example(sc.example_name, sc.sculpt_path, "posed" if sc.space == 0 else "rest")
+    if sc.links:
+        imgui.text("live link (re-imported when saved):")
+        for link in list(sc.links.values()):
+            imgui.push_id(link.example)
+            colour = ERROR_COLOR if link.last_error else DIM_COLOR
+            imgui.text_colored(colour, f"{link.example} <- {link.sculpt} ({link.imports}x)")
+            imgui.same_line()
+            if imgui.small_button("unlink"):
+                sc.unlink(link.example)
+            imgui.pop_id()
 
 
 def _storage_text(state: ViewerState) -> str:

@@ -63,14 +63,23 @@ class ViewerState:
         self.viewport_aspect = 1.0  # width / height of one side of the 3-D view, set by the window each frame
         self.sweep_axis: str | None = None
         self.screenshot_requests: list[str] = []
+        self.open_sections: set[str] = set()  # closed-by-default panel sections to open (scripts, screenshots)
         self.plotted: dict[str, float] = {}  # what the activation bar plot drew last frame (tests compare it)
         self._sweep_cache: tuple | None = None
         self._frame_cache: dict[tuple, FrameInputs] = {}
+        self.joint_rotations: dict[int, tuple[float, float, float]] = {}  # the skeleton sliders (--joint)
+        self.selected_joint: int | None = None
+        from viewer.app.sculpting import Sculpting
+
+        self.sculpting = Sculpting(self)
         self._install_rig(rig, path)
 
     # ============================================================== file
     def _install_rig(self, rig: Rig, path: str) -> None:
         self.base_rig = rig
+        self.joint_rotations = {}
+        self.selected_joint = None
+        self.sculpting.links.clear()
         self.path = str(path)
         # The Tune panel's settings; method and weighted come from the mode (psd / wpsd / shepard).
         self.solver = rig.solver.replace(method="rbf", weighted=False)
@@ -113,6 +122,33 @@ class ViewerState:
                       f"{len(rig.example_names)} examples, modes {', '.join(self.available_modes())}")
 
         self.worker.submit(f"loading {path}", work, done)
+
+    @staticmethod
+    def load_for_reload(path: str) -> Rig:
+        """Load a file for :meth:`install_reloaded` (the worker's half of a reload)."""
+        return load_rig(path, whole_scene=True)
+
+    def install_reloaded(self, rig: Rig) -> None:
+        """Install the same file again after an edit (an example added, a sculpt re-imported): pose, joint
+        sliders, animation, modes and camera stay as they are."""
+        keep = (dict(self.pose), dict(self.joint_rotations), self.selected_joint, self.animation, self.time,
+                self.playing, self.mode, self.compare_mode, self.camera, dict(self.sculpting.links))
+        self._install_rig(rig, self.path)
+        (pose, joints, selected, self.animation, self.time, self.playing, mode, compare, self.camera,
+         links) = keep
+        self.pose.update({k: v for k, v in pose.items() if k in self.pose})
+        self.joint_rotations, self.selected_joint = joints, selected
+        self.sculpting.links.update(links)
+        modes = self.available_modes()
+        if mode in modes and mode != self.mode:
+            self.set_mode(mode)
+        if compare in modes:
+            self.set_compare_mode(compare)
+
+    def reload(self) -> None:
+        """Read the file again (it was edited elsewhere) keeping the view (:meth:`install_reloaded`)."""
+        path = self.path
+        self.worker.submit(f"reloading {path}", lambda _job: self.load_for_reload(path), self.install_reloaded)
 
     @property
     def rig_name(self) -> str:
@@ -184,6 +220,61 @@ class ViewerState:
         if self.animation is None:
             return dict(self.pose)
         return {a.name: self.pose[a.name] for a in self.axes if a.joint is None}
+
+    # ============================================================== skeleton sliders
+    def joint_tree(self) -> list[tuple[int, int, str]]:
+        """Every node as ``(index, depth, name)`` in tree order (the skeleton panel)."""
+        nodes = self.base_rig.scene.nodes
+        parent = {c: i for i, n in enumerate(nodes) for c in n.children}
+        out: list[tuple[int, int, str]] = []
+
+        def visit(i: int, depth: int) -> None:
+            out.append((i, depth, nodes[i].name or f"node {i}"))
+            for c in nodes[i].children:
+                visit(c, depth + 1)
+
+        for r in (i for i in range(len(nodes)) if i not in parent):
+            visit(r, 0)
+        return out
+
+    def axis_driving(self, joint: int) -> str | None:
+        """The pose-space axis that turns ``joint`` (its sliders are the axis's then), or None."""
+        for a in self.axes:
+            if a.joint == joint:
+                return a.name
+        return None
+
+    def select_joint(self, joint: int | None) -> None:
+        if joint is not None and not 0 <= joint < len(self.base_rig.scene.nodes):
+            self.report_error(f"node {joint} does not exist")
+            return
+        self.selected_joint = joint
+
+    def set_joint_rotation(self, joint: int, degrees) -> None:
+        """Rotate a node about its local X, Y, Z axes on top of its rest rotation (``--joint`` semantics:
+        ``q_rest · qz · qy · qx``); refused on a joint a pose-space axis drives."""
+        angles = tuple(float(x) for x in degrees)
+        if len(angles) != 3 or not all(math.isfinite(x) for x in angles):
+            self.report_error(f"joint {joint}: expected three finite angles, got {degrees!r}")
+            return
+        driver = self.axis_driving(joint)
+        if driver is not None:
+            self.report_error(f"joint {self.base_rig.scene.nodes[joint].name or joint} is driven by axis {driver!r}: "
+                              "use its slider")
+            return
+        if angles == (0.0, 0.0, 0.0):
+            self.joint_rotations.pop(joint, None)
+        else:
+            self.joint_rotations[joint] = angles
+
+    def reset_joints(self) -> None:
+        self.joint_rotations = {}
+
+    def deform_request(self, p: Prepared) -> dict:
+        """The keyword arguments of ``Rig.deform`` / ``frame_inputs`` for what a prepared view shows now."""
+        weights = tuple(self.blend_weights) if (self.blend_weights is not None and p.mode.kind == "blend") else None
+        return {"pose": self._request_pose(), "mode": p.mode.kind, "weights": weights, "animation": self.animation,
+                "time": self.time, "joints": dict(self.joint_rotations) or None}
 
     # ============================================================== modes and solver
     def set_mode(self, mode: str) -> None:
@@ -289,14 +380,13 @@ class ViewerState:
         p = self.view(side)
         if p is None:
             return None
-        pose = self._request_pose()
-        weights = tuple(self.blend_weights) if (self.blend_weights is not None and p.mode.kind == "blend") else None
-        ckey = (p.key, tuple(sorted(pose.items())), weights, self.animation, round(self.time, 6))
+        request = self.deform_request(p)
+        ckey = (p.key, tuple(sorted(request["pose"].items())), request["weights"], self.animation,
+                round(self.time, 6), tuple(sorted(self.joint_rotations.items())))
         frame = self._frame_cache.get(ckey)
         if frame is None:
             try:
-                frame = p.rig.frame_inputs(pose, mode=p.mode.kind, weights=weights, animation=self.animation,
-                                           time=self.time)
+                frame = p.rig.frame_inputs(**request)
             except PsdError as e:
                 self.report_error(str(e))
                 return None
@@ -469,8 +559,9 @@ class ViewerState:
         return self.worker.busy
 
     def poll(self) -> None:
-        """Install finished worker results (main thread, once per frame)."""
+        """Install finished worker results and look at live-linked sculpt files (main thread, once per frame)."""
         self.worker.poll()
+        self.sculpting.poll()
 
     def wait_idle(self, timeout: float = 120.0) -> None:
         """Block until the worker has finished everything queued, then install it (scripts and ``--frames``)."""

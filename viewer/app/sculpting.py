@@ -1,0 +1,162 @@
+"""The viewer's authoring actions: export the posed mesh, add an example at the shown pose from a sculpt file, and
+the live link that re-imports a sculpt each time the artist saves it.
+
+Every edit goes through :mod:`viewer.authoring`, the functions behind ``psd pose --obj`` and ``psd example add``,
+on the worker thread; the rig is then reloaded with the pose, camera and view kept (:meth:`ViewerState.reload`).
+
+Live link: each example added while the viewer is open remembers its sculpt file. :meth:`Sculpting.poll` (every
+frame, at most every :data:`POLL_SECONDS`) looks at the files' modification time and size; when one changed and has
+stayed the same for one more poll (the DCC has finished writing it), the sculpt is read again, its corrective
+replaces the example's own (``example_add(..., replace=True)``, same target), and the rig is re-solved. A file
+that cannot be read (half written, welded) is reported once and retried at its next change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+POLL_SECONDS = 0.1  # how often the live link looks at the sculpt files
+
+
+@dataclasses.dataclass
+class LiveLink:
+    """One example's sculpt file, watched."""
+
+    example: str
+    sculpt: str
+    pose: dict[str, float]
+    space: str
+    stamp: tuple[int, int] | None  # (mtime_ns, size) last imported
+    pending: tuple[int, int] | None = None  # a changed stamp seen once, imported when seen again unchanged
+    imports: int = 0
+    last_error: str | None = None
+
+
+def _stamp(path: str) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size)
+
+
+class Sculpting:
+    """Authoring from the window; ``state`` is the :class:`~viewer.app.state.ViewerState` it acts on."""
+
+    def __init__(self, state):
+        self.state = state
+        self.links: dict[str, LiveLink] = {}
+        self._last_poll = 0.0
+        self._busy = False  # an import is on the worker: no second one until it has finished
+        # The Sculpt panel's text fields (widget scratch values)
+        self.obj_path = ""
+        self.example_name = ""
+        self.sculpt_path = ""
+        self.space = 0  # 0 posed, 1 rest
+
+    # ------------------------------------------------------------------------------------------ export
+    def default_obj_path(self) -> str:
+        p = Path(self.state.path)
+        return str(p.with_name(f"{p.stem}_posed.obj"))
+
+    def export_obj(self, path: str | None = None) -> None:
+        """Write the mesh as shown on the main side (pose, joint sliders, mode) as OBJ, in the mesh's vertex
+        order, to sculpt on (``psd pose --obj``'s function)."""
+        from viewer import authoring
+
+        state = self.state
+        path = str(path or self.default_obj_path())
+        p = state.view("main")
+        if p is None:
+            state.report_error("export posed mesh: the view is still being solved; try again in a moment")
+            return
+        request = state.deform_request(p)
+
+        def work(_job):
+            positions = p.rig.deform(**request)
+            return authoring.write_posed_obj(path, p.rig, positions, p.mode.kind)
+
+        state.worker.submit(f"exporting {Path(path).name}", work, state.info)
+
+    # ------------------------------------------------------------------------------------------ examples
+    def add_example(self, name: str, sculpt: str, space: str = "posed", *, live: bool = True) -> None:
+        """Add example ``name`` at the shown pose from ``sculpt`` (``psd example add``), then reload and, with
+        ``live``, watch the file."""
+        state = self.state
+        name = str(name).strip()
+        rig = state.base_rig
+        if rig.pose_space is None or not rig.pose_space.axes:
+            state.report_error("add example: this file has no pose-space axes (add one with psd axis add)")
+            return
+        if not name:
+            state.report_error("add example: give the example a name")
+            return
+        if state.animation is not None:
+            state.report_error("add example: stop the animation first (an example's pose is its axis values)")
+            return
+        if state.joint_rotations:
+            names = ", ".join(rig.scene.nodes[j].name or str(j) for j in state.joint_rotations)
+            state.report_error(f"add example: the joint sliders move {names}, which no axis records; reset them "
+                               "or add an axis for the joint (psd axis add --joint)")
+            return
+        pose = rig.pose_space.complete(state.pose)
+        self._import(LiveLink(name, str(sculpt), pose, space, _stamp(str(sculpt))), replace=False, live=live)
+
+    def _import(self, link: LiveLink, *, replace: bool, live: bool) -> None:
+        from viewer import authoring
+
+        state = self.state
+        path = state.path
+        self._busy = True
+        started = time.perf_counter()
+
+        def work(_job):
+            text = authoring.example_add(path, link.example, link.pose, link.sculpt, space=link.space,
+                                         replace=replace, warn=state.warn)
+            return text, state.load_for_reload(path)
+
+        def done(result):
+            self._busy = False
+            text, rig = result
+            state.install_reloaded(rig)
+            link.imports += 1
+            link.last_error = None
+            if live:
+                self.links[link.example] = link
+            state.info(f"{text} ({time.perf_counter() - started:.2f} s)")
+
+        def failed():
+            self._busy = False
+            link.last_error = state.error
+            if replace:  # keep watching: the next save may be good
+                self.links[link.example] = link
+
+        state.worker.submit(f"{'re-importing' if replace else 'adding'} {link.example}", work, done, failed)
+
+    def unlink(self, example: str) -> None:
+        self.links.pop(example, None)
+
+    # ------------------------------------------------------------------------------------------ live link
+    def poll(self, now: float | None = None) -> None:
+        """Look at the watched sculpt files (cheap: one ``stat`` each); import the ones saved since."""
+        now = time.perf_counter() if now is None else now
+        if not self.links or self._busy or now - self._last_poll < POLL_SECONDS:
+            return
+        self._last_poll = now
+        for link in list(self.links.values()):
+            stamp = _stamp(link.sculpt)
+            if stamp is None or stamp == link.stamp:
+                link.pending = None
+                continue
+            if link.pending != stamp:  # changed: wait one poll for the writer to finish
+                link.pending = stamp
+                continue
+            link.stamp, link.pending = stamp, None
+            if link.example not in self.state.base_rig.example_names:
+                self.links.pop(link.example)  # removed from the file meanwhile
+                continue
+            self._import(link, replace=True, live=True)
+            return  # one import at a time
