@@ -4,7 +4,9 @@ example, PSD reproducing the sculpt at its pose and leaving the default pose alo
 from __future__ import annotations
 
 import json
+import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 
@@ -267,3 +269,75 @@ def test_bad_sculpts_are_refused_in_one_line_and_the_rig_is_untouched(tmp_path, 
         for text in expected:
             assert text in line, (name, line)
         assert rig_path.read_bytes() == original, name
+
+
+def test_the_readme_rigger_workflow_runs_end_to_end(tmp_path):
+    """tools/rigger_workflow.sh (the README's section, command for command) on a fresh copy of RiggedFigure: every
+    step succeeds, the example reproduces the artist's OBJ at its pose, and the mirror exists."""
+    import subprocess
+    import sys
+
+    from viewer.io.sculpts import read_sculpt
+
+    root = paths.assets_dir().parent
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}:{os.environ['PATH']}")
+    done = subprocess.run(["bash", str(root / "tools" / "rigger_workflow.sh"), str(tmp_path)], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr
+    rig = load_rig(str(tmp_path / "figure.glb"))
+    assert rig.example_names == ["knee_100", "knee_100_mirrored"]
+    sculpt = read_sculpt(tmp_path / "knee_100_sculpt.obj", rig.vertex_count)
+    assert np.abs(rig.deform({"knee_L": 100.0}, mode="psd") - sculpt).max() <= 1e-5 * diagonal_of(sculpt)
+    assert (tmp_path / "knee.png").stat().st_size > 10_000
+
+
+ROBOT = paths.assets_dir() / "samples" / "RobotExpressive" / "RobotExpressive.glb"
+
+
+def test_mesh_option_picks_the_deformed_mesh_of_a_multi_mesh_character(tmp_path, capsys):
+    """RobotExpressive has 14 mesh nodes; --mesh chooses the one the pose space deforms (a joint and its mesh node
+    share names there: --mesh prefers the node with a mesh); once chosen, another --mesh is refused."""
+    rig_path = tmp_path / "robot.glb"
+    shutil.copy(ROBOT, rig_path)
+    line = refused(capsys, "axis", "add", rig_path, "smile_L", "--min", "0", "--max", "1", "--mesh", "Nope")
+    assert "mesh nodes are" in line and "Head" in line
+    line = refused(capsys, "axis", "add", rig_path, "smile_L", "--min", "0", "--max", "1", "--mesh", "6")
+    assert "node 6 has no mesh" in line
+    assert rig_path.read_bytes() == ROBOT.read_bytes()
+    run(capsys, "axis", "add", rig_path, "smile_L", "--min", "0", "--max", "1", "--mesh", "Head")
+    doc, _ = split_glb(rig_path.read_bytes())
+    head = next(i for i, n in enumerate(doc["nodes"]) if n.get("name") == "Head" and "mesh" in n)
+    assert doc["extras"]["psd"]["mesh_node"] == head
+    line = refused(capsys, "axis", "add", rig_path, "wide", "--min", "0", "--max", "1", "--mesh", "Torso")
+    assert "deforms node" in line
+
+    # An example on the head, then its mirror: smile_L -> smile_R through the names, a new abstract axis.
+    posed = posed_vertices(capsys, rig_path, tmp_path, "--pose", "smile_L=1")
+    left = posed[:, 0] > 0.3 * posed[:, 0].max()
+    sculpt = posed.copy()
+    sculpt[left, 1] += 0.05
+    np.save(tmp_path / "smile.npy", sculpt)
+    run(capsys, "example", "add", rig_path, "smile_L", "--pose", "smile_L=1", "--sculpt", tmp_path / "smile.npy")
+    code = main(["mirror", str(rig_path)])
+    out, err = capsys.readouterr()
+    assert code == 0 and "smile_R" in out and "have no mirror vertex" in err  # the head is not exactly symmetric
+    rig = load_rig(str(rig_path))
+    assert rig.example_names == ["smile_L", "smile_R"] and rig.pose_space.axis_names == ["smile_L", "smile_R"]
+
+
+def test_mirror_of_an_example_on_an_unsided_axis_is_not_made(tmp_path, capsys):
+    """An abstract axis with no side in its name: the mirror would sit at the same pose (a singular solve); it is
+    skipped with a warning, and nothing is written."""
+    rig_path = tmp_path / "arm.glb"
+    shutil.copy(ARM, rig_path)
+    run(capsys, "axis", "add", rig_path, "tension", "--min", "0", "--max", "1")
+    rest = load_rig(str(rig_path)).geometry.positions.astype(np.float64)
+    np.save(tmp_path / "t.npy", bump(rest, rest[0], 0.2 * diagonal_of(rest), 0.01 * diagonal_of(rest)))
+    run(capsys, "example", "add", rig_path, "tense_L", "--pose", "tension=1", "--sculpt", tmp_path / "t.npy",
+        "--space", "rest")
+    before = rig_path.read_bytes()
+    code = main(["mirror", str(rig_path), "--plane", "z"])
+    out, err = capsys.readouterr()
+    assert code == 0 and "tense_R" in err and "same pose" in err
+    assert rig_path.read_bytes() == before

@@ -20,6 +20,7 @@ import numpy as np
 from viewer.errors import PsdError
 
 Warn = Callable[[str], None]
+MIRRORED = "_mirrored"  # the suffix of a mirrored example whose name says no side
 
 
 # ------------------------------------------------------------------------------------------------ reading
@@ -29,7 +30,7 @@ def _scene(path):
     return load_scene(str(path))
 
 
-def _joint_index(scene, joint) -> int:
+def _joint_index(scene, joint, mesh: bool = False) -> int:
     """A node index from a name or an index (as text or int)."""
     if isinstance(joint, (int, np.integer)) or (isinstance(joint, str) and joint.strip().lstrip("-").isdigit()):
         i = int(joint)
@@ -37,10 +38,15 @@ def _joint_index(scene, joint) -> int:
             raise PsdError(f"joint {joint}: the file has nodes 0..{len(scene.nodes) - 1}", file=scene.source)
         return i
     matches = [i for i, n in enumerate(scene.nodes) if n.name == joint]
+    if mesh and len(matches) > 1:  # a joint and the mesh it carries often share a name
+        matches = [i for i in matches if scene.nodes[i].mesh is not None] or matches
     if not matches:
-        skin_joints = sorted({j for s in scene.skins for j in s.joints})
-        names = ", ".join(scene.nodes[j].name or f"node {j}" for j in skin_joints[:40]) or "none"
-        raise PsdError(f"no node named {joint!r}; the skin joints are {names}", file=scene.source)
+        if mesh:
+            listed, what = scene.mesh_nodes(), "mesh nodes"
+        else:
+            listed, what = sorted({j for s in scene.skins for j in s.joints}), "skin joints"
+        names = ", ".join(scene.nodes[j].name or f"node {j}" for j in listed[:40]) or "none"
+        raise PsdError(f"no node named {joint!r}; the {what} are {names}", file=scene.source)
     if len(matches) > 1:
         raise PsdError(f"{len(matches)} nodes are named {joint!r} ({', '.join(map(str, matches))}): give the index",
                        file=scene.source)
@@ -92,7 +98,7 @@ def _open(path):
     return GltfDocument(path)
 
 
-def _psd(doc, scene, *, create: bool) -> dict:
+def _psd(doc, scene, *, create: bool, mesh=None) -> dict:
     from viewer.io.rig_format import default_mesh_node
 
     extras = doc.doc.setdefault("extras", {})
@@ -103,12 +109,20 @@ def _psd(doc, scene, *, create: bool) -> dict:
         if not create:
             raise PsdError("this file has no pose space (extras.psd): add an axis first (psd axis add)",
                            file=str(doc.path), pointer="/extras/psd")
-        node = default_mesh_node(scene)
+        node = default_mesh_node(scene) if mesh is None else _joint_index(scene, mesh, mesh=True)
         if node is None:
             raise PsdError("this file has no mesh node to deform", file=str(doc.path), pointer="/nodes")
+        if scene.nodes[node].mesh is None:
+            names = ", ".join(f"{i} {scene.nodes[i].name or ''}".strip() for i in scene.mesh_nodes()[:20])
+            raise PsdError(f"--mesh {mesh}: node {node} has no mesh; the mesh nodes are {names}", file=str(doc.path),
+                           pointer=f"/nodes/{node}")
         psd = extras["psd"] = {"version": 1, "mesh_node": node, "axes": [], "examples": [],
                                "solver": {"method": "rbf", "kernel": "gaussian", "sigma": 0.35, "smoothing": 0.0,
                                           "polynomial": -1, "weighted": False}}
+    elif mesh is not None and _joint_index(scene, mesh, mesh=True) != psd.get("mesh_node"):
+        raise PsdError(f"--mesh {mesh}: the pose space deforms node {psd.get('mesh_node')} already (--mesh chooses it "
+                       "only when the first axis makes the file a rig)", file=str(doc.path),
+                       pointer="/extras/psd/mesh_node")
     psd.setdefault("axes", [])
     psd.setdefault("examples", [])
     return psd
@@ -126,7 +140,11 @@ def _save(doc, out, check: Callable[[Path], None] | None = None) -> Path:
             from viewer.io.gltf_document import _probe_bytes
 
             probe.write_bytes(_probe_bytes(data, side, probe, base=doc.path.parent))  # loads wherever it is
-            check(probe)
+            try:
+                check(probe)
+            except PsdError as e:  # name the user's file, not the probe
+                raise PsdError(f"{e.message}; nothing was written", file=str(target), pointer=e.pointer,
+                               field=e.field) from None
         finally:
             probe.unlink(missing_ok=True)
     return doc.save(target)
@@ -143,12 +161,12 @@ def _mesh_index(doc, psd) -> int:
 
 # ------------------------------------------------------------------------------------------------ axes
 def axis_add(path, name: str, *, joint=None, rotation_axis=None, minimum: float, maximum: float,
-             default: float | None = None, out=None) -> str:
+             default: float | None = None, mesh=None, out=None) -> str:
     """``psd axis add``: a joint-driven axis (``joint``, ``rotation_axis`` in the joint's local frame) or an
-    abstract one. A plain glTF becomes a rig (its first skinned or morphed mesh node)."""
+    abstract one. A plain glTF becomes a rig (``mesh``, or its first skinned or morphed mesh node)."""
     scene = _scene(path)
     doc = _open(path)
-    psd = _psd(doc, scene, create=True)
+    psd = _psd(doc, scene, create=True, mesh=mesh)
     if any(isinstance(a, dict) and a.get("name") == name for a in psd["axes"]):
         raise PsdError(f"axis {name!r} exists already", file=str(path), pointer="/extras/psd/axes")
     if not (math.isfinite(minimum) and math.isfinite(maximum) and maximum > minimum):
@@ -434,8 +452,14 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
         new_pose = {symmetry.mirror_name(a, pairs): v for a, v in e.pose.items()}
         if new_name == e.name and new_pose == dict(e.pose):
             continue  # on the plane (an abstract expression): nothing to mirror
-        if new_name == e.name:
-            new_name = f"{e.name}_mirrored"
+        if new_pose == dict(e.pose):
+            if warn is not None:
+                warn(f"example {e.name!r}: its mirror {new_name!r} would sit at the same pose ({_pose_text(new_pose)}): "
+                     "none of its axes has a mirrored name (e.g. smile_L / smile_R); not mirrored")
+            continue
+        if new_name == e.name:  # no side in the name: a suffix marks the mirror (and mirroring back removes it)
+            new_name = e.name[:-len(MIRRORED)] if e.name.endswith(MIRRORED) and len(e.name) > len(MIRRORED) \
+                else e.name + MIRRORED
         if new_name in rig.example_names or any(x.get("name") == new_name for x in psd["examples"]):
             skipped.append(new_name)
             continue
@@ -501,7 +525,7 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
         return "\n".join(lines)
     b = result.best
     lines.append(f"predicting zero (no interpolation): LOO RMS {result.zero_rms:.4g}")
-    lines.append(f"lowest: kernel {b.kernel}, sigma {b.sigma if b.sigma is not None else '-'}, smoothing "
+    lines.append(f"lowest: kernel {b.kernel}, sigma {f'{b.sigma:.4g}' if b.sigma is not None else '-'}, smoothing "
                  f"{b.smoothing:g}, polynomial {b.polynomial}: LOO RMS {b.loo_rms:.4g} (condition {b.condition:.3g})")
     lines.append("per example at that setting (the error of predicting it from the others), worst first:")
     lines += [f"  {n}: {e:.4g}" for n, e in result.per_example]
@@ -510,7 +534,7 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
                      "one another (too few, or independent shapes), so leave-one-out cannot choose a setting; keep "
                      "the current one" + (" (nothing written)" if write else ""))
         return "\n".join(lines)
-    lines.append(f"best: kernel {b.kernel}, sigma {b.sigma if b.sigma is not None else '-'}, smoothing "
+    lines.append(f"best: kernel {b.kernel}, sigma {f'{b.sigma:.4g}' if b.sigma is not None else '-'}, smoothing "
                  f"{b.smoothing:g}, polynomial {b.polynomial}")
     if write:
         doc = _open(path)

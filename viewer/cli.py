@@ -140,6 +140,8 @@ def _build_parser() -> argparse.ArgumentParser:
     a.add_argument("--min", type=float, required=True, metavar="A")
     a.add_argument("--max", type=float, required=True, metavar="B")
     a.add_argument("--default", type=float, metavar="D", help="the rest value (default 0 if in range, else min)")
+    a.add_argument("--mesh", metavar="NODE", help="the mesh node the pose space deforms, when this axis makes the "
+                   "file a rig (name or index; default: the first skinned or morphed mesh node)")
     a.add_argument("-o", "--out", metavar="OUT", help="write here instead of editing RIG")
     a = axis.add_parser("remove", help="remove an axis no example uses")
     a.add_argument("rig", metavar="RIG")
@@ -465,7 +467,7 @@ def cmd_axis(args) -> int:
     if args.action == "add":
         print(authoring.axis_add(args.rig, args.name, joint=args.joint,
                                  rotation_axis=parse_triple(args.rotation_axis, "--rotation-axis"), minimum=args.min,
-                                 maximum=args.max, default=args.default, out=args.out))
+                                 maximum=args.max, default=args.default, mesh=args.mesh, out=args.out))
     else:
         print(authoring.axis_remove(args.rig, args.name, out=args.out))
     return EXIT_OK
