@@ -340,4 +340,43 @@ def test_mirror_of_an_example_on_an_unsided_axis_is_not_made(tmp_path, capsys):
     code = main(["mirror", str(rig_path), "--plane", "z"])
     out, err = capsys.readouterr()
     assert code == 0 and "tense_R" in err and "same pose" in err
+    # The wrist twist (a centre joint through the z plane) reverses: the mirror of twist=+90 is the existing
+    # twist=-90 example, found by its pose; the elbow bend maps onto itself.
+    assert "twist_pos90_mirrored (= twist_neg90, at its pose)" in out and "its own mirror" in out and "elbow_70" in out
     assert rig_path.read_bytes() == before
+
+
+def test_mirror_of_a_centre_joint_axis_negates_a_twist_and_keeps_a_bend(tmp_path, capsys):
+    """A joint on the plane (the spine): a twist about the vertical reflects to its opposite, so the mirror of
+    twist=30 is twist=-30 on the same axis; a bend about the plane's normal maps onto itself, so its mirror would
+    be the same pose and is not made."""
+    from viewer.core import skeleton
+    from viewer.io.gltf import load_scene
+
+    rig_path = tmp_path / "figure.glb"
+    shutil.copy(FIGURE, rig_path)
+    scene = load_scene(str(FIGURE))
+    spine = next(i for i, n in enumerate(scene.nodes) if n.name == "torso_joint_2")
+    world = skeleton.world_matrices(scene, skeleton.local_matrices(scene))[spine][:3, :3]
+    vertical = np.linalg.solve(world, [0.0, 1.0, 0.0])
+    across = np.linalg.solve(world, [1.0, 0.0, 0.0])
+    fmt = lambda v: ",".join(f"{x:.9g}" for x in v / np.linalg.norm(v))  # noqa: E731
+    run(capsys, "axis", "add", rig_path, "spine_twist", "--joint", "torso_joint_2", "--rotation-axis", fmt(vertical),
+        "--min", "-45", "--max", "45")
+    run(capsys, "axis", "add", rig_path, "spine_bend", "--joint", "torso_joint_2", "--rotation-axis", fmt(across),
+        "--min", "-45", "--max", "45")
+    for name, pose in (("twist_30", "spine_twist=30"), ("bend_20", "spine_bend=20")):
+        shown = posed_vertices(capsys, rig_path, tmp_path, "--pose", pose, name=f"{name}_shown.npy")
+        left = shown[:, 0] > 0.05
+        sculpt = shown.copy()
+        sculpt[left, 2] += 0.01
+        np.save(tmp_path / f"{name}.npy", sculpt)
+        run(capsys, "example", "add", rig_path, name, "--pose", pose, "--sculpt", tmp_path / f"{name}.npy")
+    code = main(["mirror", str(rig_path)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "twist_30_mirrored" in out and "its own mirror" in out and "bend_20" in out
+    rig = load_rig(str(rig_path))
+    assert rig.example_names == ["twist_30", "bend_20", "twist_30_mirrored"]
+    assert rig.pose_space.complete(rig.example_pose("twist_30_mirrored")) == {"spine_twist": -30.0, "spine_bend": 0.0}
+    assert [a.name for a in rig.pose_space.axes] == ["spine_twist", "spine_bend"]  # no new axis

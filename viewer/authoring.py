@@ -446,12 +446,49 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
     psd = _psd(doc, scene, create=False)
     mesh_index = _mesh_index(doc, psd)
     axis_names = [a.name for a in ps.axes]
-    added, skipped = [], []
+    added, skipped, own = [], [], []
+    taken = {x.name: ps.complete(dict(x.pose)) for x in ps.examples}  # example poses, to find existing mirrors
+
+    def mirrored_value(a_name: str, v: float) -> tuple[float | None, str]:
+        """The value of an axis that mirrors onto itself (no side in its name): an abstract axis keeps it; a joint
+        axis on a joint of the plane (a spine) keeps it when the reflected rotation axis is the same and negates it
+        when it is opposite (a twist); otherwise there is no mirrored value (None, why)."""
+        src = ps.axis(a_name)
+        if src.joint is None:
+            return v, ""
+        if symmetry.mirror_name(scene.nodes[src.joint].name or "", pairs) != (scene.nodes[src.joint].name or ""):
+            return None, (f"axis {a_name!r} turns a sided joint ({scene.nodes[src.joint].name}) but has no side in its "
+                          "name: rename it (e.g. knee_L) so that its mirror axis can be named")
+        a_world = world[src.joint][:3, :3] @ np.asarray(src.rotation_axis, np.float64)
+        a_world = a_world / np.linalg.norm(a_world)
+        cos = float(a_world @ symmetry.reflect_axial(a_world, plane))
+        if cos > 1 - 1e-6:
+            return v, ""
+        if cos < -1 + 1e-6:
+            if src.min <= -v <= src.max:
+                return -v, ""
+            return None, (f"its mirror is {a_name}={-v:g} (the {plane} plane reverses the rotation of "
+                          f"{scene.nodes[src.joint].name}), outside the axis range [{src.min:g}, {src.max:g}]")
+        return None, (f"axis {a_name!r} turns {scene.nodes[src.joint].name} about an axis that the {plane} plane "
+                      "maps onto neither itself nor its opposite")
+
     for e in ps.examples:
         new_name = symmetry.mirror_name(e.name, pairs)
-        new_pose = {symmetry.mirror_name(a, pairs): v for a, v in e.pose.items()}
+        new_pose, why = {}, ""
+        for a, v in e.pose.items():
+            mirrored_axis = symmetry.mirror_name(a, pairs)
+            value, why_not = (v, "") if mirrored_axis != a else mirrored_value(a, v)
+            if value is None:
+                why = why_not
+                break
+            new_pose[mirrored_axis] = value
+        if why:
+            if warn is not None:
+                warn(f"example {e.name!r} not mirrored: {why}")
+            continue
         if new_name == e.name and new_pose == dict(e.pose):
-            continue  # on the plane (an abstract expression): nothing to mirror
+            own.append(e.name)  # its pose maps onto itself (an abstract expression, a spine bend)
+            continue
         if new_pose == dict(e.pose):
             if warn is not None:
                 warn(f"example {e.name!r}: its mirror {new_name!r} would sit at the same pose ({_pose_text(new_pose)}): "
@@ -463,6 +500,13 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
         if new_name in rig.example_names or any(x.get("name") == new_name for x in psd["examples"]):
             skipped.append(new_name)
             continue
+        if all(a in ps.axis_names for a in new_pose):
+            full = ps.complete(new_pose)
+            there = next((n for n, p in taken.items() if p == full), None)
+            if there is not None:  # e.g. the mirror of twist=+90 on a centre joint is the twist=-90 example
+                skipped.append(f"{new_name} (= {there}, at its pose)")
+                continue
+            taken[new_name] = full
         for a_name in new_pose:
             if a_name in axis_names:
                 continue
@@ -480,15 +524,17 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
         target = add_target(doc, mesh_index, new_name, delta, _derived_normals(rig, delta))
         psd["examples"].append({"name": new_name, "target": target, "pose": new_pose})
         added.append(new_name)
+    note = (f"; kept existing {', '.join(skipped)}" if skipped else "") + \
+        (f"; its own mirror (the pose maps onto itself): {', '.join(own)}" if own else "")
     if not added:
-        return "nothing to mirror" + (f" (mirrors exist already: {', '.join(skipped)})" if skipped else "")
+        return "nothing to mirror" + (f" (mirrors exist already: {', '.join(skipped)})" if skipped else "") + \
+            (f"; its own mirror (the pose maps onto itself): {', '.join(own)}" if own else "")
 
     def check(probe: Path) -> None:
         load_rig(str(probe)).solved
 
     written = _save(doc, out, check)
-    return f"wrote {written}: mirrored {', '.join(added)}" + (f"; kept existing {', '.join(skipped)}" if skipped
-                                                              else "")
+    return f"wrote {written}: mirrored {', '.join(added)}" + note
 
 
 # ------------------------------------------------------------------------------------------------ tuning
