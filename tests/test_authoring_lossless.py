@@ -346,7 +346,11 @@ def test_example_remove_renumbers_and_returns_to_the_original(tmp_path, capsys, 
     one, _ = read_gltf(rig)
     assert_lossless(before, one, mesh, added=1)
     assert [(e["name"], e["target"]) for e in one["extras"]["psd"]["examples"]] == [("second", t0)]
-    assert [p["targets"][t0] for p in one["meshes"][mesh]["primitives"]] == second_accessors
+    # the first's accessors and bytes were dropped (renumbering the later ones); the second's are the same data
+    strip = lambda acc: {k: v for k, v in acc.items() if k != "bufferView"}  # noqa: E731
+    assert [{k: strip(one["accessors"][i]) for k, i in p["targets"][t0].items()}
+            for p in one["meshes"][mesh]["primitives"]] == [{k: strip(two["accessors"][i]) for k, i in t.items()}
+                                                            for t in second_accessors]
     assert one["meshes"][mesh]["extras"]["targetNames"][t0:] == ["second"]
     rig_one = load_rig(str(rig))
     np.testing.assert_array_equal(rig_one.geometry.targets[t0], deltas_second)
@@ -367,6 +371,13 @@ def test_example_remove_renumbers_and_returns_to_the_original(tmp_path, capsys, 
     for pb, pa in zip(before["meshes"][mesh]["primitives"], none["meshes"][mesh]["primitives"]):
         assert pa == pb
     assert none["meshes"][mesh].get("weights") == before["meshes"][mesh].get("weights")
+    # Nothing the edits made is left behind: only the file's own weight outputs, replaced by the first edit,
+    # stay (once) unreferenced.
+    replaced = len(weight_samplers(before, mesh))
+    assert len(before["accessors"]) <= len(none["accessors"]) <= len(before["accessors"]) + replaced
+    assert none["buffers"][0]["byteLength"] <= before["buffers"][0]["byteLength"] + 3 + sum(  # 3: alignment
+        before["accessors"][before["animations"][a]["samplers"][s_]["output"]]["count"] * 4 + 4
+        for a, s_ in weight_samplers(before, mesh))
     scene_none = load_scene(str(rig))
     for a, anim in enumerate(old_scene.animations):
         for ca, cb in zip(anim.channels, scene_none.animations[a].channels):

@@ -225,11 +225,15 @@ def _weight_channels(doc, mesh_index: int):
     """(sampler dict, interpolation) of every animation channel animating the weights of a node of this mesh."""
     nodes = doc.doc.get("nodes", [])
     users = {i for i, n in enumerate(nodes) if isinstance(n, dict) and n.get("mesh") == mesh_index}
+    seen: set[int] = set()  # two channels may share a sampler: grow it once
     for anim in doc.doc.get("animations", []):
         for ch in anim.get("channels", []):
             t = ch.get("target", {})
             if t.get("path") == "weights" and t.get("node") in users:
                 sampler = anim["samplers"][ch["sampler"]]
+                if id(sampler) in seen:
+                    continue
+                seen.add(id(sampler))
                 yield sampler, sampler.get("interpolation", "LINEAR")
 
 
@@ -243,11 +247,12 @@ def add_target(doc, mesh_index: int, name: str, deltas: np.ndarray, normal_delta
     offset = 0
     for p in prims:
         v = doc.doc["accessors"][p["attributes"]["POSITION"]]["count"]
-        target = {"POSITION": doc.append_accessor(np.asarray(deltas[offset:offset + v], np.float32))}
+        target = {"POSITION": doc.append_accessor(np.asarray(deltas[offset:offset + v], np.float32),
+                                                  name=f"{name} POSITION")}
         others = p.get("targets", [])
         if others and all("NORMAL" in t for t in others) and "NORMAL" in p["attributes"]:
             n = normal_deltas[offset:offset + v] if normal_deltas is not None else np.zeros((v, 3), np.float32)
-            target["NORMAL"] = doc.append_accessor(np.asarray(n, np.float32), bounds=False)
+            target["NORMAL"] = doc.append_accessor(np.asarray(n, np.float32), bounds=False, name=f"{name} NORMAL")
         p.setdefault("targets", []).append(target)
         offset += v
     if "weights" in mesh:
@@ -259,7 +264,9 @@ def add_target(doc, mesh_index: int, name: str, deltas: np.ndarray, normal_delta
     for sampler, interp in _weight_channels(doc, mesh_index):
         values = doc.read_floats(sampler["output"]).reshape(-1, count)
         grown = np.concatenate([values, np.zeros((len(values), 1))], axis=1)
-        sampler["output"] = doc.append_accessor(grown.reshape(-1, 1).astype(np.float32), target=None, bounds=False)
+        doc.release(sampler["output"])
+        sampler["output"] = doc.append_accessor(grown.reshape(-1, 1).astype(np.float32), target=None, bounds=False,
+                                                name="morph weights")
     return count
 
 
@@ -274,11 +281,13 @@ def set_target(doc, mesh_index: int, index: int, deltas: np.ndarray, normal_delt
         target = p["targets"][index]
         d = np.asarray(deltas[offset:offset + v], np.float32)
         if not doc.overwrite_accessor(target["POSITION"], d):
-            target["POSITION"] = doc.append_accessor(d)
+            doc.release(target["POSITION"])
+            target["POSITION"] = doc.append_accessor(d, name="target POSITION")
         if "NORMAL" in target:
             n = normal_deltas[offset:offset + v] if normal_deltas is not None else np.zeros((v, 3), np.float32)
             if not doc.overwrite_accessor(target["NORMAL"], n):
-                target["NORMAL"] = doc.append_accessor(np.asarray(n, np.float32), bounds=False)
+                doc.release(target["NORMAL"])
+                target["NORMAL"] = doc.append_accessor(np.asarray(n, np.float32), bounds=False, name="target NORMAL")
         offset += v
 
 
@@ -288,6 +297,8 @@ def remove_target(doc, mesh_index: int, index: int) -> None:
     count = len(mesh["primitives"][0].get("targets", []))
     names = _target_names(mesh, count)
     for p in mesh["primitives"]:
+        for accessor in p["targets"][index].values():
+            doc.release(accessor)
         del p["targets"][index]
         if not p["targets"]:
             del p["targets"]
@@ -299,7 +310,9 @@ def remove_target(doc, mesh_index: int, index: int) -> None:
             node["weights"] = [w for k, w in enumerate(node["weights"]) if k != index]
     for sampler, _ in _weight_channels(doc, mesh_index):
         values = np.delete(doc.read_floats(sampler["output"]).reshape(-1, count), index, axis=1)
-        sampler["output"] = doc.append_accessor(values.reshape(-1, 1).astype(np.float32), target=None, bounds=False)
+        doc.release(sampler["output"])
+        sampler["output"] = doc.append_accessor(values.reshape(-1, 1).astype(np.float32), target=None, bounds=False,
+                                                name="morph weights")
 
 
 # ------------------------------------------------------------------------------------------------ examples

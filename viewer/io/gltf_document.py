@@ -1,7 +1,9 @@
 """Lossless editing of a glTF file: its JSON as parsed (every field kept, unknown ones too) and its buffers as bytes.
 
 The authoring commands (``viewer/authoring.py``) change a document only through this class: new data is appended
-to buffer 0 in a new, aligned bufferView; nothing else is rewritten. Writing keeps the file's form:
+to buffer 0 in a new, aligned bufferView, in an accessor named ``psd: ...``; the file's own data is never rewritten.
+Accessors of ours that an edit released (:meth:`GltfDocument.release`) and nothing names any more are dropped on
+writing, with their views and bytes (:func:`_compact`). Writing keeps the file's form:
 
 - ``.glb``: JSON chunk + BIN chunk (buffer 0);
 - ``.gltf`` with an embedded buffer 0 (``data:`` URI): re-encoded as a ``data:`` URI;
@@ -33,6 +35,14 @@ _COMPONENT = {np.dtype(np.int8): 5120, np.dtype(np.uint8): 5121, np.dtype(np.int
               np.dtype(np.uint16): 5123, np.dtype(np.uint32): 5125, np.dtype(np.float32): 5126}
 _TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 ARRAY_BUFFER = 34962
+#: The name prefix of accessors this module made: only those are dropped again when an edit releases them, so the
+#: file's own accessors keep their indices and its own bytes stay in front of buffer 0.
+OWN_PREFIX = "psd: "
+#: Extensions known not to name accessors or bufferViews (beyond what :func:`_accessor_slots` reads): with any
+#: other extension in use, released data is kept (unreferenced) rather than risk renumbering what it names.
+_COMPACT_SAFE = ("KHR_materials_", "KHR_texture_transform", "KHR_lights_punctual", "KHR_mesh_quantization",
+                 "KHR_texture_basisu", "EXT_texture_webp", "EXT_texture_avif", "KHR_xmp", "KHR_animation_pointer",
+                 "EXT_mesh_gpu_instancing")
 
 
 class GltfDocument:
@@ -48,10 +58,18 @@ class GltfDocument:
         self.buffers: list[bytearray | None] = [bytearray(b) if b is not None else None for b in buffers]
         self._embedded = [isinstance(b, dict) and str(b.get("uri", "")).startswith("data:")
                           for b in self.doc.get("buffers", [])]
+        self.released: set[int] = set()  # accessors an edit stopped using (dropped on writing if unreferenced)
+
+    def release(self, accessor: int) -> None:
+        """The edit no longer uses ``accessor`` (a removed target, a replaced animation output): when nothing
+        else names it at writing time, it is dropped with its bufferView and bytes (:func:`_compact`)."""
+        self.released.add(int(accessor))
 
     # ---------------------------------------------------------------------------------------------- data
-    def append_accessor(self, array: np.ndarray, *, target: int | None = ARRAY_BUFFER, bounds: bool = True) -> int:
-        """Append ``array`` ``(count, n)`` (float32 or an integer type) to buffer 0 as a new accessor."""
+    def append_accessor(self, array: np.ndarray, *, target: int | None = ARRAY_BUFFER, bounds: bool = True,
+                        name: str | None = None) -> int:
+        """Append ``array`` ``(count, n)`` (float32 or an integer type) to buffer 0 as a new accessor, named
+        ``psd: <name>`` (what :func:`_compact` may drop again once released)."""
         a = np.ascontiguousarray(np.asarray(array))
         if a.dtype == np.float64:
             a = a.astype(np.float32)
@@ -76,6 +94,8 @@ class GltfDocument:
         views.append(view)
         acc = {"bufferView": len(views) - 1, "componentType": _COMPONENT[a.dtype], "count": int(len(a)),
                "type": _TYPE[a.shape[1]]}
+        if name is not None:
+            acc["name"] = f"{OWN_PREFIX}{name}"
         if bounds and len(a):
             cast = float if a.dtype.kind == "f" else int
             acc["min"] = [cast(x) for x in a.min(axis=0)]
@@ -126,6 +146,7 @@ class GltfDocument:
         doc = copy.deepcopy(self.doc)
         side: dict[Path, bytes] = {}
         blob = bytes(self.buffers[0]) if self.buffers and self.buffers[0] is not None else b""
+        doc, blob = _compact(doc, blob, self.released)
         if out.suffix.lower() == ".glb":
             if doc.get("buffers"):
                 first = doc["buffers"][0]
@@ -198,6 +219,127 @@ class GltfDocument:
             write_bytes_atomic(path, blob)
         write_bytes_atomic(out, data)
         return out
+
+
+def _accessor_slots(doc: dict):
+    """Every place the document names an accessor, as ``(container, key)``: primitive attributes, indices and
+    targets, skins' inverse bind matrices, animation sampler inputs and outputs, EXT_mesh_gpu_instancing."""
+    for mesh in doc.get("meshes", []):
+        for prim in mesh.get("primitives", []) if isinstance(mesh, dict) else []:
+            if not isinstance(prim, dict):
+                continue
+            for table in [prim.get("attributes", {})] + list(prim.get("targets", [])):
+                if isinstance(table, dict):
+                    yield from ((table, k) for k in table)
+            if "indices" in prim:
+                yield prim, "indices"
+    for skin in doc.get("skins", []):
+        if isinstance(skin, dict) and "inverseBindMatrices" in skin:
+            yield skin, "inverseBindMatrices"
+    for anim in doc.get("animations", []):
+        for sampler in anim.get("samplers", []) if isinstance(anim, dict) else []:
+            for k in ("input", "output"):
+                if isinstance(sampler, dict) and k in sampler:
+                    yield sampler, k
+    for node in doc.get("nodes", []):
+        inst = ((node.get("extensions") or {}).get("EXT_mesh_gpu_instancing") or {}) if isinstance(node, dict) else {}
+        attrs = inst.get("attributes") if isinstance(inst, dict) else None
+        if isinstance(attrs, dict):
+            yield from ((attrs, k) for k in attrs)
+
+
+def _view_slots(doc: dict):
+    """Every place the document names a bufferView: accessors (and their sparse parts) and images."""
+    for acc in doc.get("accessors", []):
+        if not isinstance(acc, dict):
+            continue
+        if "bufferView" in acc:
+            yield acc, "bufferView"
+        sparse = acc.get("sparse")
+        if isinstance(sparse, dict):
+            for part in ("indices", "values"):
+                if isinstance(sparse.get(part), dict) and "bufferView" in sparse[part]:
+                    yield sparse[part], "bufferView"
+    for image in doc.get("images", []):
+        if isinstance(image, dict) and "bufferView" in image:
+            yield image, "bufferView"
+
+
+def _compact(doc: dict, blob: bytes, released: set[int]) -> tuple[dict, bytes]:
+    """Drop the released accessors that this module made (:data:`OWN_PREFIX`) and nothing names any more, the
+    bufferViews only they used, and those views' bytes from buffer 0 (later views shift down; every range dropped
+    starts and ends 4-aligned, so alignment holds); renumber what remains. The file's own accessors, views and
+    bytes are never dropped (an animation output a first edit replaced stays, once, unreferenced), and with an
+    extension that may name accessors or views nothing is dropped."""
+    used_ext = [e for e in doc.get("extensionsUsed", []) if isinstance(e, str)]
+    if not released or any(not e.startswith(_COMPACT_SAFE) for e in used_ext):
+        return doc, blob
+    accessors = doc.get("accessors", [])
+    named = {c[k] for c, k in _accessor_slots(doc) if isinstance(c[k], int)}
+    drop = sorted(a for a in released if 0 <= a < len(accessors) and a not in named and isinstance(accessors[a], dict)
+                  and str(accessors[a].get("name", "")).startswith(OWN_PREFIX))
+    if not drop:
+        return doc, blob
+    drop_set = set(drop)
+    views = doc.get("bufferViews", [])
+    view_users: dict[int, int] = {}
+    for c, k in _view_slots(doc):
+        if isinstance(c[k], int):
+            view_users[c[k]] = view_users.get(c[k], 0) + 1
+    dead_views = set()
+    for a in drop:
+        v = accessors[a].get("bufferView") if isinstance(accessors[a], dict) else None
+        if isinstance(v, int) and view_users.get(v) == 1 and "sparse" not in accessors[a]:
+            dead_views.add(v)
+    # Bytes of dead views in buffer 0, each extended to the next 4-aligned offset (the padding before the next).
+    cuts = []
+    for v in sorted(dead_views):
+        view = views[v]
+        if view.get("buffer") != 0:
+            continue
+        start = int(view.get("byteOffset", 0))
+        end = start + int(view.get("byteLength", 0))
+        if start % 4:
+            continue
+        cuts.append((start, end + (-end % 4)))
+    # A cut may not overlap bytes another view still uses.
+    live = [(int(x.get("byteOffset", 0)), int(x.get("byteOffset", 0)) + int(x.get("byteLength", 0)))
+            for i, x in enumerate(views) if i not in dead_views and x.get("buffer") == 0]
+    cuts = [(a, b) for a, b in cuts if not any(s < b and a < e for s, e in live)]
+    keep = bytearray()
+    pos = 0
+    for a, b in sorted(cuts):
+        keep += blob[pos:a]
+        pos = max(pos, b)
+    keep += blob[pos:]
+
+    def shifted(offset: int) -> int:
+        return offset - sum(min(b, offset) - a for a, b in cuts if a < offset)
+
+    for x in views:
+        if x.get("buffer") == 0 and "byteOffset" in x:
+            x["byteOffset"] = shifted(int(x["byteOffset"]))
+    view_map, n = {}, 0
+    for i in range(len(views)):
+        if i not in dead_views:
+            view_map[i] = n
+            n += 1
+    acc_map, n = {}, 0
+    for i in range(len(accessors)):
+        if i not in drop_set:
+            acc_map[i] = n
+            n += 1
+    for c, k in list(_accessor_slots(doc)):
+        if isinstance(c[k], int) and c[k] in acc_map:
+            c[k] = acc_map[c[k]]
+    doc["accessors"] = [x for i, x in enumerate(accessors) if i not in drop_set]
+    for c, k in list(_view_slots(doc)):
+        if isinstance(c[k], int) and c[k] in view_map:
+            c[k] = view_map[c[k]]
+    doc["bufferViews"] = [x for i, x in enumerate(views) if i not in dead_views]
+    if doc.get("buffers"):
+        doc["buffers"][0]["byteLength"] = len(keep)
+    return doc, bytes(keep)
 
 
 def _probe_bytes(data: bytes, side: dict[Path, bytes], out: Path, base: Path | None = None) -> bytes:
