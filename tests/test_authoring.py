@@ -380,3 +380,36 @@ def test_mirror_of_a_centre_joint_axis_negates_a_twist_and_keeps_a_bend(tmp_path
     assert rig.example_names == ["twist_30", "bend_20", "twist_30_mirrored"]
     assert rig.pose_space.complete(rig.example_pose("twist_30_mirrored")) == {"spine_twist": -30.0, "spine_bend": 0.0}
     assert [a.name for a in rig.pose_space.axes] == ["spine_twist", "spine_bend"]  # no new axis
+
+
+def test_singular_blended_skinning_is_solved_by_least_squares_and_reported(tmp_path, capsys):
+    """The candy wrapper: at a 180° twist a ring weighted half mid, half tip has a blended skin matrix of rank 1
+    (its y and z columns cancel). Those vertices cannot be inverted; they are solved by least squares, reported with
+    their count and the worst ones, and every other vertex is inverted exactly."""
+    from rig_factory import AXES, write_chain_rig
+
+    rig_path = tmp_path / "chain.glb"
+    axes = [dict(a, min=-180.0, max=180.0) if a["name"] == "twist" else a for a in AXES]
+    write_chain_rig(rig_path, axes=axes, n_along=13, examples=[("tense", {"tension": 1.0})])
+    rig = load_rig(str(rig_path))
+    ring = np.flatnonzero(np.isclose(rig.geometry.weights[:, 1], 0.5, atol=1e-4) &
+                          np.isclose(rig.geometry.weights[:, 2], 0.5, atol=1e-4))  # half mid, half tip
+    assert len(ring) == 6  # one ring of the tube
+    shown = posed_vertices(capsys, rig_path, tmp_path, "--pose", "twist=180")
+    sculpt = bump(shown, shown[ring[0]], 0.5, 0.05, axis=1)
+    np.save(tmp_path / "s.npy", sculpt)
+    code = main(["example", "add", str(rig_path), "twist_180", "--pose", "twist=180", "--sculpt", str(tmp_path / "s.npy")])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "6 of 78 vertices have a singular or ill-conditioned blended skin matrix" in err
+    assert f"vertex {ring[0]}" in err or any(f"vertex {v} " in err for v in ring)
+    after = load_rig(str(rig_path))
+    k = after.example_names.index("twist_180")
+    delta = after.geometry.targets[after.pose_space.examples[k].target].astype(np.float64)
+    assert np.isfinite(delta).all()
+    psd = after.deform({"twist": 180.0}, mode="psd")
+    others = np.setdiff1d(np.arange(after.vertex_count), ring)
+    assert np.abs(psd[others] - sculpt[others]).max() <= 1e-5 * diagonal_of(sculpt)
+    # the ring: the smallest rest change that reaches the sculpt where skinning can (along x), nothing amplified
+    assert np.abs(delta[ring]).max() <= 2 * np.abs(sculpt[ring] - shown[ring]).max() + 1e-6
+    np.testing.assert_allclose(psd[ring, 0], sculpt[ring, 0], atol=1e-5 * diagonal_of(sculpt))
