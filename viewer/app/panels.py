@@ -54,16 +54,15 @@ def spinner_text(state: ViewerState) -> str:
 def controls_panel(state: ViewerState) -> None:
     floating_background()
     if state.base_rig.pose_space is not None and state.axes:
-        if imgui.collapsing_header("Pose", imgui.TreeNodeFlags_.default_open):
+        if _header(state, "Pose", default_open=True):
             pose_section(state)
-        if state.base_rig.example_names and imgui.collapsing_header("Examples", imgui.TreeNodeFlags_.default_open):
+        if state.base_rig.example_names and _header(state, "Examples", default_open=True):
             examples_section(state)
-    if imgui.collapsing_header("Compare", imgui.TreeNodeFlags_.default_open):
+    if _header(state, "Compare", default_open=True):
         compare_section(state)
-    if state.base_rig.pose_space is not None and imgui.collapsing_header("Tune solver",
-                                                                         imgui.TreeNodeFlags_.default_open):
+    if state.base_rig.pose_space is not None and _header(state, "Tune solver", default_open=True):
         tune_section(state)
-    if state.base_rig.scene.animations and imgui.collapsing_header("Animation", imgui.TreeNodeFlags_.default_open):
+    if state.base_rig.scene.animations and _header(state, "Animation", default_open=True):
         animation_section(state)
     if len(state.base_rig.geometry.targets) and _header(state, "Keys (morph weights)"):
         weights_section(state)
@@ -71,15 +70,18 @@ def controls_panel(state: ViewerState) -> None:
         skeleton_section(state)
     if state.base_rig.pose_space is not None and state.axes and _header(state, "Sculpt"):
         sculpt_section(state)
-    if imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
+    if _header(state, "View", default_open=True):
         view_section(state)
 
 
-def _header(state: ViewerState, name: str) -> bool:
-    """A closed-by-default section; ``state.open_sections`` opens it (scripted runs and screenshots)."""
+def _header(state: ViewerState, name: str, default_open: bool = False) -> bool:
+    """A collapsible section; ``state.open_sections`` / ``state.closed_sections`` open or close it once (scripted
+    runs and screenshots); the user's clicks rule after that."""
     if name in state.open_sections:
         imgui.set_next_item_open(True, imgui.Cond_.once)
-    return imgui.collapsing_header(name)
+    elif name in state.closed_sections:
+        imgui.set_next_item_open(False, imgui.Cond_.once)
+    return imgui.collapsing_header(name, imgui.TreeNodeFlags_.default_open if default_open else 0)
 
 
 def pose_section(state: ViewerState) -> None:
@@ -358,6 +360,10 @@ def skeleton_section(state: ViewerState) -> None:
         label = f"{name}{moved}" + ("" if index in skin_joints else "  (node)")
         if imgui.selectable(f"{label}##n{index}", state.selected_joint == index)[0]:
             state.select_joint(index)
+            state.joint_scroll = False  # clicked: it is in view already
+        if state.joint_scroll and state.selected_joint == index:
+            imgui.set_scroll_here_y(0.5)  # selected by a script or a key: bring it into view
+            state.joint_scroll = False
         imgui.unindent(12 * depth + 1)
     imgui.end_child()
     j = state.selected_joint
@@ -368,6 +374,7 @@ def skeleton_section(state: ViewerState) -> None:
         if driver is not None:
             imgui.text_colored(DIM_COLOR, f"driven by axis {driver!r}: use its Pose slider")
         else:
+            imgui.text(f"{state.base_rig.scene.nodes[j].name or f'node {j}'} (node {j}): degrees about its local axes")
             angles = list(state.joint_rotations.get(j, (0.0, 0.0, 0.0)))
             for k, axis in enumerate("XYZ"):
                 changed, v = imgui.slider_float(f"{axis}##j{j}", float(angles[k]), -180.0, 180.0, "%.1f°")

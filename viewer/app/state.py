@@ -63,12 +63,14 @@ class ViewerState:
         self.viewport_aspect = 1.0  # width / height of one side of the 3-D view, set by the window each frame
         self.sweep_axis: str | None = None
         self.screenshot_requests: list[str] = []
-        self.open_sections: set[str] = set()  # closed-by-default panel sections to open (scripts, screenshots)
+        self.open_sections: set[str] = set()  # panel sections to open once (scripts, screenshots)
+        self.closed_sections: set[str] = set()  # and to close once
         self.plotted: dict[str, float] = {}  # what the activation bar plot drew last frame (tests compare it)
         self._sweep_cache: tuple | None = None
         self._frame_cache: dict[tuple, FrameInputs] = {}
         self.joint_rotations: dict[int, tuple[float, float, float]] = {}  # the skeleton sliders (--joint)
         self.selected_joint: int | None = None
+        self.joint_scroll = False
         from viewer.app.sculpting import Sculpting
 
         self.sculpting = Sculpting(self)
@@ -249,6 +251,7 @@ class ViewerState:
             self.report_error(f"node {joint} does not exist")
             return
         self.selected_joint = joint
+        self.joint_scroll = joint is not None  # the Skeleton tree scrolls to it on its next draw
 
     def set_joint_rotation(self, joint: int, degrees) -> None:
         """Rotate a node about its local X, Y, Z axes on top of its rest rotation (``--joint`` semantics:
