@@ -25,6 +25,7 @@ ALLOWED = {
                    "viewer.errors", "viewer.paths", "viewer.gpu"},
     "viewer.compose": {"numpy", "PIL", "viewer.core", "viewer.errors"},
     "viewer.options": {"numpy", "viewer.core", "viewer.errors"},
+    "viewer.requests": {"numpy", "viewer.errors"},
     "viewer.imagediff": {"numpy"},
     "viewer.errors": set(),
     "viewer.paths": set(),

@@ -311,38 +311,19 @@ class _Rigs:
 
 
 def resolve_request(rig, case: Case) -> dict:
-    """The case's request with names resolved against the rig (example pose, animation index, mode, joints); a
-    PsdError names the manifest, the case and the key (and the rig file)."""
-    from viewer.cli import _animation_index
+    """The case's request with names resolved against the rig (``viewer.requests.resolve``, as psd pose does); a
+    refusal names the manifest, the case and the key (and the rig file)."""
+    from viewer import requests
 
-    r = dict(case.request)
-    example = r.pop("example", None)
-
-    def at(key: str, step):
-        try:
-            return step()
-        except PsdError as e:
-            raise PsdError(f"case {case.name!r}: {e.message} (rig {rig.source})", file=case.manifest or e.file,
-                           pointer=f"{case.where}/{key}") from None
-
-    pose: dict = {}
-    if example is not None:
-        pose.update(at("example", lambda: rig.example_pose(example)))
-    pose.update(r.get("pose") or {})
-
-    def check_pose():
-        if pose and rig.pose_space is None:
-            raise PsdError("pose/example need a pose space (extras.psd); this file has none")
-        if rig.pose_space is not None:
-            rig.pose_space.complete(pose)
-
-    at("pose", check_pose)
-    r["pose"] = pose
-    r["mode"] = at("mode", lambda: rig.check_mode(r.get("mode")))
-    if r.get("animation") is not None:
-        r["animation"] = at("animation", lambda: _animation_index(rig, str(r["animation"])))
-    at("joints", lambda: rig.joint_indices(r.get("joints")))
-    return r
+    r = case.request
+    try:
+        return requests.resolve(rig, example=r.get("example"), pose=r.get("pose"), joints=r.get("joints"),
+                                animation=r.get("animation"),
+                                time=r.get("time") if r.get("animation") is not None else None, mode=r.get("mode"),
+                                weights=r.get("weights"), names=requests.MANIFEST)
+    except requests.RequestError as e:
+        raise PsdError(f"case {case.name!r}: {e.message} (rig {rig.source})", file=case.manifest or e.file,
+                       pointer=f"{case.where}/{e.key}") from None
 
 
 def fit_cameras(cases: Sequence[Case], rigs: _Rigs) -> dict[str, object]:
@@ -541,9 +522,8 @@ def run_check(manifest: str | os.PathLike, *, update: bool = False, junit: str |
         rig = rigs.get(c)
         request = resolve_request(rig, c)
         if c.vertices or warn is not None:
-            keywords = {k: request.get(k) for k in ("pose", "mode", "weights", "animation", "joints")}
-            points = rig.deform(**keywords, time=request.get("time", 0.0))
-            for text in rig.check_result(points, **keywords, time=request.get("time", 0.0)):
+            points = rig.deform(**request)  # resolve_request gives exactly Rig.deform's keywords
+            for text in rig.check_result(points, **request):
                 if warn is not None:
                     warn(f"case {c.name!r}: {text}")
             if c.vertices:

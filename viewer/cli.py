@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from viewer.errors import GLBackendError, PsdError
+from viewer.options import parse_pose_items
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
@@ -272,39 +273,13 @@ def _with_overrides(rig, args):
 
 
 def pose_request(rig, args) -> dict:
-    """Keyword arguments for ``Rig.frame_inputs`` / ``Rig.deform`` from the pose options.
+    """Keyword arguments for ``Rig.frame_inputs`` / ``Rig.deform`` from the pose options (``viewer.requests``).
 
     Contradictory input is refused (an axis given twice, ``--time`` without ``--animation``); values outside their
     range are used as given (extrapolated) with one warning each, or clamped with ``--clamp``.
     """
-    pose: dict[str, float] = {}
-    if args.example:
-        pose.update(rig.example_pose(args.example))
-    given: dict[str, float] = {}
-    for item in args.pose:
-        name, sep, value = item.partition("=")
-        if not sep:
-            raise PsdError(f"--pose {item!r} is not AXIS=VALUE")
-        name = name.strip()
-        try:
-            number = float(value)
-        except ValueError:
-            raise PsdError(f"--pose {item!r}: {value!r} is not a number") from None
-        if name in given:
-            raise PsdError(f"--pose {name} is given twice ({given[name]:g} and {number:g}); expected each axis once")
-        given[name] = pose[name] = number
-    if pose and rig.pose_space is None:
-        raise PsdError("--pose/--example need a pose space (extras.psd); this file has none", file=rig.source,
-                       pointer="/extras/psd")
-    if rig.pose_space is not None:
-        rig.pose_space.complete(pose)  # validate names and values now, with the axis list in the message
-        outside = rig.pose_space.outside(pose)
-        if getattr(args, "clamp", False):
-            pose = rig.pose_space.clamp(pose)
-        else:
-            for axis, value in outside:
-                warn(f"{axis.name} = {value:g} is outside its range [{axis.min:g}, {axis.max:g}]: extrapolated "
-                     "(docs/interpolation.md); --clamp keeps poses in range")
+    from viewer import requests
+
     weights = None
     if args.weights is not None:
         try:
@@ -326,43 +301,12 @@ def pose_request(rig, args) -> dict:
         if name in joints:
             raise PsdError(f"--joint {name} is given twice; expected each joint once")
         joints[name] = angles
-    overridden = rig.joint_indices(joints)  # unknown names now, with the list of joints
-    if rig.pose_space is not None:
-        for axis in rig.pose_space.axes:
-            if axis.joint is not None and axis.joint in overridden and axis.name in given:
-                raise PsdError(f"--pose {axis.name} and --joint set the same joint "
-                               f"({rig.scene.nodes[axis.joint].name or axis.joint}); give one of them")
-    animation = None
-    if args.animation is not None:
-        animation = _animation_index(rig, args.animation)
-    time = 0.0 if args.time is None else float(args.time)
-    if not np.isfinite(time):
-        raise PsdError(f"--time {args.time} is not a finite number")
-    if args.time is not None and animation is None:
-        raise PsdError(f"--time {args.time:g} needs --animation NAME|INDEX (the rig is posed by its axes otherwise)")
-    if animation is not None:
-        duration = float(rig.scene.animations[animation].duration)
-        if not 0.0 <= time <= duration:
-            warn(f"--time {time:g} is outside animation {args.animation!r} ([0, {duration:g}] s): its first or last "
-                 "key holds")
-    return {"pose": pose, "mode": rig.check_mode(args.mode), "weights": weights, "animation": animation,
-            "time": time, "joints": joints or None}
-
-
-def _animation_index(rig, name_or_index: str) -> int:
-    anims = rig.scene.animations
-    for i, a in enumerate(anims):
-        if a.name == name_or_index:
-            return i
-    try:
-        i = int(name_or_index)
-    except ValueError:
-        i = -1
-    if 0 <= i < len(anims):
-        return i
-    names = ", ".join(f"{k}:{a.name}" for k, a in enumerate(anims)) or "none"
-    raise PsdError(f"unknown animation {name_or_index!r}; the file has {names}", file=rig.source,
-                   pointer="/animations")
+    time = None
+    if args.time is not None:
+        time = float(args.time)
+    return requests.resolve(rig, example=args.example or None, pose=parse_pose_items(args.pose), joints=joints,
+                            animation=args.animation, time=time, mode=args.mode, weights=weights,
+                            clamp=getattr(args, "clamp", False), warn=warn, names=requests.CLI)
 
 
 def _save_npy_atomic(path: str, array: np.ndarray) -> None:
@@ -437,22 +381,6 @@ def cmd_view(args) -> int:
     return launch.run_view(args, _resolve_rig_path(args.rig))
 
 
-def _pose_items(items) -> dict[str, float]:
-    pose: dict[str, float] = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        try:
-            number = float(value)
-        except ValueError:
-            number = float("nan")
-        if not sep or not np.isfinite(number):
-            raise PsdError(f"--pose {item!r} is not AXIS=VALUE with a finite number")
-        if name.strip() in pose:
-            raise PsdError(f"--pose {name.strip()} is given twice; expected each axis once")
-        pose[name.strip()] = number
-    return pose
-
-
 def cmd_joints(args) -> int:
     from viewer import authoring
 
@@ -477,7 +405,7 @@ def cmd_example(args) -> int:
     from viewer import authoring
 
     if args.action == "add":
-        print(authoring.example_add(args.rig, args.name, _pose_items(args.pose), args.sculpt, space=args.space,
+        print(authoring.example_add(args.rig, args.name, parse_pose_items(args.pose), args.sculpt, space=args.space,
                                     out=args.out, warn=warn))
     else:
         print(authoring.example_remove(args.rig, args.name, out=args.out))

@@ -52,3 +52,22 @@ def parse_triple(text: str | None, option: str) -> tuple[float, float, float] | 
     if len(values) != 3 or not all(np.isfinite(values)):
         raise PsdError(f"{option} {text!r} is not X,Y,Z (three finite numbers)")
     return values  # type: ignore[return-value]
+
+
+def parse_pose_items(items) -> dict[str, float]:
+    """``["elbow=90", "twist=-45"]`` (repeated ``--pose AXIS=VALUE``) → ``{"elbow": 90.0, "twist": -45.0}``; an axis
+    given twice is refused. Names and finiteness are checked against the pose space by ``PoseSpace.complete``."""
+    pose: dict[str, float] = {}
+    for item in items or []:
+        name, sep, value = str(item).partition("=")
+        if not sep:
+            raise PsdError(f"--pose {item!r} is not AXIS=VALUE")
+        name = name.strip()
+        try:
+            number = float(value)
+        except ValueError:
+            raise PsdError(f"--pose {item!r}: {value!r} is not a number") from None
+        if name in pose:
+            raise PsdError(f"--pose {name} is given twice ({pose[name]:g} and {number:g}); expected each axis once")
+        pose[name] = number
+    return pose

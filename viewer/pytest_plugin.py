@@ -64,9 +64,7 @@ def psd_snapshot(request):
             request_ = check.resolve_request(rig_obj, case)
             vertices = None
             if case.vertices:
-                vertices = rig_obj.deform(**{k: request_.get(k) for k in ("pose", "mode", "weights", "animation",
-                                                                          "joints")},
-                                          time=request_.get("time", 0.0))
+                vertices = rig_obj.deform(**request_)  # the same request psd check deforms
             cameras = check.fit_cameras([case], rigs)
             image = check.render_cases([case], cameras)[case.name]
         except PsdError as e:
