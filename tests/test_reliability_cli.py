@@ -161,6 +161,18 @@ def test_a_node_translation_of_minus_1e308_is_refused_at_load(tmp_path, capsys):
     assert "/translation" in one_error(code, err) and "beyond 1e+09" in err
 
 
+def test_a_needle_scale_is_reported(tmp_path, capsys):
+    """Fuzz case 2530 of seed 20261216: one axis of a node scale 1e5x the others poses faithfully (the file asks
+    for it) but silently; it is reported now."""
+    def needle(doc):
+        node = next(i for i, n in enumerate(doc["nodes"]) if "mesh" in n)
+        doc["nodes"][node]["scale"] = [1.0, 1e5, 1.0]
+    path = edited(tmp_path, "needle.glb", needle)
+    code, _, err = run(capsys, "pose", path, "--vertices", tmp_path / "v.npy")
+    assert code == 0
+    assert any("NODE_SCALE_ANISOTROPIC" in w and "/scale" in w and "1e+05x" in w for w in ours_only(err)), err
+
+
 def test_a_non_finite_result_is_refused_before_it_is_written(tmp_path, capsys):
     """The face at valence = 1e300: cardinal weights overflow float32. Exit 0 with NaN vertices before."""
     out = tmp_path / "v.npy"

@@ -55,6 +55,8 @@ COMPRESSION_EXTENSIONS = ("KHR_draco_mesh_compression", "EXT_meshopt_compression
 # model: float32 keeps no sub-unit detail there and products of two overflow float32 (a translation of -1e308 made
 # every vertex NaN). Refused at load, naming the field.
 MAGNITUDE_LIMIT = 1e9
+#: A node scale whose largest axis is more than this many times its smallest (non-zero) is reported.
+SCALE_RATIO_LIMIT = 1e4
 # A morph target moving a vertex more than this many bounding-box diagonals of its primitive is not a corrective
 # (a delta of 1e38 overflowed the float32 blend to NaN).
 DELTA_LIMIT = 1e3
@@ -523,6 +525,11 @@ class _Loader:
                     node.rotation = self._unit_quat(r, json_pointer(*p, "rotation"))
                 if s is not None:
                     node.scale = s
+            scale = np.abs(np.asarray(node.scale, np.float64))
+            if scale.min() > 0 and scale.max() > SCALE_RATIO_LIMIT * scale.min():
+                self.warn("NODE_SCALE_ANISOTROPIC", f"node {i} scale {[float(x) for x in node.scale]}: its axes differ "
+                          f"by {scale.max() / scale.min():.3g}x (a needle or a sheet; an exporter's unit mix-up?)",
+                          json_pointer(*p, "matrix" if matrix is not None else "scale"))
             w = js.numbers(nj, "weights", *p)
             if w is not None:
                 if node.mesh is None:
