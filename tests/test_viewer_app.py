@@ -241,7 +241,9 @@ def _skeleton(path: str, out: str) -> int:
     from viewer.io.rigs import load_rig
 
     state = ViewerState(load_rig(path, whole_scene=True), path)
-    state.open_sections = {"Skeleton", "Sculpt"}
+    from viewer.app.panels import NEW_AXIS
+
+    state.open_sections = {"Skeleton", "Sculpt", "Examples", NEW_AXIS}  # every authoring widget is drawn
 
     def script(app, frame):
         s = app.state

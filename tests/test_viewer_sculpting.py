@@ -178,3 +178,52 @@ def test_add_example_refusals_name_the_reason(figure_rig, tmp_path):
         assert s.sculpting.links == {}
     finally:
         s.close()
+
+
+def test_a_new_axis_from_the_joint_sliders_keeps_the_pose_and_makes_a_rig(tmp_path):
+    """A plain glTF: turn the knee with its X slider, make an axis of it (psd axis add --joint); the file becomes a
+    rig, the angle moves to the new axis's slider and the mesh does not move."""
+    path = tmp_path / "figure.glb"
+    shutil.copy(FIGURE, path)
+    s = open_state(path)
+    try:
+        knee = next(i for i, _, n in s.joint_tree() if n == "leg_joint_L_2")
+        s.select_joint(knee)
+        s.set_joint_rotation(knee, (-80.0, 0.0, 0.0))
+        p = s.view("main")
+        before = p.rig.deform(**s.deform_request(p))
+        s.sculpting.suggest_axis(knee)
+        assert s.sculpting.axis_local == 0 and s.sculpting.axis_range == (-100.0, 0.0)
+        assert s.sculpting.axis_name == "leg_joint_L_2_x"
+        s.sculpting.add_joint_axis(knee, "knee_L", s.sculpting.axis_local, *s.sculpting.axis_range)
+        settle(s)
+        rig = load_rig(str(path))
+        axis = rig.pose_space.axis("knee_L")
+        assert axis.joint == knee and list(axis.rotation_axis) == [1.0, 0.0, 0.0] and (axis.min, axis.max) == (-100, 0)
+        assert s.joint_rotations == {} and s.pose == {"knee_L": -80.0}
+        p = s.view("main")
+        np.testing.assert_allclose(p.rig.deform(**s.deform_request(p)), before, atol=1e-6)
+        s.sculpting.add_joint_axis(knee, "knee_again", 0, -10.0, 10.0)  # the same joint and axis: refused
+        s.wait_idle()
+        assert "already turns joint" in (s.error or "")
+    finally:
+        s.close()
+
+
+def test_remove_example_from_the_viewer(figure_rig, tmp_path):
+    s = open_state(figure_rig)
+    try:
+        s.set_axis("knee_L", 90.0)
+        s.sculpting.export_obj(tmp_path / "posed.obj")
+        settle(s)
+        posed = read_sculpt(tmp_path / "posed.obj", s.base_rig.vertex_count)
+        np.save(tmp_path / "k.npy", _sculpt_of(posed, 0.02))
+        s.sculpting.add_example("knee_90", str(tmp_path / "k.npy"))
+        settle(s)
+        assert "knee_90" in s.sculpting.links
+        s.sculpting.remove_example("knee_90")
+        settle(s)
+        assert s.base_rig.example_names == [] and load_rig(str(figure_rig)).example_names == []
+        assert s.sculpting.links == {} and s.pose["knee_L"] == 90.0
+    finally:
+        s.close()

@@ -234,7 +234,13 @@ class ViewerApp:
             window = glfw_utils.glfw_window_hello_imgui()
 
             def on_drop(_window, paths):
-                if paths:
+                if not paths:
+                    return
+                if os.path.splitext(paths[0])[1].lower() in (".obj", ".npy") and self.state.base_rig.pose_space:
+                    self.state.sculpting.sculpt_path = paths[0]  # a sculpt: the Sculpt section's file
+                    self.state.open_sections.add("Sculpt")
+                    self.state.info(f"sculpt file {paths[0]}: add it as an example in the Sculpt section")
+                else:
                     self.state.open_file(paths[0])
 
             self._drop_callback = on_drop

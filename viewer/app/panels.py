@@ -37,6 +37,7 @@ def floating_background() -> None:
     imgui.get_window_draw_list().add_rect_filled(imgui.ImVec2(pos.x, top), imgui.ImVec2(pos.x + size.x, pos.y + size.y),
                                                  imgui.get_color_u32(imgui.ImVec4(*WINDOW_BACKGROUND)))
 SIGMA_RANGE = (0.02, 5.0)
+NEW_AXIS = "new pose-space axis from this joint"  # the Skeleton section's tree node (open_sections opens it)
 
 
 def spinner_text(state: ViewerState) -> str:
@@ -227,6 +228,19 @@ def examples_section(state: ViewerState) -> None:
         if imgui.button(f"go##{name}"):
             state.go_to_example(name)
         imgui.same_line()
+        sc = state.sculpting
+        if sc.confirm_remove == name:  # a second click removes: the example's sculpt leaves the file
+            if imgui.small_button(f"remove it##{name}"):
+                sc.confirm_remove = None
+                sc.remove_example(name)
+            imgui.same_line()
+            if imgui.small_button(f"keep##{name}"):
+                sc.confirm_remove = None
+        elif imgui.small_button(f"x##{name}"):
+            sc.confirm_remove = name
+        if imgui.is_item_hovered():
+            imgui.set_tooltip("remove this example and its morph target from the file (psd example remove)")
+        imgui.same_line()
         a = acts.get(name)
         imgui.text(label + (f"   ({_signed(a)})" if a is not None else ""))
     imgui.text_colored(DIM_COLOR, "keys 1-9 go to an example")
@@ -384,6 +398,7 @@ def skeleton_section(state: ViewerState) -> None:
             if imgui.is_item_hovered():
                 imgui.set_tooltip("degrees about the joint's local axes on top of its rest rotation, X applied "
                                   "first (psd --joint NAME=RX,RY,RZ)")
+            _new_axis(state, j)
     if state.joint_rotations:
         if imgui.button("reset joints"):
             state.reset_joints()
@@ -391,6 +406,26 @@ def skeleton_section(state: ViewerState) -> None:
         imgui.text_colored(DIM_COLOR, "--joint " + " --joint ".join(
             f"{state.base_rig.scene.nodes[i].name or i}={','.join(f'{x:g}' for x in a)}"
             for i, a in state.joint_rotations.items()))
+
+
+def _new_axis(state: ViewerState, joint: int) -> None:
+    """A pose-space axis that turns the selected joint about one of its local axes (psd axis add --joint)."""
+    sc = state.sculpting
+    if NEW_AXIS in state.open_sections:
+        imgui.set_next_item_open(True, imgui.Cond_.once)
+    if imgui.tree_node(NEW_AXIS):
+        if imgui.small_button("from the sliders"):
+            sc.suggest_axis(joint)
+        imgui.set_next_item_width(-90)
+        _, sc.axis_name = imgui.input_text("axis name", sc.axis_name)
+        imgui.set_next_item_width(-90)
+        _, sc.axis_local = imgui.combo("about", sc.axis_local, ["local X", "local Y", "local Z"])
+        imgui.set_next_item_width(-90)
+        _, rng = imgui.input_float2("min, max", list(sc.axis_range), "%.1f")
+        sc.axis_range = (float(rng[0]), float(rng[1]))
+        if imgui.button("Add axis"):
+            sc.add_joint_axis(joint, sc.axis_name, sc.axis_local, *sc.axis_range)
+        imgui.tree_pop()
 
 
 def sculpt_section(state: ViewerState) -> None:
@@ -486,7 +521,9 @@ def analysis_panel(state: ViewerState) -> None:
     floating_background()
     p = state.analysis()
     if p is None:
-        imgui.text_colored(WARN_COLOR, spinner_text(state) or "no pose space in this file")
+        idle = "no pose space in this file" if state.base_rig.pose_space is None else \
+            "no examples yet: add one in the Sculpt section (or psd example add)"
+        imgui.text_wrapped(spinner_text(state) or idle)
         return
     diagnostics_section(state)
     activation_bars(state)

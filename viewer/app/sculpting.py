@@ -56,6 +56,10 @@ class Sculpting:
         self.example_name = ""
         self.sculpt_path = ""
         self.space = 0  # 0 posed, 1 rest
+        self.axis_name = ""
+        self.axis_local = 0  # 0 X, 1 Y, 2 Z: the selected joint's local axis a new axis turns it about
+        self.axis_range = (-90.0, 90.0)
+        self.confirm_remove: str | None = None  # the example whose remove button was clicked once
 
     # ------------------------------------------------------------------------------------------ export
     def default_obj_path(self) -> str:
@@ -138,6 +142,72 @@ class Sculpting:
 
     def unlink(self, example: str) -> None:
         self.links.pop(example, None)
+
+    def remove_example(self, name: str) -> None:
+        """``psd example remove`` (its target goes, later ones are renumbered), then reload."""
+        from viewer import authoring
+
+        state = self.state
+        path = state.path
+
+        def work(_job):
+            return authoring.example_remove(path, name), state.load_for_reload(path)
+
+        def done(result):
+            text, rig = result
+            self.links.pop(name, None)
+            state.install_reloaded(rig)
+            state.info(text)
+
+        state.worker.submit(f"removing {name}", work, done)
+
+    # ------------------------------------------------------------------------------------------ axes
+    def suggest_axis(self, joint: int) -> None:
+        """Fill the New-axis fields from the joint's sliders: the local axis turned most, a range from 0 to
+        past the angle (a plain -90..90 when the joint is at rest)."""
+        angles = self.state.joint_rotations.get(joint, (0.0, 0.0, 0.0))
+        k = int(max(range(3), key=lambda i: abs(angles[i])))
+        a = float(angles[k])
+        self.axis_local = k
+        self.axis_range = (min(0.0, a * 1.25), max(0.0, a * 1.25)) if a else (-90.0, 90.0)
+        name = self.state.base_rig.scene.nodes[joint].name or f"joint{joint}"
+        self.axis_name = self.axis_name or f"{name}_{'xyz'[k]}"
+
+    def add_joint_axis(self, joint: int, name: str, local: int, minimum: float, maximum: float) -> None:
+        """``psd axis add --joint`` about the joint's local X, Y or Z (a plain glTF becomes a rig), then reload;
+        a joint turned by its sliders about that axis alone carries its angle over to the new axis's slider."""
+        from viewer import authoring
+
+        state = self.state
+        name = str(name).strip()
+        if not name:
+            state.report_error("new axis: give it a name")
+            return
+        if not maximum > minimum:
+            state.report_error(f"new axis {name}: expected max > min, got [{minimum:g}, {maximum:g}]")
+            return
+        angles = state.joint_rotations.get(joint, (0.0, 0.0, 0.0))
+        carried = float(angles[local]) if all(a == 0 for i, a in enumerate(angles) if i != local) else None
+        path = state.path
+        direction = tuple(1.0 if i == local else 0.0 for i in range(3))
+        mesh = None if state.base_rig.pose_space is not None else state.base_rig.mesh_node
+
+        def work(_job):
+            text = authoring.axis_add(path, name, joint=joint, rotation_axis=direction, minimum=minimum,
+                                      maximum=maximum, default=0.0 if minimum <= 0.0 <= maximum else minimum,
+                                      mesh=mesh)
+            return text, state.load_for_reload(path)
+
+        def done(result):
+            text, rig = result
+            state.install_reloaded(rig)
+            if carried is not None:
+                state.joint_rotations.pop(joint, None)
+                state.set_axis(name, carried)
+            self.axis_name = ""
+            state.info(text)
+
+        state.worker.submit(f"adding axis {name}", work, done)
 
     # ------------------------------------------------------------------------------------------ live link
     def poll(self, now: float | None = None) -> None:
