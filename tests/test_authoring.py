@@ -9,6 +9,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from cli_fuzz import split_glb
 from viewer import paths
@@ -413,3 +414,34 @@ def test_singular_blended_skinning_is_solved_by_least_squares_and_reported(tmp_p
     # the ring: the smallest rest change that reaches the sculpt where skinning can (along x), nothing amplified
     assert np.abs(delta[ring]).max() <= 2 * np.abs(sculpt[ring] - shown[ring]).max() + 1e-6
     np.testing.assert_allclose(psd[ring, 0], sculpt[ring, 0], atol=1e-5 * diagonal_of(sculpt))
+
+
+MORPH_ANIMATED = paths.assets_dir() / "samples" / "AnimatedMorphCube" / "glTF-Binary" / "AnimatedMorphCube.glb"
+TEXTURED = paths.assets_dir() / "samples" / "MorphPrimitivesTest" / "glTF-Binary" / "MorphPrimitivesTest.glb"
+
+
+@pytest.mark.parametrize("sample", [TEXTURED, MORPH_ANIMATED], ids=lambda p: p.stem)
+def test_a_files_own_blend_shapes_still_act_in_psd_mode(tmp_path, capsys, sample):
+    """A character's own morph targets (no example uses them) keep their file and animation weights once the
+    file is a rig; the correctives come on top. MorphPrimitivesTest's weight is 0.5, AnimatedMorphCube's are
+    animated."""
+    rig_path = tmp_path / sample.name
+    shutil.copy(sample, rig_path)
+    run(capsys, "axis", "add", rig_path, "smile", "--min", "0", "--max", "1")
+    original, rig = load_rig(str(sample)), load_rig(str(rig_path))
+    zero = [0.0] * original.geometry.target_count
+    times = [(None, 0.0)] + [(a, t) for a in range(len(original.scene.animations)) for t in (0.3, 0.9)]
+    moved = 0.0
+    for animation, t in times:
+        expected = original.deform(None, animation=animation, time=t)
+        moved = max(moved, float(np.abs(expected - original.deform(None, weights=zero, mode="blend")).max()))
+        np.testing.assert_allclose(rig.deform(None, mode="psd", animation=animation, time=t), expected, atol=1e-6)
+    assert moved > 0.05  # the shapes really are at work
+    # and an example's corrective adds to them at its pose
+    posed = posed_vertices(capsys, rig_path, tmp_path, "--pose", "smile=1")
+    sculpt = bump(posed, posed[0], 0.3 * diagonal_of(posed), 0.02 * diagonal_of(posed))
+    np.save(tmp_path / "s.npy", sculpt)
+    run(capsys, "example", "add", rig_path, "smile", "--pose", "smile=1", "--sculpt", tmp_path / "s.npy")
+    after = load_rig(str(rig_path))
+    assert np.abs(after.deform({"smile": 1.0}, mode="psd") - sculpt).max() <= 1e-5 * diagonal_of(sculpt)
+    np.testing.assert_allclose(after.deform(None, mode="psd"), original.deform(None), atol=1e-6)

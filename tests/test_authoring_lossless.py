@@ -235,15 +235,17 @@ def test_an_edit_keeps_the_textured_sample_byte_for_byte(tmp_path, capsys):
     sculpt = np.load(tmp_path / "smile_full.npy")
     size = float(np.linalg.norm(np.ptp(sculpt, axis=0)))
     assert np.abs(rig_after.deform({"smile": 1.0}, mode="psd") - sculpt).max() <= 1e-5 * size
-    np.testing.assert_allclose(rig_after.deform(None, mode="psd"), load_rig(str(TEXTURED)).deform(None, mode="ssd"),
+    # at the default pose: the file as it was (its own target at its weight 0.5; psd mode keeps it)
+    np.testing.assert_allclose(rig_after.deform(None, mode="psd"), load_rig(str(TEXTURED)).deform(None),
                                atol=1e-6 * size)
     assert rig_after.geometry.uv is not None and len(rig_after.geometry.textures) == 1
 
 
 @pytest.mark.gl
 def test_the_texture_still_renders_after_an_edit(tmp_path, capsys, gl):
-    """``psd render`` of the edited file: at the file's morph weights (blend) the same picture as the original;
-    at the default pose (psd) the red/green checker of the texture is there, not a flat colour."""
+    """``psd render`` of the edited file, in blend mode and in psd mode at the default pose (the file's own
+    target at its weight under the correctives): the same picture as the original, the red/green checker of the
+    texture there, not a flat colour."""
     from viewer.io.images import load_png
 
     rig = copy_sample(TEXTURED, tmp_path / "edit")
@@ -253,8 +255,9 @@ def test_the_texture_still_renders_after_an_edit(tmp_path, capsys, gl):
         out = tmp_path / f"{name}.png"
         run(capsys, "render", path, "--out", out, "--size", "256x256", "--mode", mode)
         frames[name] = load_png(out)[..., :3].astype(int)
-    diff = np.abs(frames["edited"] - frames["original"]).max(axis=2)
-    assert (diff > 8).mean() < 0.002, f"{(diff > 8).mean():.2%} of the pixels changed (max {diff.max()})"
+    for name in ("edited", "psd"):
+        diff = np.abs(frames[name] - frames["original"]).max(axis=2)
+        assert (diff > 8).mean() < 0.002, f"{name}: {(diff > 8).mean():.2%} of the pixels changed (max {diff.max()})"
     for name in ("edited", "psd"):
         img = frames[name]
         r, g, b = img[..., 0], img[..., 1], img[..., 2]

@@ -318,16 +318,24 @@ def remove_target(doc, mesh_index: int, index: int) -> None:
 # ------------------------------------------------------------------------------------------------ examples
 def sculpt_to_delta(rig, pose: Mapping[str, float], sculpt: np.ndarray, space: str = "posed"):
     """The corrective (rest-frame delta) of a sculpt made at ``pose``: inverse skinning for ``posed`` (world space
-    as shown at the pose), the sculpt as is for ``rest``. Returns ``(delta (V, 3) float32, InverseReport|None)``."""
+    as shown at the pose), the sculpt as is for ``rest``; relative to the rest mesh with the file's own blend shapes
+    at their weights (``Rig.free_targets``), which psd mode shows under the correctives.
+    Returns ``(delta (V, 3) float32, InverseReport|None)``."""
     from viewer.core import skeleton
     from viewer.core.inverse_skinning import blended_skin_matrices, invert_skinning
 
-    rest = rig.geometry.positions.astype(np.float64)
-    if space == "rest":
-        return (np.asarray(sculpt, np.float64) - rest).astype(np.float32), None
-    if space != "posed":
+    if space not in ("posed", "rest"):
         raise PsdError(f"--space {space!r}: expected posed or rest")
     node_pose, _ = rig.node_pose(pose)
+    # What psd mode shows at the pose before any corrective: the rest mesh with the file's own blend shapes (the
+    # targets no example uses) at their weights. The corrective is the whole rest-frame difference from it.
+    rest = rig.geometry.positions.astype(np.float64)
+    free = rig.free_targets
+    if len(free):
+        w = rig.blend_weights(None, node_pose)[free].astype(np.float64)
+        rest = rest + np.einsum("t,tvi->vi", w, rig.geometry.targets[free].astype(np.float64))
+    if space == "rest":
+        return (np.asarray(sculpt, np.float64) - rest).astype(np.float32), None
     world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
     if rig.palette is not None:
         matrices = blended_skin_matrices(rig.geometry.joints, rig.geometry.weights, rig.palette.matrices(world))

@@ -373,7 +373,17 @@ class Rig:
                 act, mode_id = u.astype(np.float32), ACTIVATION_WEIGHTED
             else:  # the Lagrange form: each example's cardinal weight on its morph target
                 act = target_activations(s, u, self.geometry.target_count)
+                free = self.free_targets
+                if len(free):  # the file's own shapes (no example's): at their weights, correctives on top
+                    act[free] = self.blend_weights(weights, node_pose)[free]
         return FrameInputs(activations=act, activation_mode=mode_id, bone_texels=texels, model_matrix=model)
+
+    @functools.cached_property
+    def free_targets(self) -> np.ndarray:
+        """Morph targets no example uses (a character's own blend shapes): psd mode shows them at the file's (or
+        the animation's, or ``--weights``) morph weights, as blend mode does, under the correctives."""
+        used = {e.target for e in self.pose_space.examples} if self.pose_space is not None else set()
+        return np.array([t for t in range(self.geometry.target_count) if t not in used], np.int64)
 
     @functools.cached_property
     def _traversal(self) -> tuple[np.ndarray, np.ndarray]:
