@@ -21,6 +21,7 @@ from viewer.core.camera import Camera, fit_camera, framing_sample
 from viewer.core.frame import FrameInputs
 from viewer.core.kernels import KERNEL_NAMES
 from viewer.core.modes import MODES, mode_of_settings
+from viewer.core import skeleton
 from viewer.core.rig import Rig
 from viewer.core.shading import LIGHTING_PRESETS
 from viewer.errors import PsdError
@@ -225,19 +226,9 @@ class ViewerState:
 
     # ============================================================== skeleton sliders
     def joint_tree(self) -> list[tuple[int, int, str]]:
-        """Every node as ``(index, depth, name)`` in tree order (the skeleton panel)."""
+        """Every node as ``(index, depth, name)`` in tree order (the skeleton panel; ``skeleton.tree_rows``)."""
         nodes = self.base_rig.scene.nodes
-        parent = {c: i for i, n in enumerate(nodes) for c in n.children}
-        out: list[tuple[int, int, str]] = []
-
-        def visit(i: int, depth: int) -> None:
-            out.append((i, depth, nodes[i].name or f"node {i}"))
-            for c in nodes[i].children:
-                visit(c, depth + 1)
-
-        for r in (i for i in range(len(nodes)) if i not in parent):
-            visit(r, 0)
-        return out
+        return [(i, depth, nodes[i].name or f"node {i}") for i, depth, _ in skeleton.tree_rows(self.base_rig.scene)]
 
     def axis_driving(self, joint: int) -> str | None:
         """The pose-space axis that turns ``joint`` (its sliders are the axis's then), or None."""

@@ -147,6 +147,17 @@ def traversal_order(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(order, dtype=np.int64), parent
 
 
+def tree_rows(scene: Scene) -> list[tuple[int, int, int]]:
+    """Every node as ``(index, depth, parent)`` in :func:`traversal_order` (each node right after its parent, its
+    children in file order; parent −1 for roots): the rows of a tree view (``psd joints``, the viewer's Skeleton)."""
+    order, parent = traversal_order(scene)
+    depth = np.zeros(len(scene.nodes), np.int64)
+    for i in order:
+        if parent[i] >= 0:
+            depth[i] = depth[parent[i]] + 1
+    return [(int(i), int(depth[i]), int(parent[i])) for i in order]
+
+
 def world_matrices(scene: Scene, local: np.ndarray, traversal: tuple[np.ndarray, np.ndarray] | None = None
                    ) -> np.ndarray:
     """World matrices ``World(n) = World(parent) @ Local(n)``, computed iteratively in traversal order.
