@@ -36,6 +36,18 @@ def vertex_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
     return np.where(ok, acc / np.where(ok, length, 1.0), 0.0).astype(np.float32)
 
 
+def column_extent(values: np.ndarray) -> np.ndarray:
+    """``[min, max]`` of each column, ``(2, C)`` in the values' dtype (``(2, 1)`` for a 1-D array; zeros when empty):
+    accessor bounds, bounding boxes. Column by column: numpy's axis-0 reduction of a narrow ``(V, C)`` array is ~20x
+    slower than C strided 1-D ones, and it makes no temporary. NaN propagates."""
+    v = np.asarray(values)
+    v = v.reshape(len(v), -1) if v.ndim != 2 else v
+    if not len(v):
+        return np.zeros((2, v.shape[1]), v.dtype)
+    return np.array([[v[:, k].min() for k in range(v.shape[1])], [v[:, k].max() for k in range(v.shape[1])]],
+                    dtype=v.dtype)
+
+
 def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned bounds.
 
@@ -50,10 +62,7 @@ def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p = np.asarray(positions).reshape(-1, 3)
     if len(p) == 0:
         return np.zeros(3), np.zeros(3)
-    # Per column: numpy's reduction along axis 0 of a (V, 3) array is ~20x slower than three strided 1-D ones, and
-    # min/max of float32 are exact, so they need no float64 copy (NaN propagates as before).
-    lo = np.array([p[:, k].min() for k in range(3)], dtype=np.float64)
-    hi = np.array([p[:, k].max() for k in range(3)], dtype=np.float64)
+    lo, hi = column_extent(p).astype(np.float64)  # min/max of float32 are exact: no float64 copy of the array
     return lo, hi
 
 

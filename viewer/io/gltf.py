@@ -34,6 +34,7 @@ import re
 
 import numpy as np
 
+from viewer.core.geometry import column_extent
 from viewer.core.model import Animation, Channel, Mesh, MorphTarget, Node, Primitive, Scene, Skin
 from viewer.core.transforms import decompose_matrix
 from viewer.errors import InternalError, PsdError, PsdWarning, json_pointer
@@ -66,15 +67,6 @@ OUTLIER_FACTOR = 1e3
 MODE_POINTS, MODE_LINES, MODE_LINE_LOOP, MODE_LINE_STRIP, MODE_TRIANGLES, MODE_STRIP, MODE_FAN = range(7)
 _TARGET_PATHS = {"translation": 3, "rotation": 4, "scale": 3}
 _INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
-
-
-def _extent(values: np.ndarray) -> np.ndarray:
-    """``[min, max]`` per column, ``(2, C)``: the bounding box of vertex data, no temporary (column by column:
-    numpy's axis-0 reduction of a narrow (V, C) array is ~20x slower than C strided 1-D ones)."""
-    if not len(values):
-        return np.zeros((2, values.shape[1] if values.ndim > 1 else 1))
-    v = values.reshape(len(values), -1)
-    return np.stack([[v[:, k].min() for k in range(v.shape[1])], [v[:, k].max() for k in range(v.shape[1])]])
 
 
 def load_scene(path: str | os.PathLike, *, limits: Limits | None = None) -> Scene:
@@ -320,7 +312,7 @@ class _Loader:
         Vertex data is scanned with one min and one max pass (no temporary); only a failure looks further."""
         values = np.asarray(values)
         rows = values.reshape(len(values), -1) if values.ndim > 1 else values.reshape(-1, 1)
-        if not rows.size or float(np.abs(_extent(rows)).max()) <= limit:
+        if not rows.size or float(np.abs(column_extent(rows)).max()) <= limit:
             return
         flat = np.abs(rows.astype(np.float64)).reshape(-1)
         k = int(np.argmax(flat))
@@ -472,7 +464,7 @@ class _Loader:
                 deltas[key] = self._vec3(ti, json_pointer(*tp, key))
                 if key == "POSITION":
                     if diagonal is None:
-                        lo, hi = _extent(positions)
+                        lo, hi = column_extent(positions)
                         diagonal = float(np.linalg.norm(np.asarray(hi, np.float64) - lo))
                     limit = DELTA_LIMIT * diagonal if diagonal > 0 else MAGNITUDE_LIMIT
                     self._check_magnitude(deltas[key], f"morph target {t} POSITION deltas",

@@ -12,6 +12,7 @@ import struct
 
 import numpy as np
 
+from viewer.core.geometry import column_extent
 from viewer.io.atomic import write_bytes_atomic
 
 _COMPONENT = {
@@ -64,8 +65,8 @@ class GltfBuilder:
             bounds = a.dtype == np.float32 and n == 3
         if bounds and len(a):
             cast = float if a.dtype.kind == "f" else int
-            acc["min"] = [cast(x) for x in a.min(axis=0)]
-            acc["max"] = [cast(x) for x in a.max(axis=0)]
+            lo, hi = column_extent(a)
+            acc["min"], acc["max"] = [cast(x) for x in lo], [cast(x) for x in hi]
         self.json["accessors"].append(acc)
         return len(self.json["accessors"]) - 1
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from viewer.core.geometry import column_extent
 from viewer.errors import PsdError
 from viewer.io.atomic import write_bytes_atomic
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
@@ -98,8 +99,8 @@ class GltfDocument:
             acc["name"] = f"{OWN_PREFIX}{name}"
         if bounds and len(a):
             cast = float if a.dtype.kind == "f" else int
-            acc["min"] = [cast(x) for x in a.min(axis=0)]
-            acc["max"] = [cast(x) for x in a.max(axis=0)]
+            lo, hi = column_extent(a)
+            acc["min"], acc["max"] = [cast(x) for x in lo], [cast(x) for x in hi]
         accessors = self.doc.setdefault("accessors", [])
         accessors.append(acc)
         buffers[0]["byteLength"] = len(blob)
@@ -125,9 +126,9 @@ class GltfDocument:
             return False
         start = int(view.get("byteOffset", 0)) + int(acc.get("byteOffset", 0))
         self.buffers[0][start:start + a.nbytes] = a.tobytes()
-        if "min" in acc or "max" in acc:
-            acc["min"] = [float(x) for x in a.min(axis=0)] if len(a) else acc.get("min")
-            acc["max"] = [float(x) for x in a.max(axis=0)] if len(a) else acc.get("max")
+        if ("min" in acc or "max" in acc) and len(a):
+            lo, hi = column_extent(a)
+            acc["min"], acc["max"] = [float(x) for x in lo], [float(x) for x in hi]
         return True
 
     def read_floats(self, accessor: int) -> np.ndarray:

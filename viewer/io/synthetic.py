@@ -18,6 +18,7 @@ import struct
 
 import numpy as np
 
+from viewer.core.geometry import column_extent
 from viewer.io.atomic import atomic_output
 
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -101,7 +102,8 @@ def write_synthetic_rig(path, vertices: int, examples: int, *, axes: int = 4, ba
         return len(accessors) - 1
 
     def bounds(a):
-        return [float(x) for x in a.min(axis=0)], [float(x) for x in a.max(axis=0)]
+        lo, hi = column_extent(a)
+        return [float(x) for x in lo], [float(x) for x in hi]
 
     pos_i = add(positions.nbytes, positions.tobytes, component=FLOAT, kind="VEC3", count=v, target=ARRAY_BUFFER,
                 bounds=bounds(positions))
