@@ -104,18 +104,24 @@ def _sculpt_of(posed: np.ndarray, height: float) -> np.ndarray:
     return out
 
 
+def export_knee_sculpt(s: ViewerState, tmp_path, height: float = 0.02):
+    """At knee 90 in the viewer: export the posed mesh (the Sculpt section), sculpt it (a bulge of ``height``)
+    into knee.npy. Returns (posed vertices, sculpt path)."""
+    s.set_axis("knee_L", 90.0)
+    s.sculpting.export_obj(tmp_path / "posed.obj")
+    settle(s)
+    posed = read_sculpt(tmp_path / "posed.obj", s.base_rig.vertex_count)
+    sculpt_path = tmp_path / "knee.npy"
+    np.save(sculpt_path, _sculpt_of(posed, height))
+    return posed, sculpt_path
+
+
 def test_add_example_at_the_shown_pose_and_the_live_link(figure_rig, tmp_path):
     """Add from a sculpt file at the slider pose; then save the sculpt again (as a DCC would) and the example
     follows within a fraction of a second, the pose and camera kept, the file not growing."""
     s = open_state(figure_rig)
     try:
-        s.set_axis("knee_L", 90.0)
-        s.sculpting.export_obj(tmp_path / "posed.obj")
-        settle(s)
-        v = s.base_rig.vertex_count
-        posed = read_sculpt(tmp_path / "posed.obj", v)
-        sculpt_path = tmp_path / "knee.npy"
-        np.save(sculpt_path, _sculpt_of(posed, 0.02))
+        posed, sculpt_path = export_knee_sculpt(s, tmp_path)
         camera = s.camera
         s.sculpting.add_example("knee_90", str(sculpt_path))
         settle(s)
@@ -213,12 +219,8 @@ def test_a_new_axis_from_the_joint_sliders_keeps_the_pose_and_makes_a_rig(tmp_pa
 def test_remove_example_from_the_viewer(figure_rig, tmp_path):
     s = open_state(figure_rig)
     try:
-        s.set_axis("knee_L", 90.0)
-        s.sculpting.export_obj(tmp_path / "posed.obj")
-        settle(s)
-        posed = read_sculpt(tmp_path / "posed.obj", s.base_rig.vertex_count)
-        np.save(tmp_path / "k.npy", _sculpt_of(posed, 0.02))
-        s.sculpting.add_example("knee_90", str(tmp_path / "k.npy"))
+        _, sculpt_path = export_knee_sculpt(s, tmp_path)
+        s.sculpting.add_example("knee_90", str(sculpt_path))
         settle(s)
         assert "knee_90" in s.sculpting.links
         s.sculpting.remove_example("knee_90")

@@ -66,28 +66,20 @@ def joints_text(path) -> str:
     for s, skin in enumerate(scene.skins):
         for j in skin.joints:
             skins_of.setdefault(j, []).append(s)
-    parent = {c: i for i, n in enumerate(scene.nodes) for c in n.children}
     lines = [f"file: {scene.source}", f"{len(scene.nodes)} nodes, {len(skins_of)} joints in {len(scene.skins)} "
              f"skin(s); rotations: quaternion (x, y, z, w) and XYZ Euler degrees (X applied first: q = qz qy qx, as "
              "--joint)"]
 
-    def visit(i: int, depth: int) -> None:
+    for i, depth, p in skeleton.tree_rows(scene):
         node = scene.nodes[i]
         q = np.asarray(node.rotation, np.float64)
         euler = Rotation.from_quat(q).as_euler("xyz", degrees=True) if np.linalg.norm(q) > 0 else np.zeros(3)
         pos = world[i][:3, 3]
         kind = f"joint of skin {','.join(map(str, skins_of[i]))}" if i in skins_of else \
             ("mesh" if node.mesh is not None else "node")
-        p = parent.get(i)
-        lines.append(f"{'  ' * depth}[{i}] {node.name or '(unnamed)'}  {kind}  parent {p if p is not None else '-'}  "
+        lines.append(f"{'  ' * depth}[{i}] {node.name or '(unnamed)'}  {kind}  parent {p if p >= 0 else '-'}  "
                      f"rotation ({', '.join(f'{x:.4g}' for x in q)}) = XYZ ({', '.join(f'{x:.4g}' for x in euler)})"
                      f" deg  world ({', '.join(f'{x:.4g}' for x in pos)})")
-        for c in node.children:
-            visit(c, depth + 1)
-
-    roots = [i for i in range(len(scene.nodes)) if i not in parent]
-    for r in roots:
-        visit(r, 0)
     return "\n".join(lines)
 
 
@@ -370,14 +362,13 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
                        pointer="/extras/psd/axes")
     full = rig.pose_space.complete(pose)
     if name in rig.example_names:
-        existing = rig.pose_space.examples[rig.example_names.index(name)]
         if not replace:
             raise PsdError(f"example {name!r} exists already (psd example remove it first)", file=str(path),
                            pointer="/extras/psd/examples")
-        if rig.pose_space.complete(dict(existing.pose)) != full:
-            raise PsdError(f"example {name!r} is at {_pose_text(rig.pose_space.complete(dict(existing.pose)))}, "
-                           f"not {_pose_text(full)}: remove it or pick another name", file=str(path),
-                           pointer="/extras/psd/examples")
+        there = rig.example_pose(name)
+        if there != full:
+            raise PsdError(f"example {name!r} is at {_pose_text(there)}, not {_pose_text(full)}: remove it or pick "
+                           "another name", file=str(path), pointer="/extras/psd/examples")
     sculpt = read_sculpt(sculpt_path, rig.vertex_count)
     delta, report = sculpt_to_delta(rig, full, sculpt, space)
     if report is not None and report.ill_conditioned and warn is not None:
@@ -545,17 +536,16 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
         target = add_target(doc, mesh_index, new_name, delta, _derived_normals(rig, delta))
         psd["examples"].append({"name": new_name, "target": target, "pose": new_pose})
         added.append(new_name)
-    note = (f"; kept existing {', '.join(skipped)}" if skipped else "") + \
-        (f"; its own mirror (the pose maps onto itself): {', '.join(own)}" if own else "")
+    own_note = f"; its own mirror (the pose maps onto itself): {', '.join(own)}" if own else ""
     if not added:
-        return "nothing to mirror" + (f" (mirrors exist already: {', '.join(skipped)})" if skipped else "") + \
-            (f"; its own mirror (the pose maps onto itself): {', '.join(own)}" if own else "")
+        return "nothing to mirror" + (f" (mirrors exist already: {', '.join(skipped)})" if skipped else "") + own_note
 
     def check(probe: Path) -> None:
         load_rig(str(probe)).solved
 
     written = _save(doc, out, check)
-    return f"wrote {written}: mirrored {', '.join(added)}" + note
+    return f"wrote {written}: mirrored {', '.join(added)}" + (f"; kept existing {', '.join(skipped)}" if skipped
+                                                              else "") + own_note
 
 
 # ------------------------------------------------------------------------------------------------ tuning
@@ -592,8 +582,9 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
         return "\n".join(lines)
     b = result.best
     lines.append(f"predicting zero (no interpolation): LOO RMS {result.zero_rms:.4g}")
-    lines.append(f"lowest: kernel {b.kernel}, sigma {f'{b.sigma:.4g}' if b.sigma is not None else '-'}, smoothing "
-                 f"{b.smoothing:g}, polynomial {b.polynomial}: LOO RMS {b.loo_rms:.4g} (condition {b.condition:.3g})")
+    setting = (f"kernel {b.kernel}, sigma {f'{b.sigma:.4g}' if b.sigma is not None else '-'}, smoothing "
+               f"{b.smoothing:g}, polynomial {b.polynomial}")
+    lines.append(f"lowest: {setting}: LOO RMS {b.loo_rms:.4g} (condition {b.condition:.3g})")
     lines.append("per example at that setting (the error of predicting it from the others), worst first:")
     lines += [f"  {n}: {e:.4g}" for n, e in result.per_example]
     if not result.informative:
@@ -601,8 +592,7 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
                      "one another (too few, or independent shapes), so leave-one-out cannot choose a setting; keep "
                      "the current one" + (" (nothing written)" if write else ""))
         return "\n".join(lines)
-    lines.append(f"best: kernel {b.kernel}, sigma {f'{b.sigma:.4g}' if b.sigma is not None else '-'}, smoothing "
-                 f"{b.smoothing:g}, polynomial {b.polynomial}")
+    lines.append(f"best: {setting}")
     if write:
         doc = _open(path)
         psd = _psd(doc, rig.scene, create=False)

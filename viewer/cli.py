@@ -301,11 +301,8 @@ def pose_request(rig, args) -> dict:
         if name in joints:
             raise PsdError(f"--joint {name} is given twice; expected each joint once")
         joints[name] = angles
-    time = None
-    if args.time is not None:
-        time = float(args.time)
     return requests.resolve(rig, example=args.example or None, pose=parse_pose_items(args.pose), joints=joints,
-                            animation=args.animation, time=time, mode=args.mode, weights=weights,
+                            animation=args.animation, time=args.time, mode=args.mode, weights=weights,
                             clamp=getattr(args, "clamp", False), warn=warn, names=requests.CLI)
 
 

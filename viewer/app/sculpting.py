@@ -109,28 +109,38 @@ class Sculpting:
         pose = rig.pose_space.complete(state.pose)
         self._import(LiveLink(name, str(sculpt), pose, space, _stamp(str(sculpt))), replace=False, live=live)
 
+    def _edit(self, what: str, edit, then=None, failed=None) -> None:
+        """Every edit from the window: ``edit(path)`` (a ``viewer.authoring`` function, returning its one-line
+        report) on the worker, then the file reloaded and installed keeping the view, ``then()``, and the report
+        logged with the time it took. ``failed()`` runs after an error was reported."""
+        state = self.state
+        path = state.path
+        started = time.perf_counter()
+
+        def work(_job):
+            return edit(path), state.load_for_reload(path)
+
+        def done(result):
+            text, rig = result
+            state.install_reloaded(rig)
+            if then is not None:
+                then()
+            state.info(f"{text} ({time.perf_counter() - started:.2f} s)")
+
+        state.worker.submit(what, work, done, failed)
+
     def _import(self, link: LiveLink, *, replace: bool, live: bool) -> None:
         from viewer import authoring
 
         state = self.state
-        path = state.path
         self._busy = True
-        started = time.perf_counter()
 
-        def work(_job):
-            text = authoring.example_add(path, link.example, link.pose, link.sculpt, space=link.space,
-                                         replace=replace, warn=state.warn)
-            return text, state.load_for_reload(path)
-
-        def done(result):
+        def then():
             self._busy = False
-            text, rig = result
-            state.install_reloaded(rig)
             link.imports += 1
             link.last_error = None
             if live:
                 self.links[link.example] = link
-            state.info(f"{text} ({time.perf_counter() - started:.2f} s)")
 
         def failed():
             self._busy = False
@@ -138,7 +148,9 @@ class Sculpting:
             if replace:  # keep watching: the next save may be good
                 self.links[link.example] = link
 
-        state.worker.submit(f"{'re-importing' if replace else 'adding'} {link.example}", work, done, failed)
+        self._edit(f"{'re-importing' if replace else 'adding'} {link.example}",
+                   lambda path: authoring.example_add(path, link.example, link.pose, link.sculpt, space=link.space,
+                                                      replace=replace, warn=state.warn), then, failed)
 
     def unlink(self, example: str) -> None:
         self.links.pop(example, None)
@@ -147,19 +159,8 @@ class Sculpting:
         """``psd example remove`` (its target goes, later ones are renumbered), then reload."""
         from viewer import authoring
 
-        state = self.state
-        path = state.path
-
-        def work(_job):
-            return authoring.example_remove(path, name), state.load_for_reload(path)
-
-        def done(result):
-            text, rig = result
-            self.links.pop(name, None)
-            state.install_reloaded(rig)
-            state.info(text)
-
-        state.worker.submit(f"removing {name}", work, done)
+        self._edit(f"removing {name}", lambda path: authoring.example_remove(path, name),
+                   lambda: self.links.pop(name, None))
 
     # ------------------------------------------------------------------------------------------ axes
     def suggest_axis(self, joint: int) -> None:
@@ -188,26 +189,19 @@ class Sculpting:
             return
         angles = state.joint_rotations.get(joint, (0.0, 0.0, 0.0))
         carried = float(angles[local]) if all(a == 0 for i, a in enumerate(angles) if i != local) else None
-        path = state.path
         direction = tuple(1.0 if i == local else 0.0 for i in range(3))
         mesh = None if state.base_rig.pose_space is not None else state.base_rig.mesh_node
 
-        def work(_job):
-            text = authoring.axis_add(path, name, joint=joint, rotation_axis=direction, minimum=minimum,
-                                      maximum=maximum, default=0.0 if minimum <= 0.0 <= maximum else minimum,
-                                      mesh=mesh)
-            return text, state.load_for_reload(path)
-
-        def done(result):
-            text, rig = result
-            state.install_reloaded(rig)
+        def then():
             if carried is not None:
                 state.joint_rotations.pop(joint, None)
                 state.set_axis(name, carried)
             self.axis_name = ""
-            state.info(text)
 
-        state.worker.submit(f"adding axis {name}", work, done)
+        self._edit(f"adding axis {name}",
+                   lambda path: authoring.axis_add(path, name, joint=joint, rotation_axis=direction, minimum=minimum,
+                                                   maximum=maximum, mesh=mesh,
+                                                   default=0.0 if minimum <= 0.0 <= maximum else minimum), then)
 
     # ------------------------------------------------------------------------------------------ live link
     def poll(self, now: float | None = None) -> None:
