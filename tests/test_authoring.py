@@ -445,3 +445,17 @@ def test_a_files_own_blend_shapes_still_act_in_psd_mode(tmp_path, capsys, sample
     after = load_rig(str(rig_path))
     assert np.abs(after.deform({"smile": 1.0}, mode="psd") - sculpt).max() <= 1e-5 * diagonal_of(sculpt)
     np.testing.assert_allclose(after.deform(None, mode="psd"), original.deform(None), atol=1e-6)
+
+
+@pytest.mark.parametrize("argv", [["axis", "add", "{rig}", "t", "--min", "0", "--max", "1"],
+                                  ["example", "add", "{rig}", "e", "--pose", "elbow=30", "--sculpt", "{sculpt}"]])
+def test_an_output_that_cannot_be_written_is_one_line_and_nothing_changes(tmp_path, capsys, argv):
+    rig_path = tmp_path / "arm.glb"
+    shutil.copy(ARM, rig_path)
+    rest = load_rig(str(ARM)).geometry.positions
+    np.save(tmp_path / "s.npy", rest)
+    (tmp_path / "a_file").write_text("not a folder")
+    out = tmp_path / "a_file" / "out.glb"  # its folder is a file: nothing can be written there
+    line = refused(capsys, *[a.format(rig=rig_path, sculpt=tmp_path / "s.npy") for a in argv], "-o", out)
+    assert "cannot write there" in line and "nothing was written" in line and str(out) in line
+    assert rig_path.read_bytes() == ARM.read_bytes() and (tmp_path / "a_file").read_text() == "not a folder"

@@ -10,8 +10,6 @@ examples, the solve) accepted the result. The math lives in ``viewer.core`` (``i
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
@@ -120,28 +118,6 @@ def _psd(doc, scene, *, create: bool, mesh=None) -> dict:
     return psd
 
 
-def _save(doc, out, check: Callable[[Path], None] | None = None) -> Path:
-    """Save through a probe file when ``check`` (e.g. a solve) must accept the result first."""
-    target = Path(out) if out else doc.path
-    if check is not None:
-        fd, probe = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=str(target.parent))
-        os.close(fd)
-        probe = Path(probe)
-        try:
-            data, side = doc.to_bytes(probe)
-            from viewer.io.gltf_document import _probe_bytes
-
-            probe.write_bytes(_probe_bytes(data, side, probe, base=doc.path.parent))  # loads wherever it is
-            try:
-                check(probe)
-            except PsdError as e:  # name the user's file, not the probe
-                raise PsdError(f"{e.message}; nothing was written", file=str(target), pointer=e.pointer,
-                               field=e.field) from None
-        finally:
-            probe.unlink(missing_ok=True)
-    return doc.save(target)
-
-
 def _mesh_index(doc, psd) -> int:
     node = psd.get("mesh_node")
     nodes = doc.doc.get("nodes", [])
@@ -182,7 +158,7 @@ def axis_add(path, name: str, *, joint=None, rotation_axis=None, minimum: float,
     elif rotation_axis is not None:
         raise PsdError("--rotation-axis needs --joint (an abstract axis turns nothing)")
     psd["axes"].append(axis)
-    written = _save(doc, out)
+    written = doc.save(out)
     kind = f"joint {axis['joint']} ({scene.nodes[axis['joint']].name}) about {axis['rotation_axis']}" \
         if joint is not None else "abstract"
     return f"wrote {written}: axis {name!r} [{minimum:g}, {maximum:g}], {kind}"
@@ -202,7 +178,7 @@ def axis_remove(path, name: str, *, out=None) -> str:
         raise PsdError(f"axis {name!r} is used by example(s) {', '.join(map(str, users))}: remove them first",
                        file=str(path), pointer="/extras/psd/examples")
     psd["axes"] = [a for a in psd["axes"] if not (isinstance(a, dict) and a.get("name") == name)]
-    return f"wrote {_save(doc, out)}: axis {name!r} removed"
+    return f"wrote {doc.save(out)}: axis {name!r} removed"
 
 
 # ------------------------------------------------------------------------------------------------ targets
@@ -390,7 +366,7 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
         checked.solved  # a meaningless solve is refused here, before anything is written
         posed = checked.deform(full, mode="psd")
 
-    written = _save(doc, out, check)
+    written = doc.save(out, check=check)
     err = ""
     if space == "posed" and posed is not None:
         diag = float(np.linalg.norm(np.ptp(sculpt, axis=0))) or 1.0
@@ -431,7 +407,7 @@ def example_remove(path, name: str, *, out=None) -> str:
         for e in psd["examples"]:
             if isinstance(e.get("target"), int) and e["target"] > target:
                 e["target"] -= 1
-    return f"wrote {_save(doc, out)}: example {name!r} removed" + ("" if shared else f" with target {target}")
+    return f"wrote {doc.save(out)}: example {name!r} removed" + ("" if shared else f" with target {target}")
 
 
 # ------------------------------------------------------------------------------------------------ mirroring
@@ -543,7 +519,7 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
     def check(probe: Path) -> None:
         load_rig(str(probe)).solved
 
-    written = _save(doc, out, check)
+    written = doc.save(out, check=check)
     return f"wrote {written}: mirrored {', '.join(added)}" + (f"; kept existing {', '.join(skipped)}" if skipped
                                                               else "") + own_note
 
@@ -601,5 +577,5 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
         if b.sigma is not None:
             solver["sigma"] = b.sigma
         psd["solver"] = solver
-        lines.append(f"wrote {_save(doc, out, lambda probe: load_rig(str(probe)).solved)}: extras.psd.solver")
+        lines.append(f"wrote {doc.save(out, check=lambda probe: load_rig(str(probe)).solved)}: extras.psd.solver")
     return "\n".join(lines)

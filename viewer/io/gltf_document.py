@@ -23,6 +23,7 @@ import json
 import os
 import shutil
 import struct
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -188,9 +189,11 @@ class GltfDocument:
                 out.append(uri)
         return out
 
-    def save(self, out: str | os.PathLike | None = None) -> Path:
+    def save(self, out: str | os.PathLike | None = None, check: Callable[[Path], object] | None = None) -> Path:
         """Write the document as ``out`` (default: over the file it came from), after checking that the loader
-        reads it back; side files first, the main file last (each atomically)."""
+        reads it back (or that ``check(probe path)`` accepts it: an edit that must also solve); side files first,
+        the main file last (each atomically). The probe is written beside ``out``, after the files the document
+        names were copied there, so it loads as the output will."""
         out = Path(out) if out is not None else self.path
         data, side = self.to_bytes(out)
         probe = out.parent / f".{out.name}.check{out.suffix}"
@@ -203,19 +206,31 @@ class GltfDocument:
                     source = resolve_uri(uri, str(self.path.parent), file=str(self.path), pointer="/images")
                     target = out.parent / uri
                     if not target.exists():
-                        target.parent.mkdir(parents=True, exist_ok=True)
-                        shutil.copyfile(source, target)
+                        try:
+                            target.parent.mkdir(parents=True, exist_ok=True)
+                            shutil.copyfile(source, target)
+                        except OSError as e:
+                            raise PsdError(f"cannot copy {uri} beside the output ({e.strerror or e}); nothing was "
+                                           "written", file=str(out)) from None
                         copied.append(target)
-            write_bytes_atomic(probe, _probe_bytes(data, side, out))
             try:
-                load_scene(probe)
+                write_bytes_atomic(probe, _probe_bytes(data, side, out))
+            except PsdError as e:  # an unwritable folder: say so, not that the edit would not load
+                raise PsdError(f"cannot write there ({e.message}); nothing was written", file=str(out)) from None
+            try:
+                if check is None:
+                    load_scene(probe)
+                else:
+                    check(probe)
+            except PsdError as e:
+                why = f"the edited file would not load ({e.message})" if check is None else e.message
+                raise PsdError(f"{why}; nothing was written", file=str(out), pointer=e.pointer, field=e.field) from None
             finally:
                 probe.unlink(missing_ok=True)
-        except PsdError as e:
+        except PsdError:
             for c in copied:
                 c.unlink(missing_ok=True)
-            raise PsdError(f"the edited file would not load ({e.message}); nothing was written", file=str(out),
-                           pointer=e.pointer) from None
+            raise
         for path, blob in side.items():
             write_bytes_atomic(path, blob)
         write_bytes_atomic(out, data)
@@ -343,41 +358,13 @@ def _compact(doc: dict, blob: bytes, released: set[int]) -> tuple[dict, bytes]:
     return doc, bytes(keep)
 
 
-def _probe_bytes(data: bytes, side: dict[Path, bytes], out: Path, base: Path | None = None) -> bytes:
-    """The main file as written, with its side ``.bin`` inlined as a data URI so the probe needs no side file.
-
-    With ``base`` (the folder the document was read from), the other files it names (buffers after the first,
-    images) are inlined from there too, so that a probe written where they are not (``-o`` into another folder,
-    before :meth:`GltfDocument.save` copies them) still loads."""
-    if not side and base is None:
+def _probe_bytes(data: bytes, side: dict[Path, bytes], out: Path) -> bytes:
+    """The main file as written, with its side ``.bin`` inlined as a data URI so the probe needs no side file."""
+    if not side:
         return data
-    glb = data[:4] == b"glTF"
-    if glb:
-        n = struct.unpack_from("<I", data, 12)[0]
-        doc, rest = json.loads(data[20:20 + n]), data[20 + n:]
-    else:
-        doc, rest = json.loads(data), b""
+    doc = json.loads(data)
     for b in doc.get("buffers", []):
         for path, blob in side.items():
             if b.get("uri") == path.name:
                 b["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode("ascii")
-    if base is not None:
-        for kind in ("buffers", "images"):
-            for i, item in enumerate(doc.get(kind, [])):
-                uri = item.get("uri") if isinstance(item, dict) else None
-                if not isinstance(uri, str) or not uri or uri.startswith("data:"):
-                    continue
-                blob = Path(resolve_uri(uri, str(base), file=str(out), pointer=f"/{kind}/{i}/uri")).read_bytes()
-                mime = "application/octet-stream"
-                if kind == "images":
-                    mime = "image/png" if blob[:4] == b"\x89PNG" else \
-                        "image/jpeg" if blob[:3] == b"\xff\xd8\xff" else item.get("mimeType")
-                    if mime not in ("image/png", "image/jpeg"):
-                        continue  # left as it is: the loader says what it makes of it
-                item["uri"] = f"data:{mime};base64," + base64.b64encode(blob).decode("ascii")
-    if not glb:
-        return json.dumps(doc).encode("utf-8")
-    text = json.dumps(doc).encode("utf-8")
-    text += b" " * (-len(text) % 4)
-    body = struct.pack("<I4s", len(text), b"JSON") + text + rest
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+    return json.dumps(doc).encode("utf-8")
