@@ -447,6 +447,25 @@ def test_a_files_own_blend_shapes_still_act_in_psd_mode(tmp_path, capsys, sample
     np.testing.assert_allclose(after.deform(None, mode="psd"), original.deform(None), atol=1e-6)
 
 
+def test_a_sculpt_of_another_mesh_with_the_same_vertex_count_is_reported(tmp_path, capsys):
+    """RobotExpressive's LowerLeg.L happens to have RiggedFigure's 370 vertices: the GLB reader takes it (the node
+    whose count matches), and the example is added as asked, but a corrective that size is called out."""
+    rig_path = tmp_path / "figure.glb"
+    shutil.copy(FIGURE, rig_path)
+    run(capsys, "axis", "add", rig_path, "knee_L", "--joint", "leg_joint_L_2", "--rotation-axis", "-1,0,0",
+        "--min", "0", "--max", "120")
+    # a real sculpt is not called out
+    posed = posed_vertices(capsys, rig_path, tmp_path, "--pose", "knee_L=60")
+    np.save(tmp_path / "s.npy", bump(posed, posed[0], 0.1 * diagonal_of(posed), 0.05 * diagonal_of(posed)))
+    code = main(["example", "add", str(rig_path), "fine", "--pose", "knee_L=60", "--sculpt", str(tmp_path / "s.npy")])
+    out, err = capsys.readouterr()
+    assert code == 0 and "the sculpt moves" not in err
+    code = main(["example", "add", str(rig_path), "odd", "--pose", "knee_L=40", "--sculpt", str(ROBOT)])
+    out, err = capsys.readouterr()
+    assert code == 0 and "odd" in out
+    assert "RobotExpressive.glb: the sculpt moves vertices up to" in err and "this vertex order" in err
+
+
 @pytest.mark.parametrize("argv", [["axis", "add", "{rig}", "t", "--min", "0", "--max", "1"],
                                   ["example", "add", "{rig}", "e", "--pose", "elbow=30", "--sculpt", "{sculpt}"]])
 def test_an_output_that_cannot_be_written_is_one_line_and_nothing_changes(tmp_path, capsys, argv):

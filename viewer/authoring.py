@@ -15,10 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
+from viewer.core.geometry import bbox_diagonal
 from viewer.errors import PsdError
 
 Warn = Callable[[str], None]
 MIRRORED = "_mirrored"  # the suffix of a mirrored example whose name says no side
+#: A corrective reaching further than this fraction of the mesh's bounding-box diagonal is reported: the sculpt is
+#: more likely another mesh with the same vertex count, another vertex order or another pose than a sculpt.
+SCULPT_REACH_WARN = 0.5
 
 
 # ------------------------------------------------------------------------------------------------ reading
@@ -349,6 +353,11 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
     delta, report = sculpt_to_delta(rig, full, sculpt, space)
     if report is not None and report.ill_conditioned and warn is not None:
         warn(report.describe())
+    reach = float(np.sqrt(np.max(np.einsum("vi,vi->v", delta.astype(np.float64), delta), initial=0.0)))
+    size = bbox_diagonal(rig.geometry.positions)
+    if warn is not None and size > 0 and reach > SCULPT_REACH_WARN * size:
+        warn(f"{sculpt_path}: the sculpt moves vertices up to {reach:.3g} ({reach / size:.2g}x the mesh's size) from "
+             f"the mesh at {_pose_text(full)}: is it this mesh, in this vertex order, posed at this pose?")
     doc = _open(path)
     psd = _psd(doc, rig.scene, create=False)
     mesh_index = _mesh_index(doc, psd)
