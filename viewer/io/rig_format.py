@@ -205,7 +205,8 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
         examples.append(Example(name, target, pose))
 
     if not examples:
-        r.warn("RIG_NO_EXAMPLES", "the pose space has no examples, so psd mode adds no correctives (it equals ssd)",
+        r.warn("RIG_NO_EXAMPLES", "the pose space has no examples, so psd mode adds no correctives (it shows the "
+               "skinned mesh with its own blend shapes at their weights)",
                "examples")
     solver = parse_solver(r, raw.get("solver", {}))
     return PoseSpace(mesh_node, tuple(axes), tuple(examples), solver), r.warnings
