@@ -14,9 +14,6 @@ multiquadric, +1 otherwise) so that smoothing ``λ > 0`` always regularises.
 interpolant is ``d(x) = Σ_k ℓ_k(x) D_k``: the stored values are the example values themselves, exact at the examples
 in float32 and never larger than ``Σ|ℓ_k| · max|D|``, whatever the condition number.
 
-**Coefficient form** (:func:`solve_rbf`, for callers that want the weights, and the tests against scipy):
-``[w; b] = A⁻¹ [D; 0]``, evaluated as ``a(x) · C``.
-
 ``sigma="auto"`` picks σ by leave-one-out cross-validation with Rippa's closed form, through the Gram matrix
 ``D Dᵀ`` only (docs/interpolation.md).
 """
@@ -60,10 +57,10 @@ def solver_field(name: str) -> tuple[str, str]:
     return ("solver", name)
 
 
-# A relative residual ‖A C − B‖ / ‖B‖ above this means the solve did not reproduce its own system: warn.
+# A relative residual ‖A A⁻¹ − I‖_F / √(N + P) above this means the factorisation did not invert its own system: warn.
 RESIDUAL_WARN = 1e-6
-# Coefficients this many times larger than the values they reproduce cancel when summed in float32 on the GPU
-# (~7 digits): fewer than ~3 digits of the displacement survive. Warn.
+# Per-vertex coefficients (weighted PSD, ``viewer.core.wpsd``) this many times larger than the values they reproduce
+# cancel when summed in float32 on the GPU (~7 digits): fewer than ~3 digits of the displacement survive. Warn.
 FLOAT32_GAIN_WARN = 1e4
 # "auto" σ is searched in this range, as multiples of the median nearest-neighbour distance of the examples.
 AUTO_SIGMA_RANGE = (0.05, 20.0)
@@ -78,7 +75,7 @@ class SolveDiagnostics:
     """What the solve found out about itself.
 
     condition_number : 2-norm condition number of the (augmented) system matrix
-    relative_residual : ‖A C − B‖_F / ‖B‖_F of the solve (0 when B = 0)
+    relative_residual : ‖A A⁻¹ − I‖_F / √(N + P) of the factorisation (how well the inverse inverts A)
     sigma_chosen_by_loo : True when ``sigma="auto"`` chose σ
     loo_error : leave-one-out RMS error over all examples and all M columns (None when N < 2 or undefined)
     warnings : human-readable findings (near-duplicates with smoothing, conditioning, ill-posed kernel choice)
@@ -93,40 +90,6 @@ class SolveDiagnostics:
     warnings: list[str] = field(default_factory=list)
     nearest_pair: tuple[str, str, float] | None = None
     amplification: float | None = None
-
-
-@dataclasses.dataclass
-class RbfSolution:
-    """A solved RBF interpolant.
-
-    centers : (N, D) float64 example poses (normalised units)
-    coefficients : (N + P, M) float64, the N RBF weights then the P polynomial coefficients (constant, x_1 .. x_D)
-    kernel : str, a key of ``viewer.core.kernels.KERNELS``
-    sigma : float, the shape parameter used (1.0 for kernels without one)
-    smoothing : float λ ≥ 0
-    polynomial : −1 (none), 0 (constant), 1 (affine)
-    diagnostics : SolveDiagnostics
-    """
-
-    centers: np.ndarray
-    coefficients: np.ndarray
-    kernel: str
-    sigma: float
-    smoothing: float
-    polynomial: int
-    diagnostics: SolveDiagnostics
-
-    def vertex_coefficients(self) -> np.ndarray:
-        """The coefficients in the project's vertex-major layout, for M = 3V values stored as ``(V, 3)`` per example.
-
-        Returns
-        -------
-        (V, N + P, 3) float32
-        """
-        k, m = self.coefficients.shape
-        if m % 3:
-            raise PsdError(f"{m} values per example is not a multiple of 3, expected 3 per vertex")
-        return np.ascontiguousarray(self.coefficients.reshape(k, m // 3, 3).transpose(1, 0, 2), dtype=np.float32)
 
 
 # --------------------------------------------------------------------------------------------------------- pieces
@@ -196,13 +159,6 @@ def _example_names(names, n: int) -> list[str]:
     return names
 
 
-def _as_values(values, n: int) -> np.ndarray:
-    values = np.asarray(values, dtype=np.float64)
-    if values.ndim == 0 or values.shape[0] != n:
-        raise PsdError(f"values have shape {values.shape}, expected {n} rows (one per example)")
-    return values.reshape(n, -1)
-
-
 def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: float, polynomial: int):
     """Check the examples and options shared by plain and weighted PSD.
 
@@ -269,17 +225,6 @@ def validate_pose_space(centers, *, names=None, kernel: str, sigma, smoothing: f
     return centers, names, nearest, warnings
 
 
-def float32_gain_warning(coefficients: np.ndarray, values: np.ndarray) -> str | None:
-    """A warning when max |coefficient| exceeds :data:`FLOAT32_GAIN_WARN` × max |value|, else None."""
-    top = float(np.abs(values).max(initial=0.0))
-    gain = float(np.abs(coefficients).max(initial=0.0)) / top if top > 0 else 0.0
-    if gain <= FLOAT32_GAIN_WARN:
-        return None
-    return (f"coefficients reach {gain:.3g} x the largest example value: float32 evaluation keeps only about "
-            f"{max(0.0, 7 - np.log10(gain)):.0f} significant digits of the displacement; lower sigma or set "
-            "smoothing > 0")
-
-
 def _factor_and_solve(a: np.ndarray, rhs: np.ndarray, *, spd: bool) -> np.ndarray:
     """One factorisation of ``a`` shared by all columns of ``rhs``; Cholesky where ``a`` is SPD, else LU."""
     with _warnings.catch_warnings():
@@ -314,30 +259,6 @@ def _rippa(a: np.ndarray, n: int, gram: np.ndarray, m: int) -> float:
         return np.inf
     norms = np.einsum("ki,ij,kj->k", rows, gram, rows)
     return float(np.sum(norms / denom**2) / (n * m))
-
-
-def leave_one_out_errors(centers, values, *, kernel: str = "gaussian", sigma: float = 1.0, smoothing: float = 0.0,
-                         polynomial: int = -1) -> np.ndarray:
-    """Leave-one-out errors by Rippa's closed form ``e_k = c_k / (A⁻¹)_kk`` (k < N).
-
-    ``e_k`` is the value at example k minus the prediction at ``x_k`` of the interpolant fitted to the other N − 1
-    examples (same kernel, σ, λ, polynomial).
-
-    Parameters
-    ----------
-    centers : (N, D) float
-    values : (N, M) float
-
-    Returns
-    -------
-    (N, M) float64
-    """
-    centers = np.asarray(centers, dtype=np.float64)
-    n = len(centers)
-    values = _as_values(values, n)
-    a = system_matrix(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial)
-    inv = scipy.linalg.inv(a)
-    return (inv[:n, :n] @ values) / np.diag(inv)[:n, None]
 
 
 def _median_nearest_distance(centers: np.ndarray) -> float:
@@ -395,7 +316,8 @@ class RbfSystem:
 
     centers : (N, D) float64 example poses (normalised units)
     inverse : (N + P, N + P) float64, ``A⁻¹`` (symmetric, as ``A`` is)
-    kernel, sigma, smoothing, polynomial : as :func:`solve_rbf`
+    kernel, sigma, smoothing, polynomial : as :func:`factor_rbf`, with σ resolved to a number (1.0 for kernels
+        without a shape parameter)
     names : N str
     diagnostics : SolveDiagnostics (``loo_error`` only when a Gram matrix was given)
     """
@@ -483,13 +405,23 @@ def factor_rbf(centers, *, kernel: str = "gaussian", sigma: float | str = 1.0, s
     Parameters
     ----------
     centers : (N, D) float, example poses in normalised units
-    kernel, sigma, smoothing, polynomial : as :func:`solve_rbf`
-    names : N example names for messages
+    kernel : str, a key of ``viewer.core.kernels.KERNELS``
+    sigma : float > 0 or ``"auto"`` (leave-one-out choice, which needs ``gram``; kernels without a shape parameter
+        use 1 and warn)
+    smoothing : float λ ≥ 0, added with the kernel's definiteness sign to the diagonal of Ψ
+    polynomial : −1 none, 0 constant, 1 affine tail ``[1, x_1 .. x_D]``
+    names : N example names for messages (default ``"example k"``)
     gram : (N, N) float, ``D Dᵀ`` of the example values, optional: needed for ``sigma="auto"``, and gives the
         leave-one-out error in the diagnostics
     m : int, the number of value columns behind ``gram``
     box : (lo, hi) of the pose space in normalised units, where the amplification is measured (default: the
         examples' bounding box)
+
+    Returns
+    -------
+    RbfSystem
+        The inverse and the diagnostics; the interpolant of values ``D`` (N, M) is
+        ``cardinal_weights(system, x) @ D``.
 
     Raises
     ------
@@ -565,85 +497,29 @@ def _meaningless(what: str, kernel: str, sigma: float, smoothing: float, nearest
                     field=solver_field("smoothing"))
 
 
-def solve_rbf(centers, values, *, kernel: str = "gaussian", sigma: float | str = 1.0, smoothing: float = 0.0,
-              polynomial: int = -1, names=None) -> RbfSolution:
-    """Solve the PSD interpolation system for all M value columns (the coefficient form).
-
-    Parameters
-    ----------
-    centers : (N, D) float, example poses in normalised units
-    values : (N, M) float (or (N, ...), flattened per example), e.g. M = 3V corrective displacements
-    kernel : str, a key of ``viewer.core.kernels.KERNELS``
-    sigma : float > 0 or ``"auto"`` (leave-one-out choice; kernels without a shape parameter use 1 and warn)
-    smoothing : float λ ≥ 0 added (with the kernel's definiteness sign) to the diagonal
-    polynomial : −1 none, 0 constant, 1 affine tail ``[1, x_1 .. x_D]``
-    names : sequence of N str, used in messages (default ``"example k"``)
-
-    Returns
-    -------
-    RbfSolution
-
-    Raises
-    ------
-    PsdError
-        non-finite poses or values (naming the example), no examples, too few or degenerate examples for the
-        polynomial, two examples closer than :data:`MIN_EXAMPLE_DISTANCE` with smoothing 0 (naming both),
-        or a singular system.
-    """
-    checked, checked_names, _, _ = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
-                                                       smoothing=smoothing, polynomial=polynomial)
-    values = _as_values(values, len(checked))
-    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
-    if bad.size:
-        col = int(np.flatnonzero(~np.isfinite(values[bad[0]]))[0])
-        raise PsdError(f"example {checked_names[bad[0]]!r} (index {bad[0]}) has a non-finite value at column {col}",
-                       field=EXAMPLES_FIELD)
-    m = values.shape[1]
-    gram = values @ values.T
-    system = factor_rbf(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial,
-                        names=names, gram=gram, m=m)
-    n = len(system.centers)
-    p = len(system.inverse) - n
-    rhs = np.concatenate([values, np.zeros((p, m))], axis=0)
-    coefficients = system.inverse[:, :n] @ values
-    a = system.matrix
-    scale = np.linalg.norm(rhs)
-    residual = float(np.linalg.norm(a @ coefficients - rhs) / scale) if scale > 0 else 0.0
-    d = system.diagnostics
-    warnings = list(d.warnings)
-    warn = float32_gain_warning(coefficients, values)
-    if warn:
-        warnings.append(warn)
-    if residual > RESIDUAL_WARN and not any("relative residual" in w for w in warnings):
-        warnings.append(f"relative residual {residual:.3g} exceeds {RESIDUAL_WARN:g}: the solve is inaccurate")
-    diagnostics = dataclasses.replace(d, relative_residual=residual, warnings=warnings)
-    return RbfSolution(centers=system.centers, coefficients=coefficients, kernel=system.kernel, sigma=system.sigma,
-                       smoothing=system.smoothing, polynomial=system.polynomial, diagnostics=diagnostics)
-
-
 # ---------------------------------------------------------------------------------------------------- per frame
 
 
-def rbf_activations(solution_or_params, x) -> np.ndarray:
+def rbf_activations(params, x) -> np.ndarray:
     """Activations ``[ψ(‖x − x_k‖) for k < N, 1, x_1 .. x_D]`` (the polynomial part only when polynomial ≥ 0).
 
     Parameters
     ----------
-    solution_or_params : RbfSolution or any object with ``centers`` (N, D), ``kernel``, ``sigma``, ``polynomial``
+    params : RbfSystem, or any object with ``centers`` (N, D), ``kernel``, ``sigma``, ``polynomial``
     x : (D,) or (Q, D) float, pose(s) in normalised units
 
     Returns
     -------
     (N + P,) or (Q, N + P) float64
     """
-    centers = np.asarray(solution_or_params.centers, dtype=np.float64)
+    centers = np.asarray(params.centers, dtype=np.float64)
     x = np.asarray(x, dtype=np.float64)
     single = x.ndim == 1
     q = x.reshape(1, -1) if single else x
     if q.ndim != 2 or q.shape[1] != centers.shape[1]:
         raise PsdError(f"pose has shape {x.shape}, expected ({centers.shape[1]},) or (Q, {centers.shape[1]})")
-    psi = KERNELS[solution_or_params.kernel](pairwise_distances(q, centers), float(solution_or_params.sigma))
-    out = np.concatenate([psi, polynomial_basis(q, int(solution_or_params.polynomial))], axis=1)
+    psi = KERNELS[params.kernel](pairwise_distances(q, centers), float(params.sigma))
+    out = np.concatenate([psi, polynomial_basis(q, int(params.polynomial))], axis=1)
     return out[0] if single else out
 
 
@@ -662,8 +538,3 @@ def cardinal_weights(system: RbfSystem, x) -> np.ndarray:
     """
     n = len(system.centers)
     return rbf_activations(system, x) @ system.inverse[:, :n]  # A is symmetric: (A⁻¹ a)ᵀ = aᵀ A⁻¹
-
-
-def evaluate_rbf(solution: RbfSolution, x) -> np.ndarray:
-    """The interpolant ``activations(x) @ coefficients``: (D,) → (M,), (Q, D) → (Q, M), float64."""
-    return rbf_activations(solution, x) @ solution.coefficients

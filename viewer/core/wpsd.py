@@ -154,8 +154,8 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
         ``take(vertex_indices) -> (N, n, C)`` that gathers them for a chunk of vertices, so that no (N, V, C)
         float64 copy of a large mesh is ever made (then ``channels`` gives C).
     axis_weights : (V, A) float ≥ 0, from :func:`axis_weights`
-    kernel, sigma, smoothing, polynomial : as ``viewer.core.rbf.solve_rbf`` (sigma must be a number here; pick it
-        with ``solve_rbf(..., sigma="auto")`` on the unweighted problem if wanted)
+    kernel, sigma, smoothing, polynomial : as ``viewer.core.rbf.factor_rbf`` (sigma must be a number here; pick it
+        with ``factor_rbf(..., sigma="auto")`` on the unweighted problem if wanted, as ``viewer.core.solve`` does)
     names : N example names for messages
     report : list, optional; findings are appended as str (e.g. how many vertices had singular systems)
     progress : callable, optional
@@ -170,12 +170,14 @@ def solve_weighted(centers, displacements, axis_weights, *, kernel: str = "gauss
     Raises
     ------
     PsdError
-        as ``solve_rbf`` for the examples (non-finite, duplicates without smoothing, too few for the polynomial),
-        and for mismatched shapes, non-finite displacements or negative / non-finite weights.
+        as ``viewer.core.rbf.validate_pose_space`` for the examples (non-finite, duplicates without smoothing, too
+        few for the polynomial), and for mismatched shapes, non-finite displacements or negative / non-finite
+        weights.
     """
     if isinstance(sigma, str):
         raise PsdError(f"sigma {sigma!r} for weighted PSD, expected a number > 0 (choose it first with "
-                       "solve_rbf(..., sigma='auto') on the unweighted examples)", field=solver_field("sigma"))
+                       "viewer.core.rbf.factor_rbf(..., sigma='auto') on the unweighted examples)",
+                       field=solver_field("sigma"))
     centers, names, _nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
                                                              smoothing=smoothing, polynomial=polynomial)
     n, a_dims = centers.shape
