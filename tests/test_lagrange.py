@@ -1,8 +1,9 @@
 """The Lagrange (cardinal) form against a float64 reference, on rigs whose kernels are wide enough to make the
 coefficient form cancel in float32; the storage (sparse rows, threshold, half precision) against dense float32.
 
-Reference: the coefficient-form solve ``C = A⁻¹ [D; 0]`` with numpy's float64 ``solve`` (not our factorisation),
-evaluated and skinned in float64. CPU (``deform_cpu``) and GPU (transform feedback) must both equal it to
+Reference: the coefficient-form solve ``C = A⁻¹ [D; 0]``, with Ψ, the polynomial block and the activations written
+in this file from docs/interpolation.md and solved by scipy in float64 (none of the project's RBF code), evaluated and
+skinned in float64. CPU (``deform_cpu``) and GPU (transform feedback) must both equal it to
 :data:`TOLERANCE` of the bounding-box diagonal.
 """
 
@@ -10,9 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from viewer import paths
-from viewer.core import rbf, skeleton
+from viewer.core import skeleton
 from viewer.core.geometry import bbox_diagonal
 from viewer.core.shepard import shepard_activations
 from viewer.core.storage import HALF_ERROR_LIMIT
@@ -34,6 +36,50 @@ WIDE = [
 ]
 
 
+# docs/interpolation.md, "Kernels ψ(r)", for the kernels of WIDE, with the sign with which smoothing λ enters the
+# diagonal (−1 where −ψ is the conditionally positive definite one).
+PROFILES = {
+    "gaussian": (lambda r, s: np.exp(-r**2 / (2 * s**2)), 1.0),
+    "multiquadric": (lambda r, s: np.sqrt(r**2 + s**2), -1.0),
+    "inverse_multiquadric": (lambda r, s: 1 / np.sqrt(r**2 + s**2), 1.0),
+}
+
+
+def example_deltas(rig) -> np.ndarray:
+    """(N, 3V) float64: each basis example's delta (the implicit default pose's is zero)."""
+    s = rig.solved
+    deltas = np.zeros((len(s.centers), rig.vertex_count * 3))
+    for k, t in enumerate(s.targets):
+        if t >= 0:
+            deltas[k] = rig.geometry.targets[t].reshape(-1)
+    return deltas
+
+
+def coefficient_form(rig):
+    """``C = A⁻¹ [D; 0]`` (N + P, 3V) float64 and the activations ``a(u) = [ψ(‖u − x_k‖)…, 1, u_1 … u_D]``."""
+    settings, centers = rig.solved.settings, rig.solved.centers
+    psi, sign = PROFILES[settings.kernel]
+    n = len(centers)
+
+    def polynomial(x):
+        ones = np.ones((len(x), 1))
+        return ones[:, :0] if settings.polynomial < 0 else ones if settings.polynomial == 0 else np.hstack([ones, x])
+
+    p = polynomial(centers)
+    distances = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=-1)
+    a = np.block([[psi(distances, settings.sigma) + sign * settings.smoothing * np.eye(n), p],
+                  [p.T, np.zeros((p.shape[1], p.shape[1]))]])
+    deltas = example_deltas(rig)
+    coefficients = scipy.linalg.solve(a, np.vstack([deltas, np.zeros((p.shape[1], deltas.shape[1]))]),
+                                      assume_a="sym")
+
+    def activations(u):
+        u = np.asarray(u, np.float64)[None]
+        return np.concatenate([psi(np.linalg.norm(u - centers, axis=1), settings.sigma), polynomial(u)[0]])
+
+    return coefficients, activations
+
+
 def wide(base, settings):
     """``base`` with ``settings`` at the rig's wide σ."""
     sigma = WIDTHS[base.source.split("/")[-1].split(".")[0]].get(settings.get("kernel"))
@@ -49,20 +95,12 @@ def float64_reference(rig, pose) -> np.ndarray:
     """World positions in float64 from an independent float64 solve of the coefficient form."""
     s = rig.solved
     u = rig.pose_space.normalise(pose)
-    deltas = np.zeros((len(s.centers), rig.vertex_count, 3))
-    for k, t in enumerate(s.targets):
-        if t >= 0:
-            deltas[k] = rig.geometry.targets[t].astype(np.float64)
     if s.settings.method == "shepard":
         w = shepard_activations(s.centers, u, power=s.settings.power)
-        displacement = np.tensordot(w, deltas, axes=1)
+        displacement = (w @ example_deltas(rig)).reshape(-1, 3)
     else:
-        a = rbf.system_matrix(s.centers, kernel=s.settings.kernel, sigma=s.settings.sigma,
-                              smoothing=s.settings.smoothing, polynomial=s.settings.polynomial)
-        n = len(s.centers)
-        rhs = np.concatenate([deltas.reshape(n, -1), np.zeros((len(a) - n, deltas[0].size))])
-        coefficients = np.linalg.solve(a, rhs)
-        displacement = (rbf.rbf_activations(s.system, u) @ coefficients).reshape(-1, 3)
+        coefficients, activations = coefficient_form(rig)
+        displacement = (activations(u) @ coefficients).reshape(-1, 3)
     rest = rig.geometry.positions.astype(np.float64) + displacement
     node_pose, _ = rig.node_pose(pose)
     world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
@@ -107,20 +145,15 @@ def test_the_coefficient_form_would_cancel_where_the_lagrange_form_does_not(base
     """Why the design changed: with the same wide Gaussian, float32 coefficients of the coefficient form lose
     digits the Lagrange form keeps."""
     rig = wide(base, WIDE[0][1])
-    s = rig.solved
-    n = len(s.centers)
-    deltas = np.zeros((n, rig.vertex_count * 3))
-    for k, t in enumerate(s.targets):
-        if t >= 0:
-            deltas[k] = rig.geometry.targets[t].reshape(-1)
-    coefficients = (s.system.inverse[:, :n] @ deltas).astype(np.float32)
+    coefficients, activations = coefficient_form(rig)
+    coefficients32 = coefficients.astype(np.float32)
     diagonal = bbox_diagonal(rig.geometry.positions)
     worst_coefficient_form = worst_lagrange = 0.0
     for pose in poses(rig):
         u = rig.pose_space.normalise(pose)
-        exact = rbf.rbf_activations(s.system, u) @ (s.system.inverse[:, :n] @ deltas)
-        a32 = rbf.rbf_activations(s.system, u).astype(np.float32)
-        worst_coefficient_form = max(worst_coefficient_form, np.abs(a32 @ coefficients - exact).max() / diagonal)
+        exact = activations(u) @ coefficients
+        a32 = activations(u).astype(np.float32)
+        worst_coefficient_form = max(worst_coefficient_form, np.abs(a32 @ coefficients32 - exact).max() / diagonal)
         worst_lagrange = max(worst_lagrange, np.abs(rig.corrective(pose).reshape(-1) - exact).max() / diagonal)
     assert worst_lagrange <= TOLERANCE
     assert worst_coefficient_form > 10 * worst_lagrange
