@@ -98,10 +98,27 @@ def test_bad_file_keeps_the_current_rig(state, tmp_path):
     assert state.base_rig is old and "bad.glb" in state.error
 
 
-def test_lighting_presets_are_the_renderers():
-    from viewer.gpu.renderer import LIGHTING_IDS
+def test_every_lighting_preset_is_accepted_and_reaches_the_shader_branch_of_its_name(state):
+    """The viewer's lighting menu (LIGHTING_PRESETS): each preset is accepted, and the ``u_lighting`` id the renderer
+    sends for it selects the mesh.frag branch that lights that way; an unknown name is refused and changes nothing."""
+    import re
 
-    assert set(LIGHTING_PRESETS) == set(LIGHTING_IDS)
+    from viewer import paths
+    from viewer.gpu.renderer import DrawStyle
+
+    frag = (paths.shaders_dir() / "mesh.frag").read_text(encoding="utf-8")
+    body = frag[frag.index("vec3 color;"):frag.index("color = tone_map(color);")]
+    branches = {int(i): code for i, code in re.findall(r"u_lighting == (\d+)\) \{([^}]*)\}", body)}
+    default = body[body.rindex("else {"):]
+    lit_by = {"normals": "0.5 + 0.5 * n", "headlight": "headlight_lighting(", "studio": "studio_lighting("}
+    assert sorted(LIGHTING_PRESETS) == sorted(lit_by)
+    for preset in LIGHTING_PRESETS:
+        state.set_display(lighting=preset)
+        assert state.lighting == preset and state.error is None
+        code = branches.get(DrawStyle(lighting=state.lighting).lighting_id(), default)
+        assert lit_by[preset] in code, (preset, code)
+    state.set_display(lighting="sunset")
+    assert state.lighting == LIGHTING_PRESETS[-1] and "sunset" in state.error
 
 
 def test_settings_round_trip_and_malformed_files(tmp_path, monkeypatch):
