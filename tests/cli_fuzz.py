@@ -262,7 +262,7 @@ def run_in_child(case: dict, folder: Path) -> dict:
         payload: dict = {}
         try:
             resource.setrlimit(resource.RLIMIT_AS, (CASE_MEMORY_BYTES, CASE_MEMORY_BYTES))
-            from viewer.cli import main
+            from viewer.commands.main import main
 
             err, out = io.StringIO(), io.StringIO()
             with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
@@ -382,13 +382,17 @@ def run(cases: int, seed: int, *, start: int = 0, echo=None) -> tuple[collection
     (mutation, class, detail). Two runs with disjoint ranges use two cores."""
     # Every module a command imports lazily, imported once here and inherited by every forked child: the cases
     # then run the code as it was when the campaign started (and start faster).
-    import viewer.cli
-    import viewer.gpu.jobs
+    import viewer.commands.main
+    import viewer.commands.pictures
+    import viewer.commands.render
     import viewer.gpu.readback
-    import viewer.info
+    import viewer.gpu.session
     import viewer.io.rigs
 
-    assert viewer.cli.main and viewer.gpu.jobs and viewer.gpu.readback and viewer.info and viewer.io.rigs
+    viewer.commands.main.build_parser()  # imports every command module
+
+    assert viewer.commands.render and viewer.commands.pictures and viewer.gpu.readback and viewer.gpu.session \
+        and viewer.io.rigs
 
     srcs = sources()
     spreads = reference_spreads(srcs)

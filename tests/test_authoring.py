@@ -13,7 +13,7 @@ import pytest
 
 from cli_fuzz import split_glb
 from viewer import paths
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.io.rigs import load_rig
 
 FIGURE = paths.assets_dir() / "samples" / "RiggedFigure" / "glTF-Binary" / "RiggedFigure.glb"

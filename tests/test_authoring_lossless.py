@@ -27,7 +27,7 @@ import pytest
 
 from gltf_validator import issue_set, validate_many
 from viewer import paths
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.core.animation import animation_duration, sample_animation
 from viewer.io.gltf import load_scene
 from viewer.io.rigs import load_rig

@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from cli_fuzz import split_glb
 from viewer import paths
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.io.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 
 FIGURE = paths.assets_dir() / "samples" / "RiggedFigure" / "glTF-Binary" / "RiggedFigure.glb"

@@ -13,7 +13,7 @@ import json
 import numpy as np
 from PIL import Image
 
-from viewer.cli import main
+from viewer.commands.main import main
 
 
 def test_quick_bench_runs_every_section_and_the_peers_agree(tmp_path, capsys):

@@ -17,7 +17,7 @@ import pytest
 
 from cli_fuzz import join_glb, split_glb
 from viewer import paths
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.io.images import load_png
 
 pytestmark = pytest.mark.gl
@@ -142,7 +142,7 @@ def test_jobs_give_the_same_images(project, capsys):
     (lambda t: t.replace('name = "arm_bent"', 'name = "figure_walk"'), "used twice"),
     (lambda t: t.replace("pose = { elbow = 120 }", "pose = { knee = 120 }"), "case 'arm_bent': unknown pose axis"),
     (lambda t: t + "\n[[case]\n", "not valid TOML"),
-    # the same request rules as psd pose (viewer.requests): an axis value and a joint rotation on one joint
+    # the same request rules as psd pose (viewer.commands.requests): an axis value and a joint rotation on one joint
     (lambda t: t.replace("pose = { elbow = 120 }", "pose = { elbow = 120 }\njoints = { elbow = [0, 0, 10] }"),
      "/case/3/joints"),
     (lambda t: t.replace("joints = { arm_joint_L_1", "joints = { no_joint"), "/case/1/joints"),

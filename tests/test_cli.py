@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rig_factory import write_chain_rig
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.io.rigs import load_rig
 
 

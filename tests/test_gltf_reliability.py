@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.errors import PsdError
 from viewer.io.gltf import Limits, load_scene
 from viewer.io.gltf_builder import GltfBuilder

@@ -12,7 +12,8 @@ import pytest
 
 from tool_modules import load_tool
 
-from viewer import imagediff, paths
+from viewer import paths
+from viewer.commands import imagediff
 from viewer.core.camera import Camera
 from viewer.io.rigs import load_rig
 from viewer.core.shading import heat_ramp
@@ -22,7 +23,7 @@ from viewer.gpu.renderer import DrawStyle
 
 pytestmark = pytest.mark.gl
 
-# Image tolerance (docs/style.md, after Filament's renderdiff; viewer.imagediff): a pixel fails when a channel differs
+# Image tolerance (docs/style.md, after Filament's renderdiff; viewer.commands.imagediff): a pixel fails when a channel differs
 # by more than 5/255; at most 0.1 % of the pixels may fail (edge pixels where float32 rounding moves coverage samples).
 CHANNEL_TOLERANCE = 5
 FAILING_PIXEL_BUDGET = 0.001

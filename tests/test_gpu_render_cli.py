@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from viewer import paths
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.core.camera import TIGHT_FRAMING_MARGIN, frame_points
 from viewer.io.rigs import load_rig
-from viewer.gpu import jobs
-from viewer.compose import LABEL_HEIGHT, PANEL_GAP
+from viewer.commands import framing, pictures, render as render_command
+from viewer.commands.compose import LABEL_HEIGHT, PANEL_GAP
 from viewer.io.images import load_png
 
 pytestmark = pytest.mark.gl
@@ -108,19 +108,19 @@ def test_animation_frame_is_labelled(capsys, tmp_path):
                              "--label")
     assert code == 0 and load_png(out).shape == (96, 96, 4)
     rig = load_rig(ROBOT)
-    assert jobs.pose_label(rig, None, "blend", animation=0, time=0.5) == f"blend  {rig.scene.animations[0].name} t=0.5s"
+    assert pictures.pose_label(rig, None, "blend", animation=0, time=0.5) == f"blend  {rig.scene.animations[0].name} t=0.5s"
 
 
 def test_sheet_wraps_into_bands_of_pose_pairs(capsys, tmp_path):
     code, out, stdout, _ = render(capsys, tmp_path, "arm", "--sheet", "--size", "64x64")
     assert code == 0 and "contact sheet" in stdout
-    columns = len(jobs.sheet_poses(load_rig(paths.bundled_rig("arm"))))
-    bands = -(-columns // jobs.SHEET_MAX_COLUMNS)
+    columns = len(framing.sheet_poses(load_rig(paths.bundled_rig("arm"))))
+    bands = -(-columns // pictures.SHEET_MAX_COLUMNS)
     image = load_png(out)
     cell_h = 64  # labels are drawn inside the panels
     band_h = 2 * cell_h + 3 * PANEL_GAP
-    assert image.shape[1] == jobs.SHEET_MAX_COLUMNS * (64 + PANEL_GAP) + PANEL_GAP
-    assert image.shape[0] == bands * band_h + (bands - 1) * jobs.SHEET_BAND_GAP
+    assert image.shape[1] == pictures.SHEET_MAX_COLUMNS * (64 + PANEL_GAP) + PANEL_GAP
+    assert image.shape[0] == bands * band_h + (bands - 1) * pictures.SHEET_BAND_GAP
 
 
 def test_frame_points_is_tight_and_contains_every_point():
@@ -159,14 +159,14 @@ def test_an_explicit_sheet_size_is_the_panel_size_even_when_it_is_the_frame_defa
     default); without --size the panels are 300x300."""
     cells = []
 
-    def fake_sheet(rig, *, cell, style, camera_arg, warn=None, target=None):
+    def fake_sheet(rig, *, cell, style, orbit, warn=None, target=None):
         cells.append(cell)
         return np.zeros((16, 16, 4), np.uint8)
 
-    monkeypatch.setattr(jobs, "render_sheet", fake_sheet)
+    monkeypatch.setattr(render_command, "render_sheet", fake_sheet)
     assert render(capsys, tmp_path, "arm", "--sheet", "--size", "960x720")[0] == 0
     assert render(capsys, tmp_path, "arm", "--sheet")[0] == 0
-    assert cells == [(960, 720), jobs.SHEET_CELL]
+    assert cells == [(960, 720), pictures.SHEET_CELL]
 
 
 ANIMATED = paths.assets_dir() / "samples" / "RiggedFigure" / "glTF-Binary" / "RiggedFigure.glb"

@@ -1,8 +1,8 @@
-"""viewer.imagediff: the two-knob image tolerance on images whose differences are known by construction."""
+"""viewer.commands.imagediff: the two-knob image tolerance on images whose differences are known by construction."""
 
 import numpy as np
 
-from viewer.imagediff import compare_images, diff_image
+from viewer.commands.imagediff import compare_images, diff_image
 
 
 def test_identical_images_match_with_zero_difference():

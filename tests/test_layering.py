@@ -17,19 +17,37 @@ STDLIB = {"__future__", "abc", "argparse", "ast", "base64", "binascii", "collect
           "xml", "zlib", "datetime", "fnmatch", "gc", "heapq", "numbers", "operator", "pickle", "selectors",
           "socket", "statistics", "tracemalloc", "weakref", "zipfile", "getpass", "locale", "shlex"}
 
-# package -> what its modules may import (top-level names, or viewer subpackages/modules)
+# package or module -> what its modules may import (top-level names, or viewer subpackages/modules). Every module of
+# the package falls under exactly one rule (the longest prefix): a module without one fails
+# test_every_module_has_a_rule.
 ALLOWED = {
-    "viewer.core": {"numpy", "scipy", "threadpoolctl", "viewer.core", "viewer.errors"},
-    "viewer.io": {"numpy", "PIL", "viewer.core", "viewer.errors", "viewer.paths", "viewer.io"},
-    "viewer.gpu": {"numpy", "moderngl", "viewer.core", "viewer.io", "viewer.compose", "viewer.options",
-                   "viewer.errors", "viewer.paths", "viewer.gpu"},
-    "viewer.compose": {"numpy", "PIL", "viewer.core", "viewer.errors"},
-    "viewer.options": {"numpy", "viewer.core", "viewer.errors"},
-    "viewer.requests": {"numpy", "viewer.errors"},
-    "viewer.imagediff": {"numpy"},
+    "viewer": set(),  # the package's docstring and version
     "viewer.errors": set(),
     "viewer.paths": set(),
+    "viewer.core": {"numpy", "scipy", "threadpoolctl", "viewer.core", "viewer.errors"},
+    "viewer.io": {"numpy", "PIL", "viewer.core", "viewer.errors", "viewer.paths", "viewer.io"},
+    "viewer.authoring": {"numpy", "scipy", "viewer.core", "viewer.io", "viewer.errors", "viewer.paths",
+                         "viewer.authoring"},
+    "viewer.gpu": {"numpy", "moderngl", "viewer.core", "viewer.io", "viewer.errors", "viewer.paths", "viewer.gpu"},
+    "viewer.app": {"numpy", "moderngl", "glfw", "imgui_bundle", "viewer.core", "viewer.io", "viewer.authoring",
+                   "viewer.gpu", "viewer.errors", "viewer.paths", "viewer.app"},
+    # the top of the graph: the commands may use every layer (and the peers they are benchmarked against)
+    "viewer.commands": {"numpy", "scipy", "PIL", "moderngl", "py_dem_bones", "viewer.core", "viewer.io",
+                        "viewer.authoring", "viewer.gpu", "viewer.app", "viewer.errors", "viewer.paths",
+                        "viewer.commands"},
+    # the entry points
+    "viewer.__main__": {"viewer.commands"},
+    "viewer.pytest_plugin": {"pytest", "viewer.commands", "viewer.errors"},
 }
+#: Only these may import viewer.commands (the entry points and the pytest plugin), besides the commands themselves.
+COMMAND_IMPORTERS = ("viewer.__main__", "viewer.pytest_plugin")
+
+
+def rule_of(name: str) -> str | None:
+    """The rule a module falls under: the longest prefix of ``ALLOWED`` that is the module or a package above it."""
+    matches = [prefix for prefix in ALLOWED if name == prefix or name.startswith(prefix + ".")]
+    matches = [m for m in matches if m != "viewer" or name == "viewer"]  # the package rule is for __init__ only
+    return max(matches, key=len, default=None)
 
 
 def module_name(path: Path) -> str:
@@ -74,11 +92,73 @@ MODULES = sorted(PACKAGE.rglob("*.py"))
 @pytest.mark.parametrize("path", MODULES, ids=[module_name(p) for p in MODULES])
 def test_imports_point_one_way(path):
     name = module_name(path)
-    rule = next((r for prefix, r in ALLOWED.items() if name == prefix or name.startswith(prefix + ".")), None)
-    if rule is None:
-        return  # viewer.app, viewer.cli, viewer.info: the top of the graph may import everything
-    bad = [(line, mod) for line, mod in imports(path) if not allowed(rule, mod)]
+    rule = rule_of(name)
+    assert rule is not None, f"{name} has no import rule in tests/test_layering.py (and docs/architecture.md)"
+    bad = [(line, mod) for line, mod in imports(path) if not allowed(ALLOWED[rule], mod)]
     assert not bad, f"{name} imports {', '.join(f'{m} (line {ln})' for ln, m in bad)}, against docs/architecture.md"
+
+
+def test_every_module_has_a_rule():
+    assert not [module_name(p) for p in MODULES if rule_of(module_name(p)) is None]
+
+
+def test_nothing_imports_the_commands_but_the_entry_points():
+    for path in MODULES:
+        name = module_name(path)
+        if name.startswith("viewer.commands") or name in COMMAND_IMPORTERS:
+            continue
+        found = [(ln, m) for ln, m in imports(path) if m == "viewer.commands" or m.startswith("viewer.commands.")]
+        assert not found, f"{name} imports {found}: only the entry points and the pytest plugin may"
+
+
+def _graph() -> dict[str, set[str]]:
+    """Module -> the viewer modules it imports (at any depth), packages resolved to their ``__init__``."""
+    names = {module_name(p) for p in MODULES}
+    graph: dict[str, set[str]] = {}
+    for path in MODULES:
+        name = module_name(path)
+        targets = set()
+        for _, mod in imports(path):
+            while mod and mod not in names:  # "viewer.core.rig.Rig"-style names never occur, but "from a import b"
+                mod = mod.rpartition(".")[0]
+            if mod and mod != name and mod != "viewer":
+                targets.add(mod)
+        graph[name] = targets
+    return graph
+
+
+def test_the_import_graph_has_no_circle():
+    """No module reaches itself through the imports of others, lazy ones included (check.py <-> cli.py was one)."""
+    graph = _graph()
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> list[str] | None:
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph.get(n, ())):
+            if state.get(m) == 1:
+                return stack[stack.index(m):] + [m]
+            if m not in state:
+                found = visit(m)
+                if found:
+                    return found
+        stack.pop()
+        state[n] = 2
+        return None
+
+    for n in sorted(graph):
+        if n not in state:
+            circle = visit(n)
+            assert circle is None, "import circle: " + " -> ".join(circle)
+
+
+def test_the_checks_catch_a_circle_and_a_module_without_a_rule():
+    """The checkers themselves: a module outside every rule, and an upward import, are found."""
+    assert rule_of("viewer.newthing") is None
+    assert rule_of("viewer.commands.render") == "viewer.commands" and rule_of("viewer") == "viewer"
+    assert not allowed(ALLOWED["viewer.gpu"], "viewer.commands.compose")
+    assert not allowed(ALLOWED["viewer.gpu"], "viewer.app.state")
 
 
 def test_only_the_app_imports_the_window_toolkits():

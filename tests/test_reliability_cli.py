@@ -22,7 +22,7 @@ from PIL import Image
 from cli_fuzz import join_glb, split_glb
 from rig_factory import write_chain_rig
 from viewer import paths
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.errors import GLBackendError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -102,13 +102,13 @@ def test_every_output_failure_names_the_path_and_the_reason(tmp_path, capsys, ta
 @pytest.mark.gl
 def test_a_contact_sheet_too_large_is_refused_before_anything_is_drawn(tmp_path, capsys, monkeypatch):
     """A 200-example rig at 1000x1000 panels failed inside moderngl; the panel count was unbounded."""
-    from viewer.gpu import jobs
+    from viewer.commands import pictures
 
     examples = [(f"bend_{k}", {"bend": 0.6 * (k + 1)}) for k in range(200)]
     rig = tmp_path / "many.glb"
     write_chain_rig(rig, examples=examples, solver={"method": "shepard"})
     drawn = []
-    monkeypatch.setattr(jobs, "_job", lambda *a, **k: drawn.append(1))
+    monkeypatch.setattr(pictures, "RenderSession", lambda *a, **k: drawn.append(1))
     code, _, err = run(capsys, "render", rig, "--sheet", "--size", "1000x1000", "--out", tmp_path / "s.png")
     line = one_error(code, err)
     assert "over the limit" in line and "expected --size of at most" in line and not drawn
@@ -376,7 +376,7 @@ def test_a_plain_gltf_opens_in_the_mode_its_pictures_are_captioned_with():
     """The viewer said 'SSD (skinning only)' where psd render's caption said 'blend' for the same file."""
     from viewer.app.state import ViewerState
     from viewer.core.modes import MODES
-    from viewer.gpu.jobs import pose_label
+    from viewer.commands.pictures import pose_label
     from viewer.io.rigs import load_rig
 
     for model in ("AnimatedMorphCube", "RiggedSimple", "MorphPrimitivesTest"):

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.io.rigs import load_rig
 from viewer.io.gltf_builder import GltfBuilder
 from viewer.paths import assets_dir

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from rig_factory import chain_mesh, write_chain_rig
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.core import wpsd
 from viewer.io.rigs import load_rig
 from viewer.errors import PsdError

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from viewer import paths
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.core.geometry import bbox_diagonal
 
 SAMPLES = sorted(p for p in (paths.assets_dir() / "samples").rglob("*") if p.suffix in (".glb", ".gltf"))

@@ -99,7 +99,7 @@ def _region(image: np.ndarray, rect) -> np.ndarray:
 
 
 def _assert_images_match(actual: np.ndarray, expected: np.ndarray, what: str, tmp_path: Path) -> None:
-    from viewer import imagediff
+    from viewer.commands import imagediff
     from viewer.io.images import save_png
 
     actual, expected = actual.astype(np.uint8), expected.astype(np.uint8)
@@ -275,7 +275,7 @@ def test_skeleton_sliders_in_the_window_equal_the_joint_option(tmp_path, gl):
     import shutil
 
     from viewer import paths
-    from viewer.cli import main
+    from viewer.commands.main import main
     from viewer.core.camera import Camera
     from viewer.gpu.offscreen import render_image
     from viewer.gpu.renderer import DrawStyle

@@ -12,7 +12,7 @@ import pytest
 
 from viewer import paths
 from viewer.app.state import ViewerState
-from viewer.cli import main
+from viewer.commands.main import main
 from viewer.io.rigs import load_rig
 from viewer.io.sculpts import read_sculpt
 

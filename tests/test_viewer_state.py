@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import types
 
 import numpy as np
 import pytest
@@ -135,29 +134,36 @@ def test_settings_round_trip_and_malformed_files(tmp_path, monkeypatch):
     assert load_settings() == Settings()
 
 
-def test_parse_size():
-    assert launch.parse_size("900x640") == (900, 640)
+def test_window_size():
+    from viewer.commands.view import window_size
+
+    assert window_size("900x640") == (900, 640)
     for bad in ("900", "axb", "10x10", "900x640x2"):
         with pytest.raises(PsdError, match="--size"):
-            launch.parse_size(bad)
+            window_size(bad)
 
 
 def test_view_without_display_renders_a_sheet(tmp_path, monkeypatch, capsys):
+    from viewer.commands import pictures
+    from viewer.commands.main import main
+
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
     calls = []
-    from viewer.gpu import jobs
 
-    monkeypatch.setattr(jobs, "render_sheet_file", lambda rig, out: calls.append((rig.source, out)))
+    def sheet(rig, **options):
+        calls.append(rig.source)
+        return np.zeros((16, 16, 4), np.uint8)
+
+    monkeypatch.setattr(pictures, "render_sheet", sheet)
     path = tmp_path / "chain.glb"
     write_chain_rig(path)
-    args = types.SimpleNamespace(rig=str(path), frames=None, screenshot=None, size="1280x800", fallback=None)
-    assert launch.run_view(args, str(path)) == 0
-    assert calls == [(str(path), "out/chain_sheet.png")]
+    assert main(["view", str(path), "--size", "1280x800"]) == 0
+    assert calls == [str(path)] and (tmp_path / "out" / "chain_sheet.png").is_file()
     assert "no display" in capsys.readouterr().out
-    args.size = "12"
-    assert launch.run_view(args, str(path)) == 2
+    assert main(["view", str(path), "--size", "12"]) == 2
     assert "--size" in capsys.readouterr().err
 
 

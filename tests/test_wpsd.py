@@ -9,7 +9,7 @@ from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.core.deform import deform_cpu
 from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs, WeightedParams
 from viewer.core.kernels import KERNELS
-from viewer.core.rbf import rbf_activations, solve_rbf
+from viewer.core.rbf import factor_rbf, rbf_activations
 from viewer.core.corrective import all_weighted_activations
 from viewer.core.wpsd import axis_weights, solve_weighted
 from viewer.errors import PsdError
@@ -57,8 +57,8 @@ def test_uniform_weights_equal_plain_psd(kernel, polynomial):
     n, v, _ = disp.shape
     ones = np.ones((v, centers.shape[1]), dtype=np.float32)
     got = solve_weighted(centers, disp, ones, kernel=kernel, sigma=0.8, polynomial=polynomial)
-    plain = solve_rbf(centers, disp.reshape(n, -1), kernel=kernel, sigma=0.8, polynomial=polynomial)
-    expected = plain.vertex_coefficients()
+    plain = factor_rbf(centers, kernel=kernel, sigma=0.8, polynomial=polynomial)
+    expected = np.einsum("ik,kvc->vic", plain.inverse[:, :n], disp).astype(np.float32)  # A⁻¹ [D; 0], vertex-major
     assert got.shape == expected.shape and got.dtype == np.float32
     np.testing.assert_allclose(got, expected, rtol=0, atol=RTOL_COEFFICIENTS * np.abs(expected).max())
     u = np.array([0.3, -0.2, 0.6])

@@ -16,7 +16,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from viewer.options import parse_triple  # noqa: E402
+from viewer.commands.arguments import parse_triple  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -9,8 +9,11 @@ Layout (the folders are the architecture):
   loading, GLB builder, images, atomic writes).
 - ``viewer.gpu``   moderngl renderer: receives a context, never opens a window. ``viewer.gpu.context`` is the one
   place that creates GL contexts; ``viewer.gpu.shaders`` the one place that loads shader source.
+- ``viewer.authoring``  making a rig: the edits behind ``psd axis``, ``example``, ``mirror``, ``tune`` and the
+  viewer's Sculpt section.
 - ``viewer.app``   the interactive window; the only package that imports glfw / imgui_bundle.
-- ``viewer.cli``   the ``psd`` command (``viewer.options`` parses its values; ``viewer.compose`` lays out pictures).
+- ``viewer.commands``  the ``psd`` command, one module per command (the top of the graph: nothing imports it but
+  the entry points and the pytest plugin).
 
 docs/architecture.md states the import rules; tests/test_layering.py enforces them.
 """

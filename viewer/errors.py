@@ -10,6 +10,11 @@ from __future__ import annotations
 import dataclasses
 import os
 
+#: Exit statuses of every ``psd`` command: success, a difference found (``psd check``), bad input of any kind.
+EXIT_OK = 0
+EXIT_DIFFERS = 1
+EXIT_BAD_INPUT = 2
+
 
 class PsdError(Exception):
     """A user-facing error.

@@ -6,7 +6,11 @@ A non-editable install puts ``shaders/`` and ``assets/`` inside the package (``v
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+#: The rigs that ship with the package, by the names the commands accept in place of a path.
+BUNDLED_RIGS = ("arm", "face")
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -36,3 +40,16 @@ def rig_display_name(path) -> str:
 def bundled_rig(name: str) -> Path:
     """Path of a bundled rig: ``"arm"`` or ``"face"``."""
     return assets_dir() / "rigs" / f"{name}.glb"
+
+
+def is_bundled_name(arg: str) -> bool:
+    """Whether ``arg`` names a bundled rig rather than a file: a file of that name wins (a folder never is a rig)."""
+    return arg in BUNDLED_RIGS and not os.path.isfile(arg)
+
+
+def resolve_rig(arg: str | None) -> str:
+    """The file a command's ``RIG`` argument means: a path as given, a bundled rig's name (``arm``, ``face``) as its
+    file, None as the bundled arm."""
+    if arg is None:
+        return str(bundled_rig("arm"))
+    return str(bundled_rig(arg)) if is_bundled_name(arg) else arg

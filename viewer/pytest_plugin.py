@@ -5,7 +5,7 @@ Registered through the ``pytest11`` entry point of the package, so installing ps
     def test_knee(psd_snapshot):
         psd_snapshot("rig.glb", pose={"knee": 90}, name="knee_90")
 
-The keywords are a ``psd check`` case's (``viewer.check``: pose, example, animation, time, joints, mode, solver,
+The keywords are a ``psd check`` case's (``viewer.commands.manifest``: pose, example, animation, time, joints, mode, solver,
 weights, compare, heatmap, wireframe, label, vertices, size, threshold, max_fraction, vertex_tolerance, camera,
 target), with the same comparison and tolerances. References live in ``__psd_snapshots__/`` beside the test file;
 ``pytest --psd-update`` writes them. A failing comparison writes ``NAME.actual.png``, ``NAME.expected.png`` and
@@ -37,9 +37,9 @@ def _default_name(node_name: str) -> str:
 @pytest.fixture
 def psd_snapshot(request):
     """``psd_snapshot(rig, *, name=None, **case)``: render ``rig`` as a ``psd check`` case and compare it with its
-    reference (``pytest --psd-update`` writes it). Returns the ``viewer.check.Outcome``; a difference or a missing
-    reference fails the test with the numbers."""
-    from viewer import check
+    reference (``pytest --psd-update`` writes it). Returns the ``viewer.commands.check.Outcome``; a difference or a
+    missing reference fails the test with the numbers."""
+    from viewer.commands import check, manifest
     from viewer.errors import PsdError
 
     update = bool(request.config.getoption("--psd-update"))
@@ -57,9 +57,9 @@ def psd_snapshot(request):
             table["size"] = f"{table['size'][0]}x{table['size'][1]}"
         error = None
         try:
-            case = check.parse_case(check._Manifest(test_file), table, {"references": str(folder)}, test_file.parent,
-                                    f"psd_snapshot {name}")
-            rigs = check._Rigs()
+            case = manifest.parse_case(manifest.Manifest(test_file), table, {"references": str(folder)},
+                                       test_file.parent, f"psd_snapshot {name}")
+            rigs = check.RigCache()
             rig_obj = rigs.get(case)
             request_ = check.resolve_request(rig_obj, case)
             vertices = None

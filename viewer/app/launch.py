@@ -1,32 +1,14 @@
-"""``psd view``: open the viewer, or render a contact sheet where there is no display.
-
-:func:`run_view` is what ``viewer.cli`` calls. It loads the rig first (a bad file is one line and status 2, as for
-every command), checks that a window can be made, and otherwise falls back to
-``viewer.gpu.jobs.render_sheet_file`` so a headless machine still gets a picture.
+"""Opening the viewer's window: whether a window can be made here (:func:`display_problem`), and the window itself on
+a loaded rig (:func:`open_window`). ``psd view`` (``viewer.commands.view``) loads the rig, parses its options and
+falls back to a picture where there is no display.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import sys
-
-from viewer import options
-from viewer.errors import PsdError
-from viewer.paths import rig_display_name
-
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2
-DEFAULT_SIZE = "1280x800"  # the window's size the first time; later the remembered one, unless --size is given
 
 log = logging.getLogger("psd.viewer")
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """The window size: ``"1280x800"`` → ``(1280, 800)`` within the window limits (``viewer.options.parse_size``)."""
-    from viewer.app.settings import MAX_WINDOW, MIN_WINDOW
-
-    return options.parse_size(text, minimum=MIN_WINDOW, maximum=MAX_WINDOW, example=DEFAULT_SIZE)
 
 
 def display_problem() -> str | None:
@@ -67,60 +49,15 @@ def _glfw_reason(message) -> str:
     return text[start + 2:end] if 0 <= start < end else text
 
 
-def _fallback(rig, args) -> int:
-    from viewer.gpu import jobs
-
-    # A requested screenshot gets the fallback picture at its own path: the caller asked for a file there.
-    out = args.fallback or args.screenshot or os.path.join("out", f"{rig_display_name(rig.source)}_sheet.png")
-    jobs.render_sheet_file(rig, out)
-    print(f"psd view: rendered a contact sheet to {out} instead of the window", flush=True)
-    return EXIT_OK
-
-
-def run_view(args, rig_path: str) -> int:
-    """Open the interactive viewer on ``rig_path`` (``psd view``); returns the exit status.
-
-    ``args`` carries ``rig`` (None: reopen the last file, else the bundled arm), ``frames``, ``screenshot``, ``size``
-    and ``fallback`` as ``viewer.cli`` parses them.
-    """
-    from viewer.app.settings import load_settings
-    from viewer.io.images import image_format
-    from viewer.io.rigs import load_rig
+def open_window(state, *, size: tuple[int, int], frames: int | None = None, screenshot: str | None = None,
+                sweep: str | None = None, settings=None) -> tuple[int, str | None]:
+    """Run the viewer on ``state`` (a :class:`~viewer.app.state.ViewerState`) until it is closed, or for ``frames``
+    frames; returns the exit status and, with ``frames``, the frame-time summary."""
+    from viewer.app.app import ViewerApp
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        settings = load_settings()
-        if getattr(args, "rig", None) is None and settings.last_file and os.path.isfile(settings.last_file):
-            rig_path = settings.last_file
-            print(f"psd view: reopening {rig_path}", flush=True)
-        size = parse_size(args.size) if args.size is not None else settings.window_size
-        if args.frames is not None and args.frames < 1:
-            raise PsdError(f"--frames {args.frames}: expected a positive number of frames")
-        for path in (args.screenshot, args.fallback):
-            if path:
-                image_format(path)  # a name Pillow cannot write is refused before the window opens
-        rig = load_rig(rig_path, whole_scene=True)
-        if getattr(args, "storage", None) is not None or getattr(args, "threshold", None) is not None:
-            rig = rig.with_storage(precision=args.storage, threshold=args.threshold)
-        problem = display_problem()
-        if problem is not None:
-            print(f"psd view: {problem}; cannot open a window", flush=True)
-            return _fallback(rig, args)
-        from viewer.app.app import ViewerApp
-        from viewer.app.state import ViewerState
-
-        state = ViewerState(rig, rig_path)
-        if getattr(args, "split", False):
-            state.set_split(True)
-        app = ViewerApp(state, size=size, frames=args.frames, screenshot=args.screenshot,
-                        settings=settings if args.frames is None else None)
-        if getattr(args, "sweep", None):
-            app.set_sweep(args.sweep, args.frames or 120)
-        code = app.run()
-        summary = app.frame_time_summary() if args.frames is not None else None
-        if summary:
-            print(f"psd view: {summary}", flush=True)
-        return code
-    except PsdError as e:
-        print(f"psd: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    app = ViewerApp(state, size=size, frames=frames, screenshot=screenshot, settings=settings)
+    if sweep:
+        app.set_sweep(sweep, frames or 120)
+    code = app.run()
+    return code, (app.frame_time_summary() if frames is not None else None)

@@ -13,6 +13,7 @@ from imgui_bundle import imgui, implot
 
 from viewer.app.state import LIGHTING_PRESETS, MODES, ViewerState
 from viewer.core.kernels import KERNEL_NAMES, KERNELS
+from viewer.core.posespace import POLYNOMIAL_DEGREES, POLYNOMIAL_NAMES, SIGMA_SLIDER_RANGE
 
 ERROR_COLOR = imgui.ImVec4(1.0, 0.45, 0.40, 1.0)
 WARN_COLOR = imgui.ImVec4(1.0, 0.80, 0.35, 1.0)
@@ -36,7 +37,6 @@ def floating_background() -> None:
     top = pos.y + imgui.get_frame_height()  # below the title bar, which Begin has drawn already
     imgui.get_window_draw_list().add_rect_filled(imgui.ImVec2(pos.x, top), imgui.ImVec2(pos.x + size.x, pos.y + size.y),
                                                  imgui.get_color_u32(imgui.ImVec4(*WINDOW_BACKGROUND)))
-SIGMA_RANGE = (0.02, 5.0)
 NEW_AXIS = "new pose-space axis from this joint"  # the Skeleton section's tree node (open_sections opens it)
 
 
@@ -300,18 +300,16 @@ def tune_section(state: ViewerState) -> None:
     if not auto and KERNELS[s.kernel].shaped:
         imgui.same_line()
         imgui.set_next_item_width(-1)
-        sigma = _released_slider("##sigma", float(s.sigma), *SIGMA_RANGE, "sigma %.3f", imgui.SliderFlags_.logarithmic)
+        sigma = _released_slider("##sigma", float(s.sigma), *SIGMA_SLIDER_RANGE, "sigma %.3f", imgui.SliderFlags_.logarithmic)
         if sigma is not None:
             state.set_solver(sigma=sigma)
     lam = _released_slider("smoothing", float(s.smoothing), 0.0, SMOOTHING_MAX, "%.4g",
                            imgui.SliderFlags_.logarithmic)
     if lam is not None:
         state.set_solver(smoothing=lam)
-    degrees = [-1, 0, 1]
-    names = ["none", "constant", "linear"]
-    changed, d = imgui.combo("polynomial", degrees.index(s.polynomial), names)
+    changed, d = imgui.combo("polynomial", POLYNOMIAL_DEGREES.index(s.polynomial), list(POLYNOMIAL_NAMES))
     if changed:
-        state.set_solver(polynomial=degrees[d])
+        state.set_solver(polynomial=POLYNOMIAL_DEGREES[d])
     text = spinner_text(state)
     if text:
         job = state.jobs[0]

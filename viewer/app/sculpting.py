@@ -69,7 +69,7 @@ class Sculpting:
     def export_obj(self, path: str | None = None) -> None:
         """Write the mesh as shown on the main side (pose, joint sliders, mode) as OBJ, in the mesh's vertex
         order, to sculpt on (``psd pose --obj``'s function)."""
-        from viewer import authoring
+        from viewer.authoring.examples import write_posed_obj
 
         state = self.state
         path = str(path or self.default_obj_path())
@@ -81,7 +81,7 @@ class Sculpting:
 
         def work(_job):
             positions = p.rig.deform(**request)
-            return authoring.write_posed_obj(path, p.rig, positions, p.mode.kind)
+            return write_posed_obj(path, p.rig, positions, p.mode.kind)
 
         state.worker.submit(f"exporting {Path(path).name}", work, state.info)
 
@@ -130,7 +130,7 @@ class Sculpting:
         state.worker.submit(what, work, done, failed)
 
     def _import(self, link: LiveLink, *, replace: bool, live: bool) -> None:
-        from viewer import authoring
+        from viewer.authoring.examples import example_add
 
         state = self.state
         self._busy = True
@@ -149,17 +149,17 @@ class Sculpting:
                 self.links[link.example] = link
 
         self._edit(f"{'re-importing' if replace else 'adding'} {link.example}",
-                   lambda path: authoring.example_add(path, link.example, link.pose, link.sculpt, space=link.space,
-                                                      replace=replace, warn=state.warn), then, failed)
+                   lambda path: example_add(path, link.example, link.pose, link.sculpt, space=link.space,
+                                           replace=replace, warn=state.warn), then, failed)
 
     def unlink(self, example: str) -> None:
         self.links.pop(example, None)
 
     def remove_example(self, name: str) -> None:
         """``psd example remove`` (its target goes, later ones are renumbered), then reload."""
-        from viewer import authoring
+        from viewer.authoring.examples import example_remove
 
-        self._edit(f"removing {name}", lambda path: authoring.example_remove(path, name),
+        self._edit(f"removing {name}", lambda path: example_remove(path, name),
                    lambda: self.links.pop(name, None))
 
     # ------------------------------------------------------------------------------------------ axes
@@ -177,7 +177,7 @@ class Sculpting:
     def add_joint_axis(self, joint: int, name: str, local: int, minimum: float, maximum: float) -> None:
         """``psd axis add --joint`` about the joint's local X, Y or Z (a plain glTF becomes a rig), then reload;
         a joint turned by its sliders about that axis alone carries its angle over to the new axis's slider."""
-        from viewer import authoring
+        from viewer.authoring.axes import axis_add
 
         state = self.state
         name = str(name).strip()
@@ -199,9 +199,9 @@ class Sculpting:
             self.axis_name = ""
 
         self._edit(f"adding axis {name}",
-                   lambda path: authoring.axis_add(path, name, joint=joint, rotation_axis=direction, minimum=minimum,
-                                                   maximum=maximum, mesh=mesh,
-                                                   default=0.0 if minimum <= 0.0 <= maximum else minimum), then)
+                   lambda path: axis_add(path, name, joint=joint, rotation_axis=direction, minimum=minimum,
+                                         maximum=maximum, mesh=mesh,
+                                         default=0.0 if minimum <= 0.0 <= maximum else minimum), then)
 
     # ------------------------------------------------------------------------------------------ live link
     def poll(self, now: float | None = None) -> None:

@@ -158,16 +158,8 @@ class ViewerState:
         return rig_display_name(self.path)
 
     def available_modes(self) -> list[str]:
-        """The view modes this rig supports, in menu order."""
-        rig = self.base_rig
-        out = []
-        if rig.is_skinned:
-            out.append("ssd")
-        if rig.pose_space is not None and rig.pose_space.examples:
-            out += ["psd", "wpsd", "shepard"] if rig.is_skinned else ["psd", "shepard"]
-        if len(rig.geometry.targets) and (not rig.is_skinned or rig.pose_space is None):
-            out.append("blend")  # blend shapes proper (a face); a skinned rig's targets are rest-space correctives
-        return out or ["blend"]
+        """The view modes this rig supports, in menu order (``Rig.available_modes``, the one mode policy)."""
+        return self.base_rig.available_modes()
 
     # ============================================================== pose
     @property

@@ -42,6 +42,11 @@ MODES: dict[str, Mode] = {m.key: m for m in (
 )}
 
 
+#: The modes a picture can put beside the requested one (``psd render --compare``, a manifest's ``compare``): skinning
+#: alone, and the morph targets blended as keys.
+COMPARE_MODES: tuple[str, ...] = ("ssd", "blend")
+
+
 def mode_of_settings(settings) -> str:
     """The psd-family mode a solver setting is: ``shepard``, ``wpsd`` or ``psd``."""
     if settings.method == "shepard":

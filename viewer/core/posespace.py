@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from viewer.core.kernels import KERNEL_NAMES, KERNELS
+from viewer.core.kernels import KERNELS, lookup
 from viewer.errors import PsdError
 
 METHODS = ("rbf", "shepard")
@@ -28,6 +28,11 @@ SIGMA_RANGE = (1e-6, 1e6)
 #: distances between examples then stay far from overflow, and an example a thousand ranges away is a typo.
 EXAMPLE_LIMIT = 1e3
 POLYNOMIAL_DEGREES = (-1, 0, 1)
+#: What each polynomial degree is called in menus and messages (same order as :data:`POLYNOMIAL_DEGREES`).
+POLYNOMIAL_NAMES = ("none", "constant", "linear")
+#: The range of the viewer's sigma slider (logarithmic): widths worth dragging through, a few example spacings
+#: either side of the bundled rigs' 0.35. Narrower than :data:`SIGMA_RANGE`, which is what the solve accepts.
+SIGMA_SLIDER_RANGE = (0.02, 5.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,8 +88,7 @@ class SolverSettings:
 
         if self.method not in METHODS:
             raise fail("method", f"unknown method {self.method!r}, expected one of {', '.join(METHODS)}")
-        if self.kernel not in KERNELS:
-            raise fail("kernel", f"unknown kernel {self.kernel!r}, expected one of {', '.join(KERNEL_NAMES)}")
+        lookup(self.kernel)  # the one unknown-kernel check (field solver.kernel)
         if isinstance(self.sigma, str):
             if self.sigma != "auto":
                 raise fail("sigma", f"sigma {self.sigma!r}, expected a finite number > 0 or 'auto'")
@@ -100,7 +104,8 @@ class SolverSettings:
                 or not (math.isfinite(self.smoothing) and self.smoothing >= 0):
             raise fail("smoothing", f"smoothing {self.smoothing!r}, expected a finite number >= 0")
         if isinstance(self.polynomial, bool) or self.polynomial not in POLYNOMIAL_DEGREES:
-            raise fail("polynomial", f"polynomial degree {self.polynomial!r}, expected -1 (none), 0 or 1")
+            raise fail("polynomial", f"polynomial degree {self.polynomial!r}, expected one of " + ", ".join(
+                f"{d} ({n})" for d, n in zip(POLYNOMIAL_DEGREES, POLYNOMIAL_NAMES)))
         if not isinstance(self.weighted, (bool, np.bool_)):
             raise fail("weighted", f"weighted {self.weighted!r}, expected true or false")
         if isinstance(self.power, bool) or not isinstance(self.power, (int, float, np.floating, np.integer)) \
@@ -115,6 +120,11 @@ class SolverSettings:
         width = f", sigma {sigma}" if KERNELS[self.kernel].shaped else ""  # linear, cubic, thin plate have none
         text = f"rbf {self.kernel}{width}, smoothing {self.smoothing:g}, polynomial {self.polynomial}"
         return text + (", weighted" if self.weighted else "")
+
+
+#: The solver settings by name, in order: ``extras.psd.solver``'s keys, the command line's solver options and a
+#: ``psd check`` manifest's ``solver`` table all take exactly these.
+SOLVER_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(SolverSettings))
 
 
 @dataclasses.dataclass(frozen=True)

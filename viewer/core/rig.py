@@ -42,14 +42,13 @@ from viewer.core.solve import (
 from viewer.core.storage import StorageReport, StorageSettings
 from viewer.errors import PsdError, PsdWarning
 
-__all__ = ["IMPLICIT_DEFAULT_NAME", "MODES", "Rig", "Solve"]
+__all__ = ["IMPLICIT_DEFAULT_NAME", "Rig", "Solve"]
 
 
 def storage_normals(geometry: MeshGeometry) -> np.ndarray:
     """The targets' normal deltas as ``(V, T, 3)`` rows (derived on first use; a view, whatever the layout)."""
     return geometry.normal_deltas().transpose(1, 0, 2)
 
-MODES = modes.DEFORM_KINDS  # ("ssd", "blend", "psd")
 #: A corrective longer than this many bounding-box diagonals of the rest mesh is reported (Rig.check_result):
 #: sculpted correctives are a fraction of one.
 ABSURD_DISPLACEMENT = 10.0
@@ -144,8 +143,9 @@ class Rig:
         return [e.name for e in self.pose_space.examples] if self.pose_space else []
 
     def with_solver(self, **overrides) -> "Rig":
-        """The same rig with some solver settings replaced (``None`` leaves a setting as it is)."""
-        return self._copy(solver=self.solver.replace(**overrides))
+        """The same rig with some solver settings replaced (``None`` leaves a setting as it is), validated: a bad
+        value raises :class:`PsdError` keyed by its field (``("solver", "sigma")``), as ``with_storage`` does."""
+        return self._copy(solver=self.solver.replace(**overrides).validate())
 
     def with_storage(self, **overrides) -> "Rig":
         """The same rig with some storage settings replaced (``None`` leaves a setting as it is)."""
@@ -172,14 +172,33 @@ class Rig:
             self._variants[m.overrides] = self.with_solver(**dict(m.overrides))
         return self._variants[m.overrides], m.kind
 
+    # ----------------------------------------------------------------- modes: the one policy
+    def available_modes(self) -> list[str]:
+        """The modes worth offering for this file, in menu order (the viewer's mode menu): SSD where there is a skin,
+        the pose-space modes where there are examples (weighted PSD where joints weigh the axes), blend where the
+        morph targets are blend shapes proper (a face) rather than a skinned rig's rest-space correctives.
+
+        :meth:`check_mode` allows more: any mode whose deformation this file has (blend on a skinned rig, SSD on
+        an unskinned mesh, its rest shape); only a pose-space mode without a pose space is refused."""
+        out = []
+        if self.is_skinned:
+            out.append("ssd")
+        if self.pose_space is not None and self.pose_space.examples:
+            out += ["psd", "wpsd", "shepard"] if self.is_skinned else ["psd", "shepard"]
+        if len(self.geometry.targets) and (not self.is_skinned or self.pose_space is None):
+            out.append("blend")
+        return out or ["blend"]
+
     def check_mode(self, mode: str | None) -> str:
-        """``mode`` (or the default), checked against what this file supports; a key of ``modes.MODES``."""
+        """``mode`` (or the default), checked against what this file supports; a key of ``modes.MODES``. A refusal
+        is keyed by the field ``("mode",)``; its caller names the option or key."""
         mode = mode or self.default_mode
         if mode not in modes.MODES:
-            raise PsdError(f"unknown mode {mode!r}; expected one of {', '.join(modes.MODES)}")
+            raise PsdError(f"unknown mode {mode!r}; expected one of {', '.join(modes.MODES)}", field=("mode",))
         if modes.MODES[mode].kind == "psd" and self.pose_space is None:
-            raise PsdError(f"{mode} mode needs a pose space (extras.psd); this file has none — use --mode blend or ssd",
-                           file=self.source, pointer="/extras/psd")
+            raise PsdError(f"{mode} mode needs a pose space (extras.psd); this file has none (modes "
+                           f"{' and '.join(m for m in modes.MODES if modes.MODES[m].kind != 'psd')} work without one)",
+                           file=self.source, pointer="/extras/psd", field=("mode",))
         return mode  # ssd on an unskinned mesh is its rest shape: allowed, nothing to warn
 
     # ----------------------------------------------------------------- solving
@@ -396,10 +415,11 @@ class Rig:
             return self.morph_weights(node_pose).astype(np.float32)
         w = np.asarray(list(weights), dtype=np.float64)
         if w.shape != (n,):
-            raise PsdError(f"--weights has {len(w)} values, but the mesh has {n} morph targets",
-                           file=self.source, pointer=f"/meshes/{self.scene.nodes[self.mesh_node].mesh}")
+            raise PsdError(f"{len(w)} weights, but the mesh has {n} morph targets: expected one weight per target",
+                           file=self.source, pointer=f"/meshes/{self.scene.nodes[self.mesh_node].mesh}",
+                           field=("weights",))
         if not np.all(np.isfinite(w)):
-            raise PsdError("--weights must be finite numbers")
+            raise PsdError("the morph weights must be finite numbers", field=("weights",))
         return w.astype(np.float32)
 
     def deform(self, pose: Mapping[str, float] | None = None, *, mode: str | None = None,
@@ -441,6 +461,14 @@ class Rig:
             self._world_scale = float(world / rest) if rest > 0 and world > 0 and np.isfinite(world) else 1.0
         return self._world_scale
 
+    def result_warnings(self, positions: np.ndarray, **request) -> list[str]:
+        """The one report of a deformed result, for every caller (``psd pose``, ``render``, ``check``, the viewer):
+        the solve's warnings (``solve: ...``, for a pose-space mode), then what :meth:`check_result` finds (it
+        raises when a vertex is not finite). ``request``: :meth:`deform`'s keywords."""
+        mode_rig, kind = self.for_mode(request.get("mode"))
+        solve = [f"solve: {text}" for text in mode_rig.solved.warnings] if kind == "psd" else []
+        return solve + self.check_result(positions, **request)
+
     def check_result(self, positions: np.ndarray, pose: Mapping[str, float] | None = None, *,
                      mode: str | None = None, weights: Sequence[float] | None = None, animation: int | None = None,
                      time: float = 0.0, joints: Mapping | None = None) -> list[str]:
@@ -456,8 +484,8 @@ class Rig:
         bad = ~np.isfinite(p).all(axis=1)
         if bad.any():
             raise PsdError(f"the deformed mesh has {int(bad.sum())} of {len(p)} vertices that are not finite at this "
-                           "pose: a pose value far outside its axis range (--clamp keeps poses in range), or a "
-                           "transform or morph weight too large", file=self.source)
+                           "pose: a pose value far outside its axis range (extrapolated; clamped poses stay in "
+                           "range), or a transform or morph weight too large", file=self.source, field=("pose",))
         diagonal = bbox_diagonal(self.geometry.positions)
         if diagonal <= 0:
             return []

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from viewer.core.frame import StaticInputs
-from viewer.core.kernels import KERNELS
+from viewer.core.kernels import lookup
 from viewer.core.texels import (
     MAX_SPLIT_TEXTURES,
     TEXEL_BYTES,
@@ -158,12 +158,10 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
                                f"{expected} basis functions, but the coefficients have {c}")
             if np.shape(wp.axis_weights) != (rows, a):
                 raise PsdError(f"axis_weights have shape {np.shape(wp.axis_weights)}, expected ({rows}, {a})")
-            if wp.kernel not in KERNELS:
-                raise PsdError(f"unknown kernel {wp.kernel!r}, expected one of {', '.join(KERNELS)}")
             av = activation_groups(a)
             axis_layout = plan_vertex_layout(rows, av, max_size=limits.max_texture_size, byte_limit=byte_limit,
                                              max_textures=1, what="weighted-PSD axis weights")
-            d.update(WEIGHTED=1, KERNEL=KERNELS[wp.kernel].id, POLYNOMIAL=int(wp.polynomial), EXAMPLE_COUNT=n,
+            d.update(WEIGHTED=1, KERNEL=lookup(wp.kernel).id, POLYNOMIAL=int(wp.polynomial), EXAMPLE_COUNT=n,
                      AXIS_COUNT=a, AXIS_VEC4S=av, CENTER_VEC4S=max(1, n * av), AXIS_WIDTH=axis_layout.width)
             sets.append(TextureSet("u_axis_weights", axis_layout, unit))
             unit += 1

@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from viewer.errors import EXIT_OK
+
 # docs/performance.md trap 7: OPENBLAS_CORETYPE may slow numpy here; the benchmark unsets it for its own
 # processes (before numpy starts its threads in a child), never for the tests.
 os.environ.pop("OPENBLAS_CORETYPE", None)
@@ -376,59 +378,10 @@ def _passthrough_draw_s(ctx, rig, target, camera, repeats: int) -> float:
         renderer.release()
 
 
-_PEAK_RSS = """
-def peak_rss():
-    for line in open("/proc/self/status"):
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) * 1024
-    import resource
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-"""
-
-_PEER_SCRIPT = _PEAK_RSS + """
-import json, sys, time
-t0 = time.perf_counter()
-import numpy as np
-from scipy.interpolate import RBFInterpolator
-from viewer.io.rigs import load_rig
-path, pose, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
-rig = load_rig(path)
-ps = rig.pose_space
-centers = ps.example_centers()
-n, v = len(centers), rig.vertex_count
-values = np.zeros((n + 1, 3 * v))
-for k, e in enumerate(ps.examples):
-    values[k + 1] = rig.geometry.targets[e.target].reshape(-1)
-centers = np.vstack([np.zeros((1, centers.shape[1])), centers])
-sigma = float(ps.solver.sigma)
-interp = RBFInterpolator(centers, values, kernel="gaussian", epsilon=1.0 / (2.0 ** 0.5 * sigma), degree=-1)
-d = interp(ps.normalise(pose)[None])[0].reshape(v, 3)
-import numpy as _np
-rest = rig.geometry.positions.astype(_np.float64) + d
-from viewer.core import skeleton
-node_pose, _ = rig.node_pose(pose)
-world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
-bones = skeleton.skin_joint_matrices(rig.scene, rig.skin_index, world)
-g = rig.geometry
-m = _np.einsum("vk,vkij->vij", g.weights.astype(_np.float64), bones[g.joints.astype(_np.int64)])
-p = _np.einsum("vij,vj->vi", m[:, :3, :3], rest) + m[:, :3, 3]
-_np.save(out, p)
-print(json.dumps({"seconds": time.perf_counter() - t0, "peak_rss_bytes": peak_rss()}))
-"""
-
-_OURS_SCRIPT = _PEAK_RSS + """
-import json, sys, time
-t0 = time.perf_counter()
-from viewer.cli import main
-code = main(["pose", sys.argv[1], *sum((["--pose", f"{k}={v}"] for k, v in json.loads(sys.argv[2]).items()), []),
-             "--vertices", sys.argv[3]])
-print(json.dumps({"code": code, "seconds": time.perf_counter() - t0, "peak_rss_bytes": peak_rss()}))
-"""
-
-
-def _run_python(script: str, *argv: str) -> dict:
-    done = subprocess.run([sys.executable, "-c", script, *argv], capture_output=True, text=True, timeout=3600,
-                          env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+def _run_program(which: str, *argv: str) -> dict:
+    """One of ``viewer.commands.bench_processes``' programs in its own process; its JSON line."""
+    done = subprocess.run([sys.executable, "-m", "viewer.commands.bench_processes", which, *argv], capture_output=True,
+                          text=True, timeout=3600, env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
     if done.returncode != 0:
         raise RuntimeError(f"benchmark process failed: {done.stderr.strip()[-500:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -443,9 +396,9 @@ def bench_end_to_end(sizes: Sizes, folder: Path) -> dict:
     path = folder / f"synthetic_{v}x{n}.glb"
     info = write_synthetic_rig(path, v, n)
     pose = {"elbow": 70.0, "axis_1": 0.3, "axis_2": -0.2}
-    ours = _run_python(_OURS_SCRIPT, str(path), json.dumps(pose), str(folder / "ours.npy"))
-    ours = _run_python(_OURS_SCRIPT, str(path), json.dumps(pose), str(folder / "ours.npy"))  # page cache warm
-    peer = _run_python(_PEER_SCRIPT, str(path), json.dumps(pose), str(folder / "peer.npy"))
+    ours = _run_program("ours", str(path), json.dumps(pose), str(folder / "ours.npy"))
+    ours = _run_program("ours", str(path), json.dumps(pose), str(folder / "ours.npy"))  # page cache warm
+    peer = _run_program("peer", str(path), json.dumps(pose), str(folder / "peer.npy"))
     a, b = np.load(folder / "ours.npy"), np.load(folder / "peer.npy")
     error = float(np.abs(a - b).max() / (bbox_diagonal(b) or 1.0))
     return {"vertices": info["vertices"], "examples": n, "file_bytes": info["bytes"],
@@ -573,7 +526,7 @@ def plot(results: dict, path) -> None:
     """Log-log plot of cost against V x N (blend, floor, scipy call; solve ours vs scipy), written atomically."""
     from PIL import Image, ImageDraw
 
-    from viewer.compose import _font
+    from viewer.commands.compose import font as label_font
     from viewer.io.images import save_png
 
     series = {
@@ -591,7 +544,7 @@ def plot(results: dict, path) -> None:
     ly0, ly1 = math.floor(math.log10(min(ys))), math.ceil(math.log10(max(ys)))
     image = Image.new("RGB", (w, h), (24, 25, 28))
     draw = ImageDraw.Draw(image)
-    font = _font(12)
+    font = label_font(12)
 
     def at(x, y):
         fx = (math.log10(x) - lx0) / max(lx1 - lx0, 1)
@@ -617,6 +570,24 @@ def plot(results: dict, path) -> None:
     draw.text((left + (w - left - right) / 2, h - 24), "vertices x examples", fill=(220, 220, 220), font=font,
               anchor="ma")
     save_png(path, np.asarray(image))
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="measure the solve, the frame and the viewer against the floor and the peers")
+    p.add_argument("--quick", action="store_true",
+                   help="the small sizes only (under a minute): checks the harness, not the machine")
+    p.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="also write a log-log plot of the costs against V x N")
+    p.add_argument("--no-gpu", action="store_true", help="skip the GL columns and the Rhee 2006 table")
+    p.add_argument("--no-viewer", action="store_true", help="skip the viewer frame times (they need a display or Xvfb)")
+    p.set_defaults(run=run_command)
+
+
+def run_command(args) -> int:
+    results = run(quick=args.quick, json_path=args.json, plot_path=args.plot, gpu=not args.no_gpu,
+                  viewer=not args.no_viewer, echo=lambda line: print(line, file=sys.stderr, flush=True))
+    print(report(results))
+    return EXIT_OK
 
 
 def run(*, quick: bool = False, json_path=None, plot_path=None, gpu: bool = True, viewer: bool = True,

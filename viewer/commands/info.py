@@ -2,10 +2,34 @@
 
 from __future__ import annotations
 
+from viewer.commands import arguments
+
 from viewer.core.kernels import KERNELS
 from viewer.core.model import Scene
 from viewer.core.rig import Rig
 from viewer.core.solve import IMPLICIT_DEFAULT_NAME, leave_one_out_error
+from viewer.errors import EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("info", help="describe a rig or glTF file")
+    p.add_argument("rig", metavar="RIG", help=arguments.RIG_HELP)
+    arguments.add_pose_options(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from viewer.io.gltf import load_scene
+    from viewer.io.rig_format import default_mesh_node
+    from viewer.io.rigs import rig_from_scene
+    from viewer.paths import resolve_rig
+
+    scene = load_scene(resolve_rig(args.rig))
+    if "psd" not in scene.extras and default_mesh_node(scene) is None:
+        print(describe_scene(scene))  # a valid file with nothing to deform is still described
+        return EXIT_OK
+    print(describe(arguments.with_overrides(rig_from_scene(scene), args)))
+    return EXIT_OK
 
 
 def describe_scene(scene: Scene) -> str:

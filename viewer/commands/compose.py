@@ -16,7 +16,8 @@ LABEL_HEIGHT = 22  # pixels of the caption strip above each panel
 PANEL_GAP = 4  # pixels between panels
 
 
-def _font(size: int = 14):
+def font(size: int = 14):
+    """The caption font at ``size`` pixels (Pillow's default font)."""
     try:
         return ImageFont.load_default(size=size)
     except TypeError:  # Pillow < 10.1: bitmap font, no size
@@ -29,7 +30,7 @@ def label_image(image: np.ndarray, text: str, *, height: int = LABEL_HEIGHT,
     h, w = image.shape[:2]
     canvas = Image.new("RGBA", (w, h + height), tuple(background))
     canvas.paste(Image.fromarray(np.ascontiguousarray(image), "RGBA"), (0, height))
-    ImageDraw.Draw(canvas).text((6, height // 2), text, fill=tuple(color), font=_font(), anchor="lm")
+    ImageDraw.Draw(canvas).text((6, height // 2), text, fill=tuple(color), font=font(), anchor="lm")
     return np.asarray(canvas)
 
 
@@ -40,7 +41,7 @@ def overlay_label(image: np.ndarray, text: str, *, height: int = LABEL_HEIGHT, b
     canvas = Image.fromarray(np.ascontiguousarray(image), "RGBA").copy()
     band = Image.new("RGBA", (w, min(height, h)), tuple(background))
     canvas.alpha_composite(band, (0, 0))
-    ImageDraw.Draw(canvas).text((6, min(height, h) // 2), text, fill=tuple(color), font=_font(), anchor="lm")
+    ImageDraw.Draw(canvas).text((6, min(height, h) // 2), text, fill=tuple(color), font=font(), anchor="lm")
     return np.asarray(canvas)
 
 
@@ -102,7 +103,7 @@ def heat_legend(width: int, height: int, scale: float, *, unit: str = "") -> np.
     canvas = Image.new("RGBA", (width, height), (24, 25, 28, 255))
     canvas.paste(Image.fromarray(np.repeat(ramp[None], bar_h, axis=0), "RGB"), (0, 0))
     draw = ImageDraw.Draw(canvas)
-    font = _font(12)
-    draw.text((2, bar_h + 2), "0", fill=(230, 230, 230, 255), font=font)
-    draw.text((width - 2, bar_h + 2), f"{scale:.3g}{unit}", fill=(230, 230, 230, 255), font=font, anchor="ra")
+    small = font(12)
+    draw.text((2, bar_h + 2), "0", fill=(230, 230, 230, 255), font=small)
+    draw.text((width - 2, bar_h + 2), f"{scale:.3g}{unit}", fill=(230, 230, 230, 255), font=small, anchor="ra")
     return np.asarray(canvas)

@@ -1,5 +1,6 @@
 """What a user asked to see, turned into the keyword arguments of ``Rig.deform`` / ``Rig.frame_inputs``, in one place:
 ``psd pose`` / ``psd render`` (the command line), ``psd check`` manifests and the ``psd_snapshot`` fixture.
+Errors the rig raises keyed by a field (``PsdError.field``) are spelled here, as the caller's user writes them.
 
 :func:`resolve` takes values already parsed (a pose dict, joint angles, an animation name or index, ...) and checks
 them against the rig: an example's pose under the given axis values, axis names and finite values
@@ -20,8 +21,8 @@ from viewer.errors import PsdError
 
 #: How each request key is spelled in messages.
 CLI = {"pose": "--pose", "example": "--example", "joints": "--joint", "animation": "--animation", "time": "--time",
-       "weights": "--weights", "mode": "--mode"}
-MANIFEST = {k: k for k in CLI}
+       "weights": "--weights", "mode": "--mode", "clamp": "--clamp"}
+MANIFEST = {k: k for k in CLI if k != "clamp"}  # a manifest has no clamp: its poses are used as written
 
 
 class RequestError(PsdError):
@@ -69,8 +70,9 @@ def resolve(rig, *, example: str | None = None, pose: Mapping[str, float] | None
             return step()
         except RequestError:
             raise
-        except PsdError as e:
-            raise RequestError(e.message, key, file=e.file, pointer=e.pointer, field=e.field) from None
+        except PsdError as e:  # core keys its errors by field; the caller's user reads the field as they spell it
+            message = f"{names[key]}: {e.message}" if e.field and e.field[0] == key else e.message
+            raise RequestError(message, key, file=e.file, pointer=e.pointer, field=e.field) from None
 
     given = dict(pose or {})
     full: dict[str, float] = {}
@@ -89,11 +91,13 @@ def resolve(rig, *, example: str | None = None, pose: Mapping[str, float] | None
         elif warn is not None:
             for axis, value in outside:
                 warn(f"{axis.name} = {value:g} is outside its range [{axis.min:g}, {axis.max:g}]: extrapolated "
-                     "(docs/interpolation.md); --clamp keeps poses in range")
+                     "(docs/interpolation.md)" + (f"; {names['clamp']} keeps poses in range" if "clamp" in names
+                                                  else ""))
     if weights is not None:
         weights = [float(x) for x in weights]
         if not all(np.isfinite(weights)):
             raise RequestError(f"{names['weights']} {weights}: expected finite numbers", "weights")
+        at("weights", lambda: rig.blend_weights(weights))  # one weight per morph target
     joints = dict(joints or {})
     for name, angles in joints.items():
         if len(tuple(angles)) != 3 or not all(np.isfinite([float(x) for x in angles])):

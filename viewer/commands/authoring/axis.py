@@ -1,0 +1,39 @@
+"""``psd axis add|remove``: a pose-space axis, joint-driven or abstract."""
+
+from __future__ import annotations
+
+from viewer.commands.arguments import Parser, parse_triple
+from viewer.errors import EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("axis", help="add or remove a pose-space axis (joint-driven or abstract)")
+    axis = p.add_subparsers(dest="action", metavar="add|remove", parser_class=Parser, required=True)
+    a = axis.add_parser("add", help="add an axis; a plain glTF becomes a rig")
+    a.add_argument("rig", metavar="RIG", help="a .glb/.gltf file (edited in place unless -o)")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("--joint", metavar="JOINT", help="node name or index: the axis turns this joint (degrees)")
+    a.add_argument("--rotation-axis", metavar="X,Y,Z", help="in the joint's local frame (default 0,0,1)")
+    a.add_argument("--min", type=float, required=True, metavar="A")
+    a.add_argument("--max", type=float, required=True, metavar="B")
+    a.add_argument("--default", type=float, metavar="D", help="the rest value (default 0 if in range, else min)")
+    a.add_argument("--mesh", metavar="NODE", help="the mesh node the pose space deforms, when this axis makes the "
+                   "file a rig (name or index; default: the first skinned or morphed mesh node)")
+    a.add_argument("-o", "--out", metavar="OUT", help="write here instead of editing RIG")
+    a = axis.add_parser("remove", help="remove an axis no example uses")
+    a.add_argument("rig", metavar="RIG")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("-o", "--out", metavar="OUT")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from viewer.authoring.axes import axis_add, axis_remove
+
+    if args.action == "add":
+        print(axis_add(args.rig, args.name, joint=args.joint,
+                       rotation_axis=parse_triple(args.rotation_axis, "--rotation-axis"), minimum=args.min,
+                       maximum=args.max, default=args.default, mesh=args.mesh, out=args.out))
+    else:
+        print(axis_remove(args.rig, args.name, out=args.out))
+    return EXIT_OK

@@ -1,0 +1,37 @@
+"""``psd example add|remove``: a sculpt at a pose becomes an example, or an example goes with its morph target."""
+
+from __future__ import annotations
+
+from viewer.commands.arguments import Parser, parse_pose_items
+from viewer.commands.report import warn
+from viewer.errors import EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("example", help="add an example from a sculpt, or remove one")
+    ex = p.add_subparsers(dest="action", metavar="add|remove", parser_class=Parser, required=True)
+    a = ex.add_parser("add", help="the sculpt at a pose becomes an example (a new morph target)")
+    a.add_argument("rig", metavar="RIG")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("--pose", action="append", default=[], metavar="AXIS=VALUE", help="the example's pose")
+    a.add_argument("--sculpt", required=True, metavar="FILE",
+                   help=".obj, .glb/.gltf or .npy, vertices in psd pose --obj's order")
+    a.add_argument("--space", choices=("posed", "rest"), default="posed",
+                   help="posed (default): the sculpt as seen at the pose, skinning inverted; rest: as is")
+    a.add_argument("-o", "--out", metavar="OUT")
+    a = ex.add_parser("remove", help="remove an example and its morph target")
+    a.add_argument("rig", metavar="RIG")
+    a.add_argument("name", metavar="NAME")
+    a.add_argument("-o", "--out", metavar="OUT")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from viewer.authoring.examples import example_add, example_remove
+
+    if args.action == "add":
+        print(example_add(args.rig, args.name, parse_pose_items(args.pose), args.sculpt, space=args.space,
+                          out=args.out, warn=warn))
+    else:
+        print(example_remove(args.rig, args.name, out=args.out))
+    return EXIT_OK
