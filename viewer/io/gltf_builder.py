@@ -6,27 +6,15 @@ accessors, so every accessor it writes is aligned, bounded and has ``min``/``max
 
 from __future__ import annotations
 
-import json
 import os
-import struct
 
 import numpy as np
 
 from viewer.core.geometry import column_extent
 from viewer.io.atomic import write_bytes_atomic
+from viewer.io.glb import ARRAY_BUFFER, COMPONENT_TYPES, ELEMENT_ARRAY_BUFFER, TYPES_BY_COMPONENTS, pack_glb
 
-_COMPONENT = {
-    np.dtype(np.int8): 5120,
-    np.dtype(np.uint8): 5121,
-    np.dtype(np.int16): 5122,
-    np.dtype(np.uint16): 5123,
-    np.dtype(np.uint32): 5125,
-    np.dtype(np.float32): 5126,
-}
-_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 9: "MAT3", 16: "MAT4"}
-
-ARRAY_BUFFER = 34962
-ELEMENT_ARRAY_BUFFER = 34963
+__all__ = ["ARRAY_BUFFER", "ELEMENT_ARRAY_BUFFER", "GltfBuilder"]
 
 
 class GltfBuilder:
@@ -53,12 +41,13 @@ class GltfBuilder:
             a = np.ascontiguousarray(a.astype(np.float32).transpose(0, 2, 1)).reshape(len(a), 16)
         if a.dtype == np.float64:
             a = a.astype(np.float32)
-        if a.dtype not in _COMPONENT:
+        if a.dtype not in COMPONENT_TYPES:
             raise TypeError(f"unsupported accessor dtype {a.dtype}")
         a = np.ascontiguousarray(a.reshape(len(a), -1))
         n = a.shape[1]
         view = self._add_view(a.tobytes(), target=target)
-        acc = {"bufferView": view, "componentType": _COMPONENT[a.dtype], "count": int(len(a)), "type": _TYPE[n]}
+        acc = {"bufferView": view, "componentType": COMPONENT_TYPES[a.dtype], "count": int(len(a)),
+               "type": TYPES_BY_COMPONENTS[n]}
         if normalized:
             acc["normalized"] = True
         if bounds is None:
@@ -81,19 +70,14 @@ class GltfBuilder:
         return len(self.json["bufferViews"]) - 1
 
     def to_glb(self) -> bytes:
-        """Serialise: 12-byte header, JSON chunk (space-padded), BIN chunk (zero-padded)."""
+        """Serialise (``viewer.io.glb.pack_glb``): 12-byte header, JSON chunk (space-padded), BIN chunk (zero-padded;
+        buffer 0's byteLength counts the padding)."""
         doc = dict(self.json)
         blob = bytes(self._blob) + b"\0" * (-len(self._blob) % 4)
         doc["buffers"] = [{"byteLength": len(blob)}] if blob else []
         if not blob:
             doc.pop("bufferViews", None)
-        text = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
-        text += b" " * (-len(text) % 4)
-        out = struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(text) + (8 + len(blob) if blob else 0))
-        out += struct.pack("<I4s", len(text), b"JSON") + text
-        if blob:
-            out += struct.pack("<I4s", len(blob), b"BIN\0") + blob
-        return out
+        return pack_glb(doc, blob)
 
     def write(self, path: str | os.PathLike) -> None:
         """Write the GLB atomically (temporary file + rename)."""

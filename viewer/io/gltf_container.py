@@ -1,8 +1,9 @@
 """The glTF container layer: the file's bytes, the GLB chunks, the JSON document and the buffers it names.
 
 Everything here is bounded before it is read: file sizes against :class:`Limits`, GLB chunk lengths against the
-bytes present, buffer URIs resolved safely inside the asset's folder (:func:`resolve_uri`). Scene assembly (meshes,
-nodes, skins, animations) is ``viewer.io.gltf``; accessors are ``viewer.io.gltf_accessors``.
+bytes present (``viewer.io.glb.unpack_glb``), buffer URIs resolved safely inside the asset's folder
+(:func:`resolve_uri`). Scene assembly (meshes, nodes, skins, animations) is ``viewer.io.gltf``; accessors are
+``viewer.io.gltf_accessors``.
 """
 
 from __future__ import annotations
@@ -12,15 +13,12 @@ import binascii
 import dataclasses
 import json
 import os
-import struct
 import urllib.parse
 
 from viewer.errors import PsdError, PsdWarning, json_pointer
+from viewer.io.glb import GLB_MAGIC, unpack_glb
 from viewer.io.gltf_accessors import Json
 
-GLB_MAGIC = b"glTF"
-GLB_CHUNK_JSON = 0x4E4F534A
-GLB_CHUNK_BIN = 0x004E4942
 UTF8_BOM = b"\xef\xbb\xbf"
 DATA_URI_MIMES = ("application/octet-stream", "application/gltf-buffer")
 
@@ -87,7 +85,7 @@ class ContainerReader:
                 raise PsdError(f"this is {kind}, not a glTF file: expected a glTF 2.0 .glb or .gltf", file=self.file,
                                pointer="byte 0")
         if is_glb:
-            json_bytes, bin_chunk = self._parse_glb(data)
+            json_bytes, bin_chunk = unpack_glb(data, file=self.file, warnings=self.warnings)
         else:
             json_bytes, bin_chunk = data, None
         doc = self._parse_json(json_bytes)
@@ -115,51 +113,6 @@ class ContainerReader:
                 return fh.read(self.limits.max_file_bytes + 1)
         except OSError as exc:
             raise PsdError(f"cannot read: {exc.strerror or exc}", file=self.file) from None
-
-    def _parse_glb(self, data: bytes) -> tuple[bytes, memoryview | None]:
-        def err(msg: str, offset: int) -> PsdError:
-            return PsdError(msg, file=self.file, pointer=f"byte {offset}")
-
-        if len(data) < 12:
-            raise err(f"GLB header needs 12 bytes, the file has {len(data)}", len(data))
-        magic, version, length = struct.unpack_from("<4sII", data, 0)
-        if magic != GLB_MAGIC:
-            raise err(f"GLB magic is {magic!r}, expected b'glTF'", 0)
-        if version != 2:
-            raise err(f"GLB version is {version}, expected 2", 4)
-        if length > len(data):
-            raise err(f"GLB header declares {length} bytes, the file has {len(data)}", 8)
-        if length < len(data):
-            self.warn("GLB_TRAILING_BYTES", f"{len(data) - length} bytes after the declared GLB length ignored",
-                      f"byte {length}")
-        view = memoryview(data)[:length]
-        offset, json_chunk, bin_chunk = 12, None, None
-        while offset < length:
-            if offset + 8 > length:
-                raise err(f"chunk header at byte {offset} needs 8 bytes, {length - offset} remain", offset)
-            chunk_len, chunk_type = struct.unpack_from("<II", view, offset)
-            start = offset + 8
-            if start + chunk_len > length:
-                raise err(f"chunk at byte {offset} declares {chunk_len} bytes, {length - start} remain", start)
-            if json_chunk is None:
-                if chunk_type != GLB_CHUNK_JSON:
-                    raise err(f"first GLB chunk has type 0x{chunk_type:08x}, expected JSON (0x{GLB_CHUNK_JSON:08x})",
-                              offset)
-                if chunk_len == 0:
-                    raise err("GLB JSON chunk is empty", offset)
-                json_chunk = bytes(view[start:start + chunk_len])
-            elif chunk_type == GLB_CHUNK_BIN:
-                if bin_chunk is not None:
-                    raise err("second BIN chunk; a GLB has at most one", offset)
-                bin_chunk = view[start:start + chunk_len]
-            elif chunk_type == GLB_CHUNK_JSON:
-                raise err("second JSON chunk; a GLB has exactly one", offset)
-            else:
-                self.warn("GLB_UNKNOWN_CHUNK", f"chunk type 0x{chunk_type:08x} ignored", f"byte {offset}")
-            offset = start + chunk_len
-        if json_chunk is None:
-            raise err("GLB has no JSON chunk", 12)
-        return json_chunk, bin_chunk
 
     def _parse_json(self, raw: bytes) -> dict:
         if len(raw) > self.limits.max_json_bytes:

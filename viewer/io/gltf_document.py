@@ -22,7 +22,6 @@ import copy
 import json
 import os
 import shutil
-import struct
 from collections.abc import Callable
 from pathlib import Path
 
@@ -31,12 +30,9 @@ import numpy as np
 from viewer.core.geometry import column_extent
 from viewer.errors import PsdError
 from viewer.io.atomic import write_bytes_atomic
+from viewer.io.glb import ARRAY_BUFFER, COMPONENT_TYPES, FLOAT, TYPES_BY_COMPONENTS, pack_glb
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
 
-_COMPONENT = {np.dtype(np.int8): 5120, np.dtype(np.uint8): 5121, np.dtype(np.int16): 5122,
-              np.dtype(np.uint16): 5123, np.dtype(np.uint32): 5125, np.dtype(np.float32): 5126}
-_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
-ARRAY_BUFFER = 34962
 #: The name prefix of accessors this module made: only those are dropped again when an edit releases them, so the
 #: file's own accessors keep their indices and its own bytes stay in front of buffer 0.
 OWN_PREFIX = "psd: "
@@ -75,7 +71,7 @@ class GltfDocument:
         a = np.ascontiguousarray(np.asarray(array))
         if a.dtype == np.float64:
             a = a.astype(np.float32)
-        if a.dtype not in _COMPONENT:
+        if a.dtype not in COMPONENT_TYPES:
             raise PsdError(f"cannot store {a.dtype} data in glTF")
         a = a.reshape(len(a), -1)
         buffers = self.doc.setdefault("buffers", [])
@@ -94,8 +90,8 @@ class GltfDocument:
         blob += a.tobytes()
         views = self.doc.setdefault("bufferViews", [])
         views.append(view)
-        acc = {"bufferView": len(views) - 1, "componentType": _COMPONENT[a.dtype], "count": int(len(a)),
-               "type": _TYPE[a.shape[1]]}
+        acc = {"bufferView": len(views) - 1, "componentType": COMPONENT_TYPES[a.dtype], "count": int(len(a)),
+               "type": TYPES_BY_COMPONENTS[a.shape[1]]}
         if name is not None:
             acc["name"] = f"{OWN_PREFIX}{name}"
         if bounds and len(a):
@@ -115,8 +111,9 @@ class GltfDocument:
         accessors = self.doc.get("accessors", [])
         acc = accessors[index] if 0 <= index < len(accessors) else None
         a = np.ascontiguousarray(np.asarray(array, np.float32)).reshape(len(array), -1)
-        if not isinstance(acc, dict) or "sparse" in acc or acc.get("componentType") != 5126 or \
-                acc.get("count") != len(a) or acc.get("type") != _TYPE.get(a.shape[1]) or "bufferView" not in acc:
+        if not isinstance(acc, dict) or "sparse" in acc or acc.get("componentType") != FLOAT or \
+                acc.get("count") != len(a) or acc.get("type") != TYPES_BY_COMPONENTS.get(a.shape[1]) or \
+                "bufferView" not in acc:
             return False
         view_index = acc["bufferView"]
         if sum(1 for x in accessors if isinstance(x, dict) and x.get("bufferView") == view_index) != 1:
@@ -157,13 +154,7 @@ class GltfDocument:
                 for i, b in enumerate(doc["buffers"][1:], start=1):  # other buffers keep their (copied) files
                     if "uri" not in b and self.buffers[i] is not None:
                         raise PsdError("a GLB can hold only one buffer without a URI")
-            padded = blob + b"\0" * (-len(blob) % 4)
-            text = json.dumps(doc, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
-            text += b" " * (-len(text) % 4)
-            body = struct.pack("<I4s", len(text), b"JSON") + text
-            if doc.get("buffers") and "uri" not in doc["buffers"][0]:
-                body += struct.pack("<I4s", len(padded), b"BIN\0") + padded
-            return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body, side
+            return pack_glb(doc, blob if doc.get("buffers") else b""), side
         if doc.get("buffers"):
             first = doc["buffers"][0]
             first["byteLength"] = len(blob)

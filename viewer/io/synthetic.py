@@ -11,18 +11,15 @@ The GLB is streamed to disk one target at a time (:func:`write_synthetic_rig`): 
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import struct
 
 import numpy as np
 
 from viewer.core.geometry import column_extent
 from viewer.io.atomic import atomic_output
+from viewer.io.glb import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, UNSIGNED_INT, UNSIGNED_SHORT, glb_head, glb_padding
 
-ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
-FLOAT, UNSIGNED_SHORT, UNSIGNED_INT = 5126, 5123, 5125
 AMPLITUDE = 0.01  # largest corrective, metres (the tube is 1 m long)
 
 
@@ -124,7 +121,7 @@ def write_synthetic_rig(path, vertices: int, examples: int, *, axes: int = 4, ba
     for t in targets:
         accessors[t["POSITION"]]["min"] = [-AMPLITUDE] * 3
         accessors[t["POSITION"]]["max"] = [AMPLITUDE] * 3
-    binary_length = offset + (-offset % 4)
+    binary_length = offset  # the BIN chunk's data; glb_padding ends it on a 4-byte boundary
     axes_json = [{"name": "elbow", "min": 0.0, "max": 150.0, "default": 0.0, "joint": 1, "rotation_axis": [0, 0, 1]}]
     axes_json += [{"name": f"axis_{a}", "min": -1.0, "max": 1.0, "default": 0.0} for a in range(1, axes)]
     spans = [150.0] + [2.0] * (axes - 1)
@@ -146,15 +143,12 @@ def write_synthetic_rig(path, vertices: int, examples: int, *, axes: int = 4, ba
                            "examples": examples_json,
                            "solver": {"method": "rbf", "kernel": "gaussian", "sigma": sigma, "polynomial": -1}}},
     }
-    text = json.dumps(doc, separators=(",", ":")).encode("utf-8")
-    text += b" " * (-len(text) % 4)
-    total = 12 + 8 + len(text) + 8 + binary_length
+    head = glb_head(doc, binary_length)  # the header, the JSON chunk, the BIN chunk's header; the data streams after
+    total = len(head) + binary_length + len(glb_padding(binary_length))
     with atomic_output(path) as f:
-        f.write(struct.pack("<4sII", b"glTF", 2, total))
-        f.write(struct.pack("<I4s", len(text), b"JSON") + text)
-        f.write(struct.pack("<I4s", binary_length, b"BIN\0"))
+        f.write(head)
         for pad, produce in blobs:
             f.write(b"\0" * pad)
             f.write(produce())
-        f.write(b"\0" * (binary_length - offset))
+        f.write(glb_padding(binary_length))
     return {"vertices": v, "examples": examples, "bytes": total, "poses": poses, "path": os.fspath(path)}
