@@ -6,7 +6,8 @@ buffer, so a hostile file cannot make the reader slice past the end, allocate a 
 
 Structural checks (references, ranges, alignment, stride) run for every bufferView and accessor when the reader is
 built (:meth:`AccessorReader.validate_all`); data checks (finite numbers, sparse indices) run when an accessor is
-decoded, which happens only for accessors the scene uses.
+decoded, which happens only for accessors the scene uses. The component and accessor-type tables are
+``viewer.io.glb``'s; the typed JSON reads are ``viewer.io.typed_json``'s, worded for glTF (:class:`Json`).
 """
 
 from __future__ import annotations
@@ -16,53 +17,63 @@ import os
 
 import numpy as np
 
-from viewer.errors import PsdError, json_pointer
+from viewer.errors import PsdError
+from viewer.io.glb import (
+    ARRAY_BUFFER,
+    BYTE,
+    COMPONENT_DTYPES,
+    COMPONENT_NAMES,
+    ELEMENT_ARRAY_BUFFER,
+    FLOAT,
+    INDEX_COMPONENTS,
+    SHORT,
+    TYPE_COMPONENTS,
+    TYPE_SHAPES,
+    UNSIGNED_BYTE,
+    UNSIGNED_INT,
+    UNSIGNED_SHORT,
+    column_stride,
+    element_size,
+)
+from viewer.io.typed_json import TypedJson, is_integer, is_number, singular
 
-# componentType -> (little-endian numpy dtype, byte size)
-COMPONENT_DTYPES: dict[int, np.dtype] = {
-    5120: np.dtype("<i1"),
-    5121: np.dtype("<u1"),
-    5122: np.dtype("<i2"),
-    5123: np.dtype("<u2"),
-    5125: np.dtype("<u4"),
-    5126: np.dtype("<f4"),
-}
-COMPONENT_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT",
-                   5125: "UNSIGNED_INT", 5126: "FLOAT"}
-# type -> (columns, rows); a non-matrix type is one column
-TYPE_SHAPES: dict[str, tuple[int, int]] = {
-    "SCALAR": (1, 1), "VEC2": (1, 2), "VEC3": (1, 3), "VEC4": (1, 4),
-    "MAT2": (2, 2), "MAT3": (3, 3), "MAT4": (4, 4),
-}
-FLOAT = 5126
-INDEX_COMPONENTS = (5121, 5123, 5125)
-ELEMENT_ARRAY_BUFFER = 34963
 MIN_STRIDE, MAX_STRIDE = 4, 252  # glTF 2.0, bufferView.byteStride
 
 
-def _is_int(value: object) -> bool:
-    """JSON integers; integral floats (``1.0``) are accepted as the glTF-Validator does."""
-    if isinstance(value, bool):
-        return False
-    if isinstance(value, int):
-        return True
-    return isinstance(value, float) and value.is_integer()
+class Json(TypedJson):
+    """Typed access to the parsed glTF JSON, raising :class:`PsdError` with the file and pointer.
 
-
-class Json:
-    """Typed access to the parsed glTF JSON, raising :class:`PsdError` with the file and pointer."""
+    The reads take the container and the key (``js.int(accessor, "count", "accessors", 3)``: the pointer is the
+    parts, then the key) and word their errors after the key: ``'count' must be an integer, got 1.5``,
+    ``'count' is -1, expected >= 0``. Integral floats (``1.0``) are integers, as the glTF-Validator accepts them.
+    """
 
     def __init__(self, doc: dict, file: str | os.PathLike) -> None:
-        self.doc = doc
-        self.file = os.fspath(file)
+        super().__init__(doc, file)
 
     def error(self, message: str, *parts: object) -> PsdError:
-        return PsdError(message, file=self.file, pointer=json_pointer(*parts) if parts else "/")
+        """The error for the field at ``parts`` (``"/"``: the root)."""
+        return self.fail(message, *parts)
 
+    # The wording: after the key, with what arrived as Python writes it (an array or object by its type's name),
+    # cut to 200 characters (300 for a string outside its choices) so that a huge value cannot flood the message.
+    def expected(self, what: str, value: object, *parts: object, got: str | None = None) -> PsdError:
+        if got is None:
+            got = type(value).__name__ if what in ("an object", "an array") else repr(value)
+        return self.fail(f"'{parts[-1]}' must be {what}, got {got}"[:200], *parts)
+
+    def refused(self, value: object, rule: str, *parts: object, what: str) -> PsdError:
+        message = f"'{parts[-1]}' is {value!r}, expected {rule}"
+        return self.fail(message[:300] if isinstance(value, str) else message, *parts)
+
+    def dangling(self, value: int, target: str, *parts: object) -> PsdError:
+        return self.fail(f"'{parts[-1]}' refers to {singular(target)} {value}, which does not exist "
+                         f"(valid: {self.valid_indices(target)})", *parts)
+
+    # The reads.
     def array(self, name: str) -> list:
-        value = self.doc.get(name, [])
-        if not isinstance(value, list):
-            raise self.error(f"'{name}' must be an array, got {type(value).__name__}", name)
+        """The top-level array ``name`` (empty when absent), every entry an object."""
+        value = self.as_array(self.doc.get(name, []), name)
         for i, item in enumerate(value):
             if not isinstance(item, dict):
                 raise self.error(f"'{name}' entries must be objects, got {type(item).__name__}", name, i)
@@ -74,64 +85,35 @@ class Json:
             if required:
                 raise self.error(f"'{key}' is required", *parts, key)
             return None
-        if not isinstance(value, dict):
-            raise self.error(f"'{key}' must be an object, got {type(value).__name__}", *parts, key)
-        return value
+        return self.as_object(value, *parts, key)
 
     def int(self, container: dict, key: str, *parts: object, default: int | None = None, required: bool = False,
             minimum: int | None = 0, maximum: int | None = None) -> int | None:
         if key not in container:
-            if required:
-                raise self.error(f"'{key}' is required", *parts)
-            return default
-        value = container[key]
-        if not _is_int(value):
-            raise self.error(f"'{key}' must be an integer, got {value!r}"[:200], *parts, key)
-        value = int(value)
-        if minimum is not None and value < minimum:
-            raise self.error(f"'{key}' is {value}, expected >= {minimum}", *parts, key)
-        if maximum is not None and value > maximum:
-            raise self.error(f"'{key}' is {value}, expected <= {maximum}", *parts, key)
-        return value
+            return self._absent(key, parts, default, required)
+        return self.as_integer(container[key], *parts, key, minimum=minimum, maximum=maximum)
 
     def index(self, container: dict, key: str, target: str, *parts: object, required: bool = False) -> int | None:
         """A reference into the top-level array ``target``; checked against its length."""
-        value = self.int(container, key, *parts, required=required, minimum=None)
-        if value is None:
-            return None
-        n = len(self.doc.get(target, []) or [])
-        if not 0 <= value < n:
-            valid = f"0..{n - 1}" if n else f"none: the file has no {target}"
-            raise self.error(f"'{key}' refers to {target[:-1] if target.endswith('s') else target} {value}, "
-                             f"which does not exist (valid: {valid})", *parts, key)
-        return value
+        if key not in container:
+            return self._absent(key, parts, None, required)
+        return self.as_index(container[key], target, *parts, key)
 
     def bool(self, container: dict, key: str, *parts: object, default: bool = False) -> bool:
-        value = container.get(key, default)
-        if not isinstance(value, bool):
-            raise self.error(f"'{key}' must be true or false, got {value!r}"[:200], *parts, key)
-        return value
+        return self.as_bool(container.get(key, default), *parts, key)
 
     def str(self, container: dict, key: str, *parts: object, default: str | None = None,
             choices: tuple[str, ...] | None = None, required: bool = False) -> str | None:
         if key not in container:
-            if required:
-                raise self.error(f"'{key}' is required", *parts)
-            return default
-        value = container[key]
-        if not isinstance(value, str):
-            raise self.error(f"'{key}' must be a string, got {value!r}"[:200], *parts, key)
-        if choices is not None and value not in choices:
-            raise self.error(f"'{key}' is {value!r}, expected one of {', '.join(choices)}"[:300], *parts, key)
-        return value
+            return self._absent(key, parts, default, required)
+        return self.as_string(container[key], *parts, key, choices=choices)
 
     def numbers(self, container: dict, key: str, *parts: object, length: int | None = None) -> np.ndarray | None:
-        """A list of finite JSON numbers as float64, or None when absent."""
+        """A list of finite JSON numbers as float64, or None when absent. Errors name the key (not the element)."""
         if key not in container:
             return None
         value = container[key]
-        ok = isinstance(value, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
-        if not ok:
+        if not (isinstance(value, list) and all(is_number(x) for x in value)):
             raise self.error(f"'{key}' must be an array of numbers", *parts, key)
         if length is not None and len(value) != length:
             raise self.error(f"'{key}' has {len(value)} numbers, expected {length}", *parts, key)
@@ -148,10 +130,10 @@ class Json:
         value = container.get(key, [])
         if not isinstance(value, list):
             raise self.error(f"'{key}' must be an array of indices", *parts, key)
-        n = len(self.doc.get(target, []) or [])
+        n = self.count(target)
         out = []
         for i, v in enumerate(value):
-            if not _is_int(v):
+            if not is_integer(v):
                 raise self.error(f"'{key}' entries must be integers, got {v!r}"[:200], *parts, key, i)
             if not 0 <= int(v) < n:
                 raise self.error(f"'{key}' entry {i} refers to {target} {int(v)}, which does not exist "
@@ -159,6 +141,12 @@ class Json:
                                  f"but the file has no {target}", *parts, key, i)
             out.append(int(v))
         return out
+
+    def _absent(self, key: str, parts: tuple, default, required: bool):
+        """A key the container lacks: its default, or the error naming the container (``'count' is required``)."""
+        if required:
+            raise self.error(f"'{key}' is required", *parts)
+        return default
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,7 +214,7 @@ class AccessorReader:
             if stride is not None and stride % 4:
                 raise js.error(f"bufferView {i} byteStride is {stride}, expected a multiple of 4", *p, "byteStride")
             target = js.int(bv, "target", *p, default=None)
-            if target is not None and target not in (34962, ELEMENT_ARRAY_BUFFER):
+            if target is not None and target not in (ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER):
                 raise js.error(f"bufferView {i} target is {target}, expected 34962 or 34963", *p, "target")
             if target == ELEMENT_ARRAY_BUFFER and stride is not None:
                 raise js.error(f"bufferView {i} holds indices (target 34963) but defines byteStride {stride}; "
@@ -248,10 +236,10 @@ class AccessorReader:
         typ = js.str(acc, "type", *p, required=True, choices=tuple(TYPE_SHAPES))
         count = js.int(acc, "count", *p, required=True, minimum=1)
         normalized = js.bool(acc, "normalized", *p)
-        if normalized and comp in (FLOAT, 5125):
+        if normalized and comp in (FLOAT, UNSIGNED_INT):
             raise js.error(f"accessor {i} is normalized but its componentType is {COMPONENT_NAMES[comp]}; "
                            "only 8- and 16-bit integers can be normalized", *p, "normalized")
-        ncomp = _ncomp(typ)
+        ncomp = TYPE_COMPONENTS[typ]
         if count * ncomp > self.max_elements:
             raise js.error(f"accessor {i} declares {count} x {ncomp} components, over the limit of "
                            f"{self.max_elements}", *p, "count")
@@ -340,7 +328,7 @@ class AccessorReader:
         Raises PsdError for non-finite floats and bad sparse indices. The result is cached and read-only.
         """
         a = self.accessors[i]
-        ncomp = _ncomp(a.type)
+        ncomp = TYPE_COMPONENTS[a.type]
         # Every use counts, cached or not: the scene keeps (and later stacks) one array per reference, so a small
         # file naming one large accessor from hundreds of morph targets is refused before anything is allocated.
         self.referenced_elements += a.count * ncomp
@@ -410,7 +398,7 @@ class AccessorReader:
         dtype = COMPONENT_DTYPES[comp]
         cols, rows = TYPE_SHAPES[typ]
         csize = dtype.itemsize
-        col_stride = _column_stride(comp, typ)
+        col_stride = column_stride(comp, typ)
         stride = bv.stride if bv.stride is not None else element_size(comp, typ)
         start = bv.offset + offset
         end = start + stride * (count - 1) + element_size(comp, typ)
@@ -455,33 +443,15 @@ def dequantize(raw: np.ndarray, component: int) -> np.ndarray:
     ``UNSIGNED_SHORT: c / 65535``.
     """
     x = raw.astype(np.float64)
-    if component == 5120:
+    if component == BYTE:
         return np.maximum(x / 127.0, -1.0)
-    if component == 5121:
+    if component == UNSIGNED_BYTE:
         return x / 255.0
-    if component == 5122:
+    if component == SHORT:
         return np.maximum(x / 32767.0, -1.0)
-    if component == 5123:
+    if component == UNSIGNED_SHORT:
         return x / 65535.0
     raise ValueError(f"componentType {component} cannot be normalized")
-
-
-def _ncomp(typ: str) -> int:
-    cols, rows = TYPE_SHAPES[typ]
-    return cols * rows
-
-
-def _column_stride(comp: int, typ: str) -> int:
-    """Bytes between matrix columns: columns start on 4-byte boundaries (MAT2 of bytes, MAT3 of bytes/shorts)."""
-    cols, rows = TYPE_SHAPES[typ]
-    size = COMPONENT_DTYPES[comp].itemsize * rows
-    return size if cols == 1 else -(-size // 4) * 4
-
-
-def element_size(comp: int, typ: str) -> int:
-    """Bytes of one element, including the column padding of small matrices."""
-    cols, _ = TYPE_SHAPES[typ]
-    return _column_stride(comp, typ) * cols
 
 
 def _used(used_by: str) -> str:

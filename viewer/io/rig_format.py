@@ -6,7 +6,6 @@ warnings (``RIG_UNKNOWN_FIELD``), so files written by newer tools keep loading.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -14,71 +13,32 @@ import numpy as np
 from viewer.core.model import Scene
 from viewer.core.posespace import Axis, Example, PoseSpace, SolverSettings
 from viewer.errors import PsdError, PsdWarning, json_pointer
+from viewer.io.typed_json import TypedJson
 
 FORMAT_VERSION = 1
 _AXIS_FIELDS = {"name", "min", "max", "default", "joint", "rotation_axis", "label", "description"}
 _EXAMPLE_FIELDS = {"name", "target", "pose", "description"}
 _SOLVER_FIELDS = {"method", "kernel", "sigma", "smoothing", "polynomial", "weighted", "power"}
 _TOP_FIELDS = {"version", "mesh_node", "axes", "examples", "solver", "generator", "description"}
+_WHERE = ("extras", "psd")  # the pose space's place in the file: every pointer starts here
 
 
 def field_pointer(field: tuple) -> str:
     """The JSON pointer of a pose-space field: ``field_pointer(("solver", "sigma")) == "/extras/psd/solver/sigma"``."""
-    return json_pointer("extras", "psd", *(field or ()))
+    return json_pointer(*_WHERE, *(field or ()))
 
 
-class _Reader:
-    """Typed access to the JSON with pointers in every message."""
+class _Reader(TypedJson):
+    """Typed reads of ``extras.psd`` (pointers under ``/extras/psd``), worded ``expected a number, got a string``;
+    unknown fields are warnings (``RIG_UNKNOWN_FIELD``)."""
+
+    UNKNOWN_FIELD_WARNING = "RIG_UNKNOWN_FIELD"
 
     def __init__(self, scene: Scene):
-        self.file = scene.source
-        self.warnings: list[PsdWarning] = []
+        super().__init__(None, scene.source, prefix=_WHERE)
 
-    def fail(self, message: str, *path: object) -> PsdError:
-        return PsdError(message, file=self.file, pointer=json_pointer("extras", "psd", *path))
-
-    def warn(self, code: str, message: str, *path: object) -> None:
-        self.warnings.append(PsdWarning(code, message, json_pointer("extras", "psd", *path)))
-
-    def obj(self, value, *path) -> Mapping:
-        if not isinstance(value, Mapping):
-            raise self.fail(f"expected a JSON object, got {_kind(value)}", *path)
-        return value
-
-    def number(self, value, *path) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(f"expected a number, got {_kind(value)}", *path)
-        try:
-            number = float(value)  # a JSON integer has no size limit: 10**400 does not fit a float64
-        except OverflowError:
-            raise self.fail("expected a finite number, got an integer too large for float64", *path) from None
-        if not math.isfinite(number):
-            raise self.fail(f"expected a finite number, got {number}", *path)
-        return number
-
-    def integer(self, value, *path) -> int:
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(f"expected an integer, got {_kind(value)}", *path)
-        return value
-
-    def string(self, value, *path) -> str:
-        if not isinstance(value, str) or not value:
-            raise self.fail(f"expected a non-empty string, got {_kind(value)}", *path)
-        return value
-
-    def unknown(self, obj: Mapping, known: set[str], *path) -> None:
-        for key in obj:
-            if key not in known:
-                self.warn("RIG_UNKNOWN_FIELD", f"unknown field {key!r} ignored", *path, key)
-
-
-def _kind(value) -> str:
-    if value is None:
-        return "null"
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array",
-            dict: "an object"}.get(type(value), type(value).__name__)
+    def as_object(self, value: object, *parts: object, what: str = "a JSON object") -> Mapping:
+        return super().as_object(value, *parts, what=what)
 
 
 def default_mesh_node(scene: Scene) -> int | None:
@@ -104,10 +64,10 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
     if raw is None:
         return None, []
     r = _Reader(scene)
-    raw = r.obj(raw)
+    raw = r.as_object(raw)
     r.unknown(raw, _TOP_FIELDS)
 
-    version = r.integer(raw.get("version", FORMAT_VERSION), "version")
+    version = r.as_integer(raw.get("version", FORMAT_VERSION), "version")
     if version < 1:
         raise r.fail(f"version {version} is not a rig-format version; expected {FORMAT_VERSION}", "version")
     if version > FORMAT_VERSION:
@@ -115,7 +75,7 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
                "version-1 fields", "version")
 
     if "mesh_node" in raw:
-        mesh_node = r.integer(raw["mesh_node"], "mesh_node")
+        mesh_node = r.as_integer(raw["mesh_node"], "mesh_node")
         if not 0 <= mesh_node < len(scene.nodes):
             raise r.fail(f"node {mesh_node} does not exist; expected 0..{len(scene.nodes) - 1}", "mesh_node")
         if scene.nodes[mesh_node].mesh is None:
@@ -130,37 +90,32 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
     target_count = len(mesh.primitives[0].targets) if mesh.primitives else 0
     skin_joints = scene.skins[node.skin].joints if node.skin is not None else []
 
-    axes_raw = raw.get("axes", [])
-    if not isinstance(axes_raw, list):
-        raise r.fail(f"expected an array of axes, got {_kind(axes_raw)}", "axes")
+    axes_raw = r.as_array(raw.get("axes", []), "axes", what="an array of axes")
     axes: list[Axis] = []
     for i, a in enumerate(axes_raw):
-        a = r.obj(a, "axes", i)
+        a = r.as_object(a, "axes", i)
         r.unknown(a, _AXIS_FIELDS, "axes", i)
-        name = r.string(a.get("name"), "axes", i, "name")
+        name = r.as_string(a.get("name"), "axes", i, "name", nonempty=True)
         if any(x.name == name for x in axes):
             raise r.fail(f"axis name {name!r} is used twice; expected unique names", "axes", i, "name")
-        lo = r.number(a.get("min", -1.0), "axes", i, "min")
-        hi = r.number(a.get("max", 1.0), "axes", i, "max")
+        lo = r.as_number(a.get("min", -1.0), "axes", i, "min")
+        hi = r.as_number(a.get("max", 1.0), "axes", i, "max")
         if not hi > lo:
             raise r.fail(f"axis {name!r} has max {hi:g} <= min {lo:g}; expected max > min", "axes", i, "max")
-        default = r.number(a.get("default", 0.0 if lo <= 0.0 <= hi else lo), "axes", i, "default")
+        default = r.as_number(a.get("default", 0.0 if lo <= 0.0 <= hi else lo), "axes", i, "default")
         if not lo <= default <= hi:
             raise r.fail(f"axis {name!r} default {default:g} is outside [{lo:g}, {hi:g}]", "axes", i, "default")
         joint = None
         rotation_axis = (0.0, 0.0, 1.0)
         if a.get("joint") is not None:
-            joint = r.integer(a["joint"], "axes", i, "joint")
+            joint = r.as_integer(a["joint"], "axes", i, "joint")
             if not 0 <= joint < len(scene.nodes):
                 raise r.fail(f"joint node {joint} does not exist; expected 0..{len(scene.nodes) - 1}",
                              "axes", i, "joint")
             if skin_joints and joint not in skin_joints:
                 r.warn("RIG_AXIS_JOINT_NOT_IN_SKIN", f"axis {name!r} drives node {joint}, which is not a joint of the "
                        "mesh's skin; weighted PSD gives it weight 0 on every vertex", "axes", i, "joint")
-            ra = a.get("rotation_axis", [0, 0, 1])
-            if not isinstance(ra, list) or len(ra) != 3:
-                raise r.fail(f"expected 3 numbers, got {_kind(ra)}", "axes", i, "rotation_axis")
-            vec = np.array([r.number(x, "axes", i, "rotation_axis", k) for k, x in enumerate(ra)])
+            vec = r.as_numbers(a.get("rotation_axis", [0, 0, 1]), "axes", i, "rotation_axis", length=3)
             # Scaled by its largest component first, so that [0, 0, 1e300] does not overflow to a zero direction.
             scale = float(np.abs(vec).max())
             direction = vec / scale if scale > 0 else vec
@@ -176,28 +131,26 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
                    "axes", i, "rotation_axis")
         axes.append(Axis(name, lo, hi, default, joint, rotation_axis))
 
-    examples_raw = raw.get("examples", [])
-    if not isinstance(examples_raw, list):
-        raise r.fail(f"expected an array of examples, got {_kind(examples_raw)}", "examples")
+    examples_raw = r.as_array(raw.get("examples", []), "examples", what="an array of examples")
     examples: list[Example] = []
     names = {a.name for a in axes}
     for i, e in enumerate(examples_raw):
-        e = r.obj(e, "examples", i)
+        e = r.as_object(e, "examples", i)
         r.unknown(e, _EXAMPLE_FIELDS, "examples", i)
-        name = r.string(e.get("name", f"example_{i}"), "examples", i, "name")
+        name = r.as_string(e.get("name", f"example_{i}"), "examples", i, "name", nonempty=True)
         if any(x.name == name for x in examples):
             raise r.fail(f"example name {name!r} is used twice; expected unique names", "examples", i, "name")
-        target = r.integer(e.get("target"), "examples", i, "target")
+        target = r.as_integer(e.get("target"), "examples", i, "target")
         if not 0 <= target < target_count:
             raise r.fail(f"example {name!r} uses morph target {target}, but mesh {node.mesh} has "
                          f"{target_count} targets (expected 0..{target_count - 1})", "examples", i, "target")
-        pose_raw = r.obj(e.get("pose", {}), "examples", i, "pose")
+        pose_raw = r.as_object(e.get("pose", {}), "examples", i, "pose")
         pose = {}
         for axis_name, value in pose_raw.items():
             if axis_name not in names:
                 raise r.fail(f"example {name!r} names axis {axis_name!r}, which is not one of "
                              f"{', '.join(sorted(names)) or 'no axes'}", "examples", i, "pose", axis_name)
-            pose[axis_name] = r.number(value, "examples", i, "pose", axis_name)
+            pose[axis_name] = r.as_number(value, "examples", i, "pose", axis_name)
             ax = next(a for a in axes if a.name == axis_name)
             if not ax.min <= pose[axis_name] <= ax.max:
                 r.warn("RIG_EXAMPLE_OUTSIDE_RANGE", f"example {name!r} sets {axis_name} = {pose[axis_name]:g}, "
@@ -214,23 +167,20 @@ def parse_pose_space(scene: Scene) -> tuple[PoseSpace | None, list[PsdWarning]]:
 
 def parse_solver(r: _Reader, raw) -> SolverSettings:
     """``extras.psd.solver``: JSON types here, values by :meth:`SolverSettings.validate` (the one validator)."""
-    raw = r.obj(raw, "solver")
+    raw = r.as_object(raw, "solver")
     r.unknown(raw, _SOLVER_FIELDS, "solver")
     s = SolverSettings()
     method = raw.get("method", s.method)
     kernel = raw.get("kernel", s.kernel)
     for name, value in (("method", method), ("kernel", kernel)):
-        if not isinstance(value, str):
-            raise r.fail(f"expected a string, got {_kind(value)}", "solver", name)
+        r.as_string(value, "solver", name)
     sigma = raw.get("sigma", s.sigma)
     if sigma != "auto":
-        sigma = r.number(sigma, "solver", "sigma")
-    smoothing = r.number(raw.get("smoothing", s.smoothing), "solver", "smoothing")
-    polynomial = r.integer(raw.get("polynomial", s.polynomial), "solver", "polynomial")
-    weighted = raw.get("weighted", s.weighted)
-    if not isinstance(weighted, bool):
-        raise r.fail(f"expected true or false, got {_kind(weighted)}", "solver", "weighted")
-    power = r.number(raw.get("power", s.power), "solver", "power")
+        sigma = r.as_number(sigma, "solver", "sigma")
+    smoothing = r.as_number(raw.get("smoothing", s.smoothing), "solver", "smoothing")
+    polynomial = r.as_integer(raw.get("polynomial", s.polynomial), "solver", "polynomial")
+    weighted = r.as_bool(raw.get("weighted", s.weighted), "solver", "weighted")
+    power = r.as_number(raw.get("power", s.power), "solver", "power")
     settings = SolverSettings(method, kernel, sigma, smoothing, polynomial, weighted, power)
     try:
         return settings.validate()
