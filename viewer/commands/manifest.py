@@ -15,7 +15,8 @@ from pathlib import Path
 from viewer.commands.imagediff import DEFAULT_MAX_FRACTION, DEFAULT_THRESHOLD
 from viewer.core.modes import COMPARE_MODES
 from viewer.core.posespace import SOLVER_FIELDS
-from viewer.errors import PsdError
+from viewer.errors import PsdError, json_pointer
+from viewer.io.typed_json import TypedJson, is_number
 
 DEFAULT_SIZE = (320, 240)
 DEFAULT_VERTEX_TOLERANCE = 1e-5
@@ -61,37 +62,44 @@ class Case:
 
 
 # ------------------------------------------------------------------------------------------------ the manifest
-class Manifest:
-    """Typed access to the TOML with the file, the case and the key in every error."""
+class Manifest(TypedJson):
+    """Typed access to the TOML (``viewer.io.typed_json``), with the file, the case and the key in every error.
 
-    def __init__(self, path: Path):
-        self.path = path
+    A value's place is ``where`` (the case's pointer, ``/case/0``, or the fixture's ``psd_snapshot NAME``) and its
+    key; messages read ``key = value: expected ...``, as the manifest is written.
+    """
 
-    def fail(self, message: str, where: str) -> PsdError:
-        return PsdError(message, file=str(self.path), pointer=where)
+    def __init__(self, path: str | os.PathLike):
+        super().__init__(None, path)
+        self.path = Path(path)
+
+    def pointer(self, where: str = "", *parts: object) -> str:
+        return f"{where}{json_pointer(*parts)}"
+
+    def expected(self, what: str, value: object, *parts: object, got: str | None = None) -> PsdError:
+        return self.fail(f"{parts[-1]} = {value!r}: expected {what}", *parts)
+
+    def refused(self, value: object, rule: str, *parts: object, what: str) -> PsdError:
+        return self.expected(what, value, *parts)  # ``what`` says the rule too (``a number >= 0``)
 
     def number(self, table: Mapping, key: str, where: str, *, default, minimum=None, integer=False):
         if key not in table:
             return default
         v = table[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)) \
-                or not math.isfinite(v) or (minimum is not None and v < minimum):
-            kind = "an integer" if integer else "a number"
-            raise self.fail(f"{key} = {v!r}: expected {kind}" + (f" >= {minimum:g}" if minimum is not None else ""),
-                            f"{where}/{key}")
+        what = ("an integer" if integer else "a number") + (f" >= {minimum:g}" if minimum is not None else "")
+        if integer:
+            return self.as_integer(v, where, key, minimum=minimum, integral_floats=False, what=what)
+        if is_number(v) and not isinstance(v, int) and not math.isfinite(v):
+            raise self.expected(what, v, where, key)
+        self.as_number(v, where, key, minimum=minimum, what=what)
         return v
 
     def flag(self, table: Mapping, key: str, where: str, default: bool) -> bool:
-        v = table.get(key, default)
-        if not isinstance(v, bool):
-            raise self.fail(f"{key} = {v!r}: expected true or false", f"{where}/{key}")
-        return v
+        return self.as_bool(table.get(key, default), where, key)
 
     def text(self, table: Mapping, key: str, where: str, default=None):
         v = table.get(key, default)
-        if v is not None and not isinstance(v, str):
-            raise self.fail(f"{key} = {v!r}: expected a string", f"{where}/{key}")
-        return v
+        return v if v is None else self.as_string(v, where, key)
 
 
 def _size(m: Manifest, value, where: str) -> tuple[int, int]:
