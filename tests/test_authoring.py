@@ -272,6 +272,7 @@ def test_bad_sculpts_are_refused_in_one_line_and_the_rig_is_untouched(tmp_path, 
         assert rig_path.read_bytes() == original, name
 
 
+@pytest.mark.slow
 def test_the_readme_rigger_workflow_runs_end_to_end(tmp_path):
     """tools/rigger_workflow.sh (the README's section, command for command) on a fresh copy of RiggedFigure: every
     step succeeds, the example reproduces the artist's OBJ at its pose, and the mirror exists."""

@@ -96,6 +96,7 @@ def test_info_reports_the_solve(rig_path, capsys):
         assert needle in out, needle
 
 
+@pytest.mark.slow
 def test_module_entry_point_runs(rig_path):
     res = subprocess.run([sys.executable, "-m", "viewer", "info", str(rig_path)], capture_output=True, text=True,
                          timeout=120)
@@ -116,6 +117,7 @@ def test_info_describes_a_valid_file_without_a_mesh(tmp_path, capsys):
     assert code == 2 and "no mesh to deform" in err and str(path) in err
 
 
+@pytest.mark.slow
 def test_info_into_a_closed_pipe_is_quiet(rig_path):
     """`psd info RIG | head -1`: no BrokenPipeError traceback when the reader leaves early."""
     proc = subprocess.Popen([sys.executable, "-m", "viewer", "info", str(rig_path)], stdout=subprocess.PIPE,

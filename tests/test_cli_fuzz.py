@@ -14,11 +14,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 HERE = Path(__file__).resolve().parent
 CASES = int(os.environ.get("PSD_FUZZ_CASES", 300))
 SEED = int(os.environ.get("PSD_FUZZ_SEED", 20261215))
 
 
+@pytest.mark.slow
 def test_the_cli_survives_a_seeded_fuzz_campaign(tmp_path):
     report = tmp_path / "fuzz.json"
     done = subprocess.run([sys.executable, str(HERE / "cli_fuzz.py"), "--cases", str(CASES), "--seed", str(SEED),

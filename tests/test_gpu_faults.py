@@ -172,6 +172,7 @@ def test_no_egl_names_the_backend_and_the_fix(monkeypatch):
     assert "apt-get install libegl1" in message
 
 
+@pytest.mark.slow
 def test_no_display_for_the_window_context_names_the_fix():
     """A fresh process with no display and no current context: the window path explains itself in one error."""
     import os

@@ -235,6 +235,7 @@ def test_every_command_that_solves_prints_the_solver_warnings(tmp_path, capsys, 
     assert len([w for w in warnings if "amplifies the sculpted deltas" in w]) == 1  # once, not per panel
 
 
+@pytest.mark.slow
 def test_no_raw_numpy_warning_reaches_stderr(tmp_path):
     """A subprocess, as a user runs it: the cases that printed numpy RuntimeWarnings before the error line."""
     env = dict(os.environ, PYTHONWARNINGS="default")
@@ -247,6 +248,7 @@ def test_no_raw_numpy_warning_reaches_stderr(tmp_path):
 
 
 # ------------------------------------------------------------------------------ files and resources
+@pytest.mark.slow
 def test_one_accessor_named_by_200_targets_is_refused_before_allocating(tmp_path):
     """A 3.6 KB glTF reached 7.7 GB before failing: the unbacked-element cap counted accessors, not uses."""
     n = 4_999_998
@@ -266,6 +268,7 @@ def test_one_accessor_named_by_200_targets_is_refused_before_allocating(tmp_path
     assert "is used again" in done.stderr and "/accessors/0" in done.stderr and "targets/" in done.stderr
 
 
+@pytest.mark.slow
 def test_view_without_a_display_writes_the_screenshot_it_was_asked_for(tmp_path):
     """`psd view --frames N --screenshot OUT` exited 0 without writing OUT."""
     out = tmp_path / "shot.png"

@@ -33,6 +33,7 @@ def suite(pytester, gl):
     return pytester
 
 
+@pytest.mark.slow
 def test_the_fixture_writes_compares_and_reports(suite):
     first = suite.runpytest_subprocess("-p", "no:cacheprovider")
     first.assert_outcomes(failed=2)
@@ -53,6 +54,7 @@ def test_the_fixture_writes_compares_and_reports(suite):
                                                           "elbow_110.expected.png"]
 
 
+@pytest.mark.slow
 def test_a_bad_option_fails_the_test_with_one_line(suite):
     suite.makepyfile(test_bad='''
 def test_bad(psd_snapshot):
@@ -63,6 +65,7 @@ def test_bad(psd_snapshot):
     result.stdout.fnmatch_lines(["*psd_snapshot 'test_bad': case 'test_bad': unknown pose axis 'knee'*"])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("xdist") is None, reason="pytest-xdist is not installed")
 def test_shards_under_xdist(suite):
     suite.runpytest_subprocess("-p", "no:cacheprovider", "--psd-update").assert_outcomes(passed=2)

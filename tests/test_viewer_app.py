@@ -132,6 +132,7 @@ def _headless(gl, rig, mode: str, pose, data, size, capture: str) -> np.ndarray:
     return image[:, :, :3].astype(np.int16)
 
 
+@pytest.mark.slow
 @pytest.mark.display
 @pytest.mark.gl
 @pytest.mark.parametrize("rig_name", ["arm", "face"])
@@ -181,6 +182,7 @@ def test_viewer_scripted_session(rig_name, tmp_path, gl):
         assert differ > 0.005, f"SSD and PSD differ on only {100 * differ:.2f} % of the split view at elbow 150"
 
 
+@pytest.mark.slow
 @pytest.mark.display
 def test_psd_view_screenshot_and_settings(tmp_path, monkeypatch):
     """``psd view --frames N --screenshot`` saves the whole window; an interactive exit remembers size and file."""
@@ -267,6 +269,7 @@ def _skeleton(path: str, out: str) -> int:
     return status
 
 
+@pytest.mark.slow
 @pytest.mark.display
 @pytest.mark.gl
 def test_skeleton_sliders_in_the_window_equal_the_joint_option(tmp_path, gl):
