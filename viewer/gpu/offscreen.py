@@ -1,7 +1,8 @@
 """Offscreen rendering: a frame to pixels, headless or inside the viewer.
 
 Images are ``(H, W, 4) uint8`` RGBA arrays, **top row first** (GL reads bottom-up; :class:`Offscreen` flips).
-Composing them (captions, panels, sheets) is ``viewer.compose``; writing them is ``viewer.io.images``.
+Composing them (captions, panels, sheets) is the commands' (``viewer.commands.pictures``); writing them is
+``viewer.io.images``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Lossless editing of a glTF file: its JSON as parsed (every field kept, unknown ones too) and its buffers as bytes.
 
-The authoring commands (``viewer/authoring.py``) change a document only through this class: new data is appended
+The authoring edits (``viewer.authoring``) change a document only through this class: new data is appended
 to buffer 0 in a new, aligned bufferView, in an accessor named ``psd: ...``; the file's own data is never rewritten.
 Accessors of ours that an edit released (:meth:`GltfDocument.release`) and nothing names any more are dropped on
 writing, with their views and bytes (:func:`_compact`). Writing keeps the file's form:
