@@ -22,7 +22,9 @@ except ImportError:
 from viewer import paths
 from viewer.app.state import ViewerState
 from viewer.app.app import ViewerApp
-path = str(paths.bundled_rig(a.rig)) if a.rig in ("arm", "face") else a.rig
+# paths.resolve_rig is the one resolver; a baseline checkout older than it (PYTHONPATH=...) resolves as it did then
+path = paths.resolve_rig(a.rig) if hasattr(paths, "resolve_rig") else str(paths.bundled_rig(a.rig)) \
+    if a.rig in ("arm", "face") else a.rig
 rig = load_rig(path, whole_scene=True)
 state = ViewerState(rig, path)
 if a.split: state.set_split(True)

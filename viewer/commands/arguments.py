@@ -75,6 +75,15 @@ def add_storage_options(p: argparse.ArgumentParser) -> None:
                         "only vertices nothing moves)")
 
 
+def add_edit_arguments(p: argparse.ArgumentParser, *, name: str | None = None) -> None:
+    """What every editing command takes: the file (edited in place unless ``-o``), the ``name`` of what it edits
+    (an axis, an example), and ``-o OUT``."""
+    p.add_argument("rig", metavar="RIG", help="a .glb/.gltf file (edited in place unless -o)")
+    if name is not None:
+        p.add_argument("name", metavar="NAME", help=name)
+    p.add_argument("-o", "--out", metavar="OUT", help="write here instead of editing RIG")
+
+
 def add_compare_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare", choices=COMPARE_MODES, help="render the same pose side by side in this mode")
 

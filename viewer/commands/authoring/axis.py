@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from viewer.commands.arguments import Parser, parse_triple
+from viewer.commands.arguments import Parser, add_edit_arguments, parse_triple
 from viewer.errors import EXIT_OK
 
 
@@ -10,8 +10,7 @@ def register(sub) -> None:
     p = sub.add_parser("axis", help="add or remove a pose-space axis (joint-driven or abstract)")
     axis = p.add_subparsers(dest="action", metavar="add|remove", parser_class=Parser, required=True)
     a = axis.add_parser("add", help="add an axis; a plain glTF becomes a rig")
-    a.add_argument("rig", metavar="RIG", help="a .glb/.gltf file (edited in place unless -o)")
-    a.add_argument("name", metavar="NAME")
+    add_edit_arguments(a, name="the axis's name")
     a.add_argument("--joint", metavar="JOINT", help="node name or index: the axis turns this joint (degrees)")
     a.add_argument("--rotation-axis", metavar="X,Y,Z", help="in the joint's local frame (default 0,0,1)")
     a.add_argument("--min", type=float, required=True, metavar="A")
@@ -19,11 +18,7 @@ def register(sub) -> None:
     a.add_argument("--default", type=float, metavar="D", help="the rest value (default 0 if in range, else min)")
     a.add_argument("--mesh", metavar="NODE", help="the mesh node the pose space deforms, when this axis makes the "
                    "file a rig (name or index; default: the first skinned or morphed mesh node)")
-    a.add_argument("-o", "--out", metavar="OUT", help="write here instead of editing RIG")
-    a = axis.add_parser("remove", help="remove an axis no example uses")
-    a.add_argument("rig", metavar="RIG")
-    a.add_argument("name", metavar="NAME")
-    a.add_argument("-o", "--out", metavar="OUT")
+    add_edit_arguments(axis.add_parser("remove", help="remove an axis no example uses"), name="the axis to remove")
     p.set_defaults(run=run)
 
 

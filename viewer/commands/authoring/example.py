@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from viewer.commands.arguments import Parser, parse_pose_items
+from viewer.commands.arguments import Parser, add_edit_arguments, parse_pose_items
 from viewer.commands.report import warn
 from viewer.errors import EXIT_OK
 
@@ -11,18 +11,14 @@ def register(sub) -> None:
     p = sub.add_parser("example", help="add an example from a sculpt, or remove one")
     ex = p.add_subparsers(dest="action", metavar="add|remove", parser_class=Parser, required=True)
     a = ex.add_parser("add", help="the sculpt at a pose becomes an example (a new morph target)")
-    a.add_argument("rig", metavar="RIG")
-    a.add_argument("name", metavar="NAME")
+    add_edit_arguments(a, name="the example's name")
     a.add_argument("--pose", action="append", default=[], metavar="AXIS=VALUE", help="the example's pose")
     a.add_argument("--sculpt", required=True, metavar="FILE",
                    help=".obj, .glb/.gltf or .npy, vertices in psd pose --obj's order")
     a.add_argument("--space", choices=("posed", "rest"), default="posed",
                    help="posed (default): the sculpt as seen at the pose, skinning inverted; rest: as is")
-    a.add_argument("-o", "--out", metavar="OUT")
-    a = ex.add_parser("remove", help="remove an example and its morph target")
-    a.add_argument("rig", metavar="RIG")
-    a.add_argument("name", metavar="NAME")
-    a.add_argument("-o", "--out", metavar="OUT")
+    add_edit_arguments(ex.add_parser("remove", help="remove an example and its morph target"),
+                       name="the example to remove")
     p.set_defaults(run=run)
 
 

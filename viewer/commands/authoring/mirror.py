@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from viewer.commands.arguments import parse_maps
+from viewer.commands.arguments import add_edit_arguments, parse_maps
 from viewer.commands.report import warn
 from viewer.errors import EXIT_OK
 
@@ -11,11 +11,10 @@ def register(sub) -> None:
     from viewer.core.symmetry import PLANES
 
     p = sub.add_parser("mirror", help="mirror each one-sided example to the other side")
-    p.add_argument("rig", metavar="RIG")
+    add_edit_arguments(p)
     p.add_argument("--plane", choices=tuple(PLANES), default="x", help="the symmetry plane's normal (default x)")
     p.add_argument("--map", action="append", default=[], metavar="LEFT=RIGHT",
                    help="a name pair (defaults: _L=_R, Left=Right, .L=.R)")
-    p.add_argument("-o", "--out", metavar="OUT")
     p.set_defaults(run=run)
 
 

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
+from viewer.commands.arguments import add_edit_arguments
 from viewer.core.kernels import KERNEL_NAMES
 from viewer.errors import EXIT_OK
 
 
 def register(sub) -> None:
     p = sub.add_parser("tune", help="leave-one-out error of each kernel over sigma and smoothing")
-    p.add_argument("rig", metavar="RIG")
+    add_edit_arguments(p)
     p.add_argument("--kernel", action="append", choices=KERNEL_NAMES, metavar="K",
                    help="only this kernel (repeatable; default all)")
     p.add_argument("--write", action="store_true", help="store the best setting in extras.psd.solver")
-    p.add_argument("-o", "--out", metavar="OUT")
     p.set_defaults(run=run)
 
 
