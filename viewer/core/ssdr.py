@@ -59,13 +59,14 @@ EXACT_INFLUENCES = 4
 #: Lloyd iterations (assign, refit) after each split of the initial clustering, and after the last.
 LLOYD_ITERATIONS = 4
 #: Bone passes after each weight update (each pass is exact per colour; more passes converge the bones).
-BONE_PASSES = 2
+BONE_PASSES = 5
 #: Default Laplacian weight, relative to the per-frame scale of the vertex's least-squares system (the rest mesh
 #: normalised to half-diagonal 1): small enough to cost little E_RMS, large enough to fill weights across joints
 #: that the sequence never bends.
-SMOOTHNESS = 1e-3
-#: A ridge added to every per-vertex system, relative to its largest diagonal entry: makes the systems of vertices
-#: whose candidate bones move identically solvable without changing well-posed ones beyond float64 noise.
+SMOOTHNESS = 1e-5
+#: A proximal ridge ``ε ‖w − w_current‖²`` added to every per-vertex system, ε relative to its largest diagonal entry:
+#: makes the systems of vertices whose candidate bones move alike solvable, and leaves a vertex where it is when the
+#: data cannot tell (a plain ridge would spread its weight over bones that barely differ there).
 RIDGE = 1e-10
 #: Weights below this are dropped after the solve (a convex combination's round-off, not an influence).
 WEIGHT_FLOOR = 1e-6
@@ -490,14 +491,15 @@ def _update_weights(p: _Problem, m: np.ndarray, joints: np.ndarray, weights: np.
         pairs = (cand[:, :, None] * b + cand[:, None, :]).reshape(n, c * c)
         gc = np.einsum("vp,pvk->vk", products, q10[:, pairs]).reshape(n, c, c)
         hc = np.take_along_axis(h, cand, axis=1)
+        w0 = np.zeros((n, c))  # the current weights on the candidates: the warm start, and where the ridge pulls
+        for i in range(k):
+            w0 += (cand == current[:, i:i + 1]) * weights[lo:hi, i:i + 1]
         ridge = RIDGE * np.einsum("vii->vi", gc).max(axis=1)
         if mean is not None:
             gc = gc + lam * np.eye(c)
             hc = hc + lam * np.take_along_axis(mean[lo:hi], cand, axis=1)
         gc = gc + ridge[:, None, None] * np.eye(c)
-        w0 = np.zeros((n, c))  # warm start: the current weights on the candidates
-        for i in range(k):
-            w0 += (cand == current[:, i:i + 1]) * weights[lo:hi, i:i + 1]
+        hc = hc + ridge[:, None] * w0
         if c > k:
             w = _simplex_gradient(gc, hc, w0, GRADIENT_STEPS)
             keep = np.argsort(-w, axis=1, kind="stable")[:, :k]
