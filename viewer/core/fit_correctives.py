@@ -23,7 +23,7 @@ import scipy.sparse.csgraph
 from viewer.core import rbf, transforms
 from viewer.core.inverse_skinning import blended_skin_matrices, invert_skinning
 from viewer.core.posespace import Axis, Example, PoseSpace, SolverSettings
-from viewer.core.solve import basis_examples
+from viewer.core.solve import IMPLICIT_DEFAULT_NAME, basis_examples
 from viewer.core.ssdr import SkinningFit, blend
 
 AXIS_LETTERS = "xyz"
@@ -291,17 +291,18 @@ def fit_pose_space(residuals: np.ndarray, local: np.ndarray, parents: np.ndarray
     example_list = tuple(Example(f"frame_{int(f)}", k, {a.name: float(values[f, i]) for i, a in enumerate(axes)})
                          for k, f in enumerate(chosen))
     space = PoseSpace(mesh_node, axes, example_list, SolverSettings())
-    centers, _names, targets = basis_examples(space)
+    centers, basis_names, _targets = basis_examples(space)
+    real = np.array([name != IMPLICIT_DEFAULT_NAME for name in basis_names], bool)  # the implicit default has none
     shapes = residuals[chosen]
     flat = np.zeros((len(centers), shapes[0].size if len(shapes) else 0))
-    flat[targets >= 0] = shapes.reshape(len(shapes), -1)
+    flat[real] = shapes.reshape(len(shapes), -1)
     gram = flat @ flat.T
     system = rbf.factor_rbf(centers, kernel="gaussian", sigma="auto", smoothing=POSE_SPACE_SMOOTHING, polynomial=-1,
                             gram=gram, m=flat.shape[1])
     settings = SolverSettings(sigma=float(system.sigma), smoothing=POSE_SPACE_SMOOTHING)
     space = dataclasses.replace(space, solver=settings)
     weights = rbf.cardinal_weights(system, u)  # (F, N + implicit)
-    activations = weights[:, targets >= 0]
+    activations = weights[:, real]
     return PoseSpaceFit(space, chosen, shapes, values, activations)
 
 
