@@ -1,7 +1,7 @@
 // The pose-space corrective, in rest space: d_v = sum_k a_k C[v, k]. CPU twin module: viewer.core.corrective.
 //
 // Compile-time constants (viewer.gpu.shader_plan): HAS_CORRECTIVE, HAS_NORMAL_COEFFICIENTS, COEFF_STRIDE, COEFF_VPT,
-// ACTIVATION_GROUPS, WEIGHTED, KERNEL, POLYNOMIAL, EXAMPLE_COUNT, AXIS_COUNT, AXIS_VEC4S, CENTER_VEC4S.
+// ACTIVATION_GROUPS, WEIGHTED, KERNEL, POLYNOMIAL, EXAMPLE_COUNT, AXIS_COUNT, AXIS_VEC4S, CENTER_VEC4S, SIGMA_VEC4S.
 
 #include "kernels.glsl"
 #include "texels.glsl"
@@ -14,13 +14,14 @@ vec3 blend_group(vec4 a, vec4 t0, vec4 t1, vec4 t2) {
 #if HAS_CORRECTIVE
 #if WEIGHTED
 // Weighted PSD: per vertex v and basis function k,
-//   k < N:          psi(r_vk),  r_vk^2 = sum_a W[v, a] (u_a - c_ka)^2
+//   k < N:          psi(r_vk; sigma_k),  r_vk^2 = sum_a M[k, a] W[v, a] (u_a - c_ka)^2  (M: k's driver's axes)
 //   k == N:         1                      (POLYNOMIAL >= 0)
 //   N < k <= N + A: u_(k - N - 1)          (POLYNOMIAL == 1)
 //   otherwise:      0                      (padding to a multiple of 4)
 uniform vec4 u_pose[AXIS_VEC4S];        // normalised pose u, zero-padded
 uniform vec4 u_centers[CENTER_VEC4S];   // example k's centre at [k * AXIS_VEC4S, (k + 1) * AXIS_VEC4S)
-uniform float u_sigma;
+uniform vec4 u_masks[CENTER_VEC4S];     // example k's axis mask, laid out as its centre
+uniform vec4 u_sigmas[SIGMA_VEC4S];     // sigma_k, 4 per vec4
 
 // Basis function k at a vertex with these axis weights. CPU twin: viewer.core.corrective.weighted_activation.
 float weighted_activation(vec4 axis_weights[AXIS_VEC4S], int k) {
@@ -28,9 +29,9 @@ float weighted_activation(vec4 axis_weights[AXIS_VEC4S], int k) {
         float r2 = 0.0;
         for (int g = 0; g < AXIS_VEC4S; ++g) {
             vec4 d = u_pose[g] - u_centers[k * AXIS_VEC4S + g];
-            r2 += dot(axis_weights[g], d * d);
+            r2 += dot(axis_weights[g] * u_masks[k * AXIS_VEC4S + g], d * d);
         }
-        return kernel_value(KERNEL, sqrt(r2), u_sigma);
+        return kernel_value(KERNEL, sqrt(r2), u_sigmas[k / 4][k % 4]);
     }
     if (POLYNOMIAL >= 0 && k == EXAMPLE_COUNT) return 1.0;
     int a = k - EXAMPLE_COUNT - 1;

@@ -49,9 +49,9 @@ def example_deltas(rig) -> np.ndarray:
     """(N, 3V) float64: each basis example's delta (the implicit default pose's is zero)."""
     s = rig.solved
     deltas = np.zeros((len(s.centers), rig.vertex_count * 3))
-    for k, t in enumerate(s.targets):
-        if t >= 0:
-            deltas[k] = rig.geometry.targets[t].reshape(-1)
+    for k, ts in enumerate(s.targets):
+        for t in ts:
+            deltas[k] += rig.geometry.targets[t].reshape(-1)
     return deltas
 
 
@@ -170,7 +170,7 @@ def test_the_corrective_is_the_example_delta_at_each_example(base):
         got = rig.corrective(rig.example_pose(e.name))
         np.testing.assert_allclose(got, rig.geometry.targets[e.target], atol=1e-7 * bbox_diagonal(
             rig.geometry.positions))
-    assert (s.targets >= 0).sum() == len(rig.pose_space.examples)
+    assert sum(len(t) > 0 for t in s.targets) == len(rig.pose_space.examples)
 
 
 def test_psd_and_blend_share_one_set_of_rows(base):

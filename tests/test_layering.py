@@ -15,7 +15,8 @@ STDLIB = {"__future__", "abc", "argparse", "ast", "base64", "binascii", "collect
           "re", "resource", "shutil", "signal", "stat", "string", "struct", "subprocess", "sys", "tempfile",
           "textwrap", "threading", "time", "tomllib", "traceback", "types", "typing", "urllib", "uuid", "warnings",
           "xml", "zlib", "datetime", "fnmatch", "gc", "heapq", "numbers", "operator", "pickle", "selectors",
-          "socket", "statistics", "tracemalloc", "weakref", "zipfile", "getpass", "locale", "shlex"}
+          "socket", "statistics", "tracemalloc", "weakref", "zipfile", "getpass", "locale", "shlex", "fcntl",
+          "msvcrt", "errno"}
 
 # package or module -> what its modules may import (top-level names, or viewer subpackages/modules). Every module of
 # the package falls under exactly one rule (the longest prefix): a module without one fails

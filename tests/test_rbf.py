@@ -321,7 +321,8 @@ def test_target_activations_blend_the_stored_deltas_into_scipys_interpolant(rig)
     stored[targets[1:]] = values[1:].reshape(N - 1, M // 3, 3)
     settings = SolverSettings(kernel="cubic", sigma=1.0, polynomial=1)
     system = factor_rbf(centers, kernel="cubic", polynomial=1)
-    solve = Solve([f"e{k}" for k in range(N)], centers, targets, settings, system)
+    solve = Solve([f"e{k}" for k in range(N)], centers, [() if t < 0 else (int(t),) for t in targets], settings,
+                  system)
     expected = scipy_interpolant(centers, values, kernel="cubic", polynomial=1)(queries[:4])
     for x, want in zip(queries[:4], expected):
         activations = target_activations(solve, x, N - 1)

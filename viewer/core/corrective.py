@@ -38,14 +38,16 @@ def _basis_count(params) -> int:
 def weighted_activation(axis_weights, k: int, params, u) -> np.ndarray:
     """Basis function ``k`` of weighted PSD at vertices with these axis weights.  GLSL twin: ``weighted_activation``.
 
-    ``ψ(r_v)`` with ``r_v² = Σ_a W[v, a] (u_a − c_ka)²`` for ``k < N``; then the polynomial basis ``1``, ``u_1 ..
-    u_A`` (only for ``params.polynomial`` ≥ 0 and 1); 0 past the last basis function (the shader's padding).
+    ``ψ(r_v; σ_k)`` with ``r_v² = Σ_a M[k, a] W[v, a] (u_a − c_ka)²`` for ``k < N`` (``M`` the basis function's
+    axis mask: its driver's axes); then the polynomial basis ``1``, ``u_1 .. u_A`` (only for ``params.polynomial``
+    ≥ 0 and 1); 0 past the last basis function (the shader's padding).
 
     Parameters
     ----------
     axis_weights : (V, A) float32
     k : int
-    params : viewer.core.frame.WeightedParams (the shader's ``u_centers``, ``u_sigma``, KERNEL, POLYNOMIAL)
+    params : viewer.core.frame.WeightedParams (the shader's ``u_centers``, ``u_masks``, ``u_sigmas``, KERNEL,
+        POLYNOMIAL)
     u : (A,) float, the normalised pose (``u_pose``)
 
     Returns
@@ -58,7 +60,8 @@ def weighted_activation(axis_weights, k: int, params, u) -> np.ndarray:
     n, a_dims = centers.shape
     if k < n:
         d = u - centers[k]
-        return KERNELS[params.kernel](np.sqrt(w @ (d * d)), np.float32(params.sigma)).astype(np.float32)
+        wm = w if params.masks is None else w * params.mask()[k]
+        return KERNELS[params.kernel](np.sqrt(wm @ (d * d)), params.sigmas()[k]).astype(np.float32)
     if params.polynomial >= 0 and k == n:
         return np.ones(len(w), np.float32)
     a = k - n - 1
@@ -84,10 +87,13 @@ def weighted_activations(axis_weights, group: int, params, u) -> np.ndarray:
     ks = range(4 * group, 4 * group + 4)
     out = np.empty((len(w), 4), np.float32)
     kernel_ks = [k for k in ks if k < n]
-    if kernel_ks:
+    if kernel_ks and params.masks is None and np.ndim(params.sigma) == 0:  # one driver: one product for the group
         d = u[None, :] - centers[kernel_ks]  # (k, A)
         r = np.sqrt(w @ (d * d).T)  # (V, k)
         out[:, :len(kernel_ks)] = KERNELS[params.kernel](r, np.float32(params.sigma))
+    else:
+        for i, k in enumerate(kernel_ks):
+            out[:, i] = weighted_activation(w, k, params, u)
     for i, k in enumerate(ks):
         if k >= n:  # polynomial basis and padding
             out[:, i] = weighted_activation(w, k, params, u)

@@ -25,15 +25,27 @@ class WeightedParams:
     """Everything the per-vertex kernel of weighted PSD needs (``viewer.core.wpsd`` solves it,
     ``viewer.core.corrective.weighted_activations`` evaluates it).
 
-    The per-vertex activations are ``[ψ(r_v(u, c_k)) for k < N] + polynomial basis``, with
-    ``r_v(u, c)² = Σ_a W[v, a] (u_a − c_a)²``.
+    The per-vertex activations are ``[ψ(r_vk; σ_k) for k < N] + polynomial basis``, with
+    ``r_vk² = Σ_a M[k, a] W[v, a] (u_a − c_ka)²``: the mask ``M`` keeps each basis function to its driver's axes
+    (all ones for a rig of one driver), and each has its driver's σ.
     """
 
     centers: np.ndarray  # (N, A) float32 example poses in normalised units
     axis_weights: np.ndarray  # (S, A) float32 weight of each axis, per stored row (StaticInputs.slots)
     kernel: str
-    sigma: float
+    sigma: float | np.ndarray  # one σ, or (N,) float32: each basis function's
     polynomial: int  # −1, 0, 1: basis [1] or [1, u_1..u_A] appended after the N kernel values
+    masks: np.ndarray | None = None  # (N, A) float32 in {0, 1}; None: every axis counts for every basis function
+
+    def sigmas(self) -> np.ndarray:
+        """``(N,) float32``: each basis function's σ."""
+        return np.broadcast_to(np.asarray(self.sigma, np.float32), (len(self.centers),)).astype(np.float32)
+
+    def mask(self) -> np.ndarray:
+        """``(N, A) float32``: :attr:`masks`, or ones."""
+        if self.masks is None:
+            return np.ones(np.shape(self.centers), np.float32)
+        return np.asarray(self.masks, np.float32)
 
 
 @dataclasses.dataclass

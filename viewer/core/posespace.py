@@ -35,10 +35,20 @@ POLYNOMIAL_NAMES = ("none", "constant", "linear")
 SIGMA_SLIDER_RANGE = (0.02, 5.0)
 
 
+#: The two components of a swing axis (docs/rig-format.md: ``x = s · b₁``, ``y = s · b₂``).
+SWING_COMPONENTS = ("x", "y")
+
+
 @dataclasses.dataclass(frozen=True)
 class Axis:
-    """One pose-space dimension. ``joint`` is a node index for a joint-driven axis (value in degrees about
-    ``rotation_axis`` in the joint's local frame, on top of its rest rotation), None for an abstract axis."""
+    """One pose-space dimension.
+
+    ``joint`` is a node index for a joint-driven axis, None for an abstract one. A **twist** axis (``swing`` None)
+    is ``value`` degrees about ``rotation_axis`` in the joint's local frame, on top of its rest rotation. A **swing**
+    axis is one component (``swing`` "x" or "y") of the swing part of the joint's local rotation about
+    ``twist_axis`` (``viewer.core.posing.swing_basis``), in degrees; both components of a joint are axes of one
+    driver.
+    """
 
     name: str
     min: float
@@ -46,19 +56,46 @@ class Axis:
     default: float
     joint: int | None = None
     rotation_axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    swing: str | None = None
+    twist_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
 
     @property
     def span(self) -> float:
         return self.max - self.min
 
+    @property
+    def kind(self) -> str:
+        """``"abstract"``, ``"twist"`` or ``"swing"``."""
+        if self.joint is None:
+            return "abstract"
+        return "twist" if self.swing is None else "swing"
+
+
+@dataclasses.dataclass(frozen=True)
+class Helper:
+    """A helper joint's local offset at an example: ``rotation`` a unit quaternion (x, y, z, w) applied after the
+    joint's rotation, ``translation`` added to its translation (docs/rig-format.md)."""
+
+    joint: int
+    rotation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
 
 @dataclasses.dataclass(frozen=True)
 class Example:
-    """An example pose: its corrective is morph target ``target``; ``pose`` names a subset of axes."""
+    """An example pose: its corrective is morph target ``target`` (of the rig's deformed geometry), or the sum of
+    ``targets`` when it spans several meshes; ``pose`` names a subset of its driver's axes; ``helpers`` are helper
+    joints' offsets at this pose."""
 
     name: str
     target: int
     pose: Mapping[str, float]
+    targets: tuple[int, ...] = ()
+    helpers: tuple[Helper, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.targets:
+            object.__setattr__(self, "targets", (int(self.target),))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,13 +165,81 @@ SOLVER_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Solver
 
 
 @dataclasses.dataclass(frozen=True)
+class Driver:
+    """One pose space of a rig: its axes, its examples (whose poses name only its axes) and its solver. A rig's
+    correctives are the sum of its drivers'; each is a function of its own axes only."""
+
+    name: str
+    axes: tuple[Axis, ...]
+    examples: tuple[Example, ...]
+    solver: SolverSettings = SolverSettings()
+
+
+#: The name of the one driver a version-1 pose space is.
+DEFAULT_DRIVER = "pose"
+
+
+@dataclasses.dataclass(frozen=True)
 class PoseSpace:
-    """Axes, examples and solver of a rig."""
+    """Axes, examples and solver of a rig, in drivers.
+
+    ``axes`` and ``examples`` are every driver's, in driver order; ``solver`` is the first driver's. Built from
+    ``(mesh_node, axes, examples, solver)`` it is one driver (:data:`DEFAULT_DRIVER`) on one mesh, as version 1 of
+    the rig format; :meth:`from_drivers` builds the general case. ``meshes`` are the deformed mesh nodes (the first
+    is ``mesh_node``).
+    """
 
     mesh_node: int
     axes: tuple[Axis, ...]
     examples: tuple[Example, ...]
     solver: SolverSettings = SolverSettings()
+    drivers: tuple[Driver, ...] = ()
+    meshes: tuple[int, ...] = ()
+    version: int = 1
+
+    def __post_init__(self) -> None:
+        if not self.drivers:
+            object.__setattr__(self, "drivers", (Driver(DEFAULT_DRIVER, tuple(self.axes), tuple(self.examples),
+                                                        self.solver),))
+        if not self.meshes:
+            object.__setattr__(self, "meshes", (int(self.mesh_node),))
+
+    @classmethod
+    def from_drivers(cls, meshes, drivers, *, version: int = 2) -> "PoseSpace":
+        """The pose space of ``drivers`` (a sequence of :class:`Driver`) on the mesh nodes ``meshes``."""
+        drivers = tuple(drivers)
+        axes = tuple(a for d in drivers for a in d.axes)
+        examples = tuple(e for d in drivers for e in d.examples)
+        solver = drivers[0].solver if drivers else SolverSettings()
+        return cls(int(meshes[0]), axes, examples, solver, drivers, tuple(int(m) for m in meshes), version)
+
+    # ----------------------------------------------------------------- drivers
+    def driver(self, name: str) -> Driver:
+        for d in self.drivers:
+            if d.name == name:
+                return d
+        raise PsdError(f"unknown driver {name!r}; the rig has {', '.join(d.name for d in self.drivers) or 'none'}",
+                       field=("drivers",))
+
+    def driver_space(self, index: int) -> "PoseSpace":
+        """Driver ``index`` as a pose space of its own (one driver), on the same meshes: what is solved."""
+        d = self.drivers[index]
+        return PoseSpace(self.mesh_node, d.axes, d.examples, d.solver, (d,), self.meshes, self.version)
+
+    def driver_of_axis(self, name: str) -> int:
+        """The index of the driver axis ``name`` belongs to."""
+        self.axis(name)
+        return next(k for k, d in enumerate(self.drivers) if any(a.name == name for a in d.axes))
+
+    def driver_axes(self, index: int) -> np.ndarray:
+        """Positions of driver ``index``'s axes in :attr:`axes` (and in :meth:`normalise`'s result), ``(A_d,) int``."""
+        start = sum(len(d.axes) for d in self.drivers[:index])
+        return np.arange(start, start + len(self.drivers[index].axes))
+
+    def with_solvers(self, solvers) -> "PoseSpace":
+        """The same pose space with each driver's solver replaced (a sequence, one per driver)."""
+        drivers = tuple(dataclasses.replace(d, solver=s) for d, s in zip(self.drivers, solvers))
+        return PoseSpace.from_drivers(self.meshes, drivers, version=self.version)
 
     @property
     def axis_names(self) -> list[str]:

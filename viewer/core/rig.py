@@ -31,14 +31,7 @@ from viewer.core.mesh_geometry import MeshGeometry, collect_geometry
 from viewer.core.model import Scene
 from viewer.core.posespace import PoseSpace, SolverSettings
 from viewer.core.skinning import bone_texture_data
-from viewer.core.solve import (
-    IMPLICIT_DEFAULT_NAME,
-    Solve,
-    cardinal_weights,
-    pose_axis_weights,
-    solve_pose_space,
-    target_activations,
-)
+from viewer.core.solve import IMPLICIT_DEFAULT_NAME, RigSolve, Solve, pose_axis_weights, solve_rig
 from viewer.core.storage import StorageReport, StorageSettings
 from viewer.errors import PsdError, PsdWarning
 
@@ -66,7 +59,9 @@ class Rig:
         None for a plain glTF (then the deformed node is its first skinned or morphed mesh node).
     mesh_node : int
     solver : SolverSettings, optional
-        Overrides ``pose_space.solver``.
+        Overrides every driver's solver (``pose_space.drivers[d].solver``).
+    solvers : sequence of SolverSettings, optional
+        One per driver, overriding theirs (what :meth:`with_solver` passes on).
     warnings : list of PsdWarning
         Loader and rig-format warnings, kept for ``psd info``.
     geometry : (MeshGeometry, warnings), optional
@@ -84,17 +79,28 @@ class Rig:
     def __init__(self, scene: Scene, pose_space: PoseSpace | None, mesh_node: int, *,
                  solver: SolverSettings | None = None, warnings: Sequence[PsdWarning] = (),
                  geometry: tuple[MeshGeometry, Sequence[PsdWarning]] | None = None, whole_scene: bool = False,
-                 locate_field: Callable[[tuple], str] | None = None, storage: StorageSettings | None = None):
+                 locate_field: Callable[[tuple], str] | None = None, storage: StorageSettings | None = None,
+                 solvers: Sequence[SolverSettings] | None = None):
         self.scene = scene
         self.pose_space = pose_space
         self.mesh_node = mesh_node
-        self.solver = solver or (pose_space.solver if pose_space else SolverSettings())
+        drivers = pose_space.drivers if pose_space is not None else ()
+        if solvers is not None:
+            self.solvers = tuple(solvers)
+        elif solver is not None:
+            self.solvers = tuple(solver for _ in drivers) or (solver,)
+        else:
+            self.solvers = tuple(d.solver for d in drivers) or (SolverSettings(),)
         self.storage = (storage or StorageSettings()).validate()
         self.whole_scene = bool(whole_scene and pose_space is None)
         self.locate_field = locate_field
         if geometry is None:
-            geometry = (scene_mesh.collect_scene_geometry(scene) if self.whole_scene
-                        else collect_geometry(scene, mesh_node))
+            if self.whole_scene:
+                geometry = scene_mesh.collect_scene_geometry(scene)
+            elif pose_space is not None and len(pose_space.meshes) > 1:  # a corrective may span several meshes
+                geometry = scene_mesh.collect_scene_geometry(scene, nodes=pose_space.meshes)
+            else:
+                geometry = collect_geometry(scene, mesh_node)
         self.geometry: MeshGeometry = geometry[0]
         self._geometry_warnings = list(geometry[1])
         # The file's warnings (loader, rig format) apart from the geometry's, so with_solver does not add the
@@ -104,7 +110,7 @@ class Rig:
         self._world_scale: float | None = None
         self.skin_index = scene.nodes[mesh_node].skin
         self._rest_pose = skeleton.NodePose.rest(scene)
-        self._solve: Solve | None = None
+        self._solve: RigSolve | None = None
         self._static: dict[tuple, StaticInputs] = {}  # per (kind, normals) (per instance: no shared cache)
         self._rows: dict[tuple, tuple] = {}  # stored rows of the target deltas, per (normals,)
         self._reports: dict[tuple, StorageReport] = {}
@@ -142,10 +148,21 @@ class Rig:
     def example_names(self) -> list[str]:
         return [e.name for e in self.pose_space.examples] if self.pose_space else []
 
-    def with_solver(self, **overrides) -> "Rig":
-        """The same rig with some solver settings replaced (``None`` leaves a setting as it is), validated: a bad
-        value raises :class:`PsdError` keyed by its field (``("solver", "sigma")``), as ``with_storage`` does."""
-        return self._copy(solver=self.solver.replace(**overrides).validate())
+    @property
+    def solver(self) -> SolverSettings:
+        """The first driver's solver settings (a rig of one driver: its only ones); every driver's: :attr:`solvers`."""
+        return self.solvers[0]
+
+    def with_solver(self, *, driver: str | None = None, **overrides) -> "Rig":
+        """The same rig with some solver settings replaced (``None`` leaves a setting as it is) on every driver, or
+        on the one named ``driver``; validated: a bad value raises :class:`PsdError` keyed by its field
+        (``("solver", "sigma")``), as ``with_storage`` does."""
+        if driver is not None:
+            names = [d.name for d in self.pose_space.drivers] if self.pose_space is not None else []
+            self.pose_space.driver(driver) if self.pose_space is not None else None
+            return self._copy(solvers=[s.replace(**overrides).validate() if n == driver else s
+                                       for n, s in zip(names, self.solvers)])
+        return self._copy(solvers=[s.replace(**overrides).validate() for s in self.solvers])
 
     def with_storage(self, **overrides) -> "Rig":
         """The same rig with some storage settings replaced (``None`` leaves a setting as it is)."""
@@ -154,8 +171,8 @@ class Rig:
         settings = dataclasses.replace(self.storage, **{k: v for k, v in overrides.items() if v is not None})
         return self._copy(storage=settings.validate())
 
-    def _copy(self, *, solver: SolverSettings | None = None, storage: StorageSettings | None = None) -> "Rig":
-        return Rig(self.scene, self.pose_space, self.mesh_node, solver=solver or self.solver,
+    def _copy(self, *, solvers=None, storage: StorageSettings | None = None) -> "Rig":
+        return Rig(self.scene, self.pose_space, self.mesh_node, solvers=solvers or self.solvers,
                    warnings=self._file_warnings, geometry=(self.geometry, self._geometry_warnings),
                    whole_scene=self.whole_scene, locate_field=self.locate_field, storage=storage or self.storage)
 
@@ -166,7 +183,7 @@ class Rig:
         """
         mode = self.check_mode(mode)
         m = modes.MODES[mode]
-        if not m.overrides or all(getattr(self.solver, k) == v for k, v in m.overrides):
+        if not m.overrides or all(getattr(s, k) == v for s in self.solvers for k, v in m.overrides):
             return self, m.kind
         if m.overrides not in self._variants:
             self._variants[m.overrides] = self.with_solver(**dict(m.overrides))
@@ -203,12 +220,12 @@ class Rig:
 
     # ----------------------------------------------------------------- solving
     @property
-    def solved(self) -> Solve:
+    def solved(self) -> RigSolve:
         """The pose-space solve (computed on first use, then cached)."""
         return self.solve()
 
-    def solve(self, progress: Callable[[float], None] | None = None) -> Solve:
-        """Solve the pose space once (PSD mode); later calls return the cached result.
+    def solve(self, progress: Callable[[float], None] | None = None) -> RigSolve:
+        """Solve every driver of the pose space once (PSD mode); later calls return the cached result.
 
         ``progress`` receives fractions in [0, 1] (weighted PSD solves per vertex and can take seconds). Safe to call
         from a worker thread; the rig is not changed until the solve has finished. Raises PsdError for a degenerate
@@ -218,12 +235,12 @@ class Rig:
             if self.pose_space is None:
                 raise PsdError("this file has no pose space (extras.psd)", file=self.source, pointer="/extras/psd")
             try:
-                aw = rows = None
-                if self.solver.weighted and self.solver.method == "rbf":
+                aw = rows_of = None
+                if any(s.weighted and s.method == "rbf" for s in self.solvers):
                     aw = self.axis_weights()
-                    rows = self._target_rows(normals=True)[0]
-                self._solve = solve_pose_space(self.pose_space, self.geometry, self.solver, axis_weights=aw,
-                                               rows=rows, progress=progress)
+                    rows_of = self._driver_rows
+                self._solve = solve_rig(self.pose_space, self.geometry, self.solvers, axis_weights=aw,
+                                        rows_of=rows_of, progress=progress)
             except PsdError as e:
                 if e.file is not None:
                     raise
@@ -232,6 +249,20 @@ class Rig:
         if progress is not None:
             progress(1.0)
         return self._solve
+
+    def _driver_rows(self, driver: int) -> np.ndarray | None:
+        """The vertices weighted PSD solves for ``driver``: every vertex any morph target moves (a rig of one driver,
+        as before drivers), else those its own examples' targets move."""
+        rows = self._target_rows(normals=True)[0]
+        if len(self.pose_space.drivers) == 1:
+            return rows
+        targets = sorted({t for e in self.pose_space.drivers[driver].examples for t in e.targets})
+        g = self.geometry
+        if not targets:
+            return np.zeros(0, np.int64)
+        moving = storage.moving_rows(g.targets[targets].transpose(1, 0, 2),
+                                     storage_normals(g)[:, targets] if g.target_count else None, limit=0.0)
+        return moving if rows is None else np.intersect1d(moving, rows)
 
     def axis_weights(self) -> np.ndarray:
         """Per-vertex weight of each axis for weighted PSD, ``(V, A) float32`` (``solve.pose_axis_weights``)."""
@@ -325,11 +356,29 @@ class Rig:
         return rig._reports.get((kind, normals))
 
     def node_pose(self, pose: Mapping[str, float] | None = None, *, animation: int | None = None,
-                  time: float = 0.0, joints: Mapping | None = None) -> tuple[skeleton.NodePose, dict[str, float]]:
+                  time: float = 0.0, joints: Mapping | None = None,
+                  helpers: bool = True) -> tuple[skeleton.NodePose, dict[str, float]]:
         """Local transforms of every node, and the complete axis values, for a pose (``posing.pose_nodes``);
-        ``joints`` maps joint names (or node indices) to (rx, ry, rz) degrees."""
-        return posing.pose_nodes(self.scene, self.pose_space, self._rest_pose, pose, animation=animation, time=time,
-                                 joints=self.joint_indices(joints))
+        ``joints`` maps joint names (or node indices) to (rx, ry, rz) degrees. With ``helpers`` (what the pose-space
+        modes show), helper joints take the offsets their examples interpolate to (``posing.helper_offsets``)."""
+        node_pose, values = posing.pose_nodes(self.scene, self.pose_space, self._rest_pose, pose, animation=animation,
+                                              time=time, joints=self.joint_indices(joints))
+        if helpers and self.has_helpers:
+            u = self.pose_space.normalise(values)
+            weights = np.concatenate(self.solved.cardinal_weights(u))
+            examples = [self._basis_example.get(name) for name in self.solved.names]
+            posing.apply_helpers(node_pose, posing.helper_offsets(
+                [e for e in examples if e is not None], [w for e, w in zip(examples, weights) if e is not None]))
+        return node_pose, values
+
+    @functools.cached_property
+    def has_helpers(self) -> bool:
+        """Whether an example carries helper-joint offsets."""
+        return self.pose_space is not None and any(e.helpers for e in self.pose_space.examples)
+
+    @functools.cached_property
+    def _basis_example(self) -> dict:
+        return {e.name: e for e in self.pose_space.examples} if self.pose_space is not None else {}
 
     def joint_indices(self, joints: Mapping | None) -> dict[int, tuple[float, float, float]]:
         """``{"knee": (0, 60, 0)}`` → ``{node index: angles}``; unknown names are a PsdError listing the joints."""
@@ -369,7 +418,8 @@ class Rig:
         rig, kind = self.for_mode(mode)
         if rig is not self:
             return rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time, joints=joints)
-        node_pose, values = self.node_pose(pose, animation=animation, time=time, joints=joints)
+        node_pose, values = self.node_pose(pose, animation=animation, time=time, joints=joints,
+                                           helpers=kind == "psd")
         world = skeleton.world_matrices(self.scene, skeleton.local_matrices(self.scene, node_pose), self._traversal)
         if self.palette is not None:
             texels = bone_texture_data(self.palette.matrices(world))
@@ -390,8 +440,8 @@ class Rig:
             s = self.solved
             if s.weighted is not None:
                 act, mode_id = u.astype(np.float32), ACTIVATION_WEIGHTED
-            else:  # the Lagrange form: each example's cardinal weight on its morph target
-                act = target_activations(s, u, self.geometry.target_count)
+            else:  # the Lagrange form: each example's cardinal weight on its morph targets, every driver's added
+                act = s.target_activations(u, self.geometry.target_count)
                 free = self.free_targets
                 if len(free):  # the file's own shapes (no example's): at their weights, correctives on top
                     act[free] = self.blend_weights(weights, node_pose)[free]
@@ -401,7 +451,7 @@ class Rig:
     def free_targets(self) -> np.ndarray:
         """Morph targets no example uses (a character's own blend shapes): psd mode shows them at the file's (or
         the animation's, or ``--weights``) morph weights, as blend mode does, under the correctives."""
-        used = {e.target for e in self.pose_space.examples} if self.pose_space is not None else set()
+        used = {t for e in self.pose_space.examples for t in e.targets} if self.pose_space is not None else set()
         return np.array([t for t in range(self.geometry.target_count) if t not in used], np.int64)
 
     @functools.cached_property
@@ -510,14 +560,14 @@ class Rig:
 
     # ----------------------------------------------------------------- understanding the interpolant
     def example_activations(self, pose: Mapping[str, float] | None = None) -> dict[str, float]:
-        """How much each example's corrective contributes at ``pose`` (the cardinal weight of each example).
+        """How much each example's corrective contributes at ``pose`` (its driver's cardinal weight of it).
 
-        For RBF this is ``ψ(x)ᵀ Ψ⁻¹`` (row of the cardinal basis: 1 at its own example, 0 at the others); for Shepard
-        the normalised inverse-distance weights. Weighted PSD is plotted with its plain-RBF cardinal weights.
+        For RBF this is ``ψ(x)ᵀ Ψ⁻¹`` (row of the cardinal basis: 1 at its own example, 0 at its driver's others); for
+        Shepard the normalised inverse-distance weights. Weighted PSD is plotted with its plain-RBF cardinal weights.
         """
         s = self.solved
-        a = cardinal_weights(s, self.pose_space.normalise(pose))
-        return {name: float(x) for name, x in zip(s.names, a) if name != IMPLICIT_DEFAULT_NAME}
+        weights = np.concatenate(s.cardinal_weights(self.pose_space.normalise(pose)))
+        return {name: float(x) for name, x in zip(s.names, weights) if name != IMPLICIT_DEFAULT_NAME}
 
     def example_pose(self, name: str) -> dict[str, float]:
         """The complete pose of a named example."""

@@ -27,8 +27,9 @@ def reachable_mesh_nodes(scene: Scene) -> list[int]:
     return [i for i in scene.mesh_nodes() if i in reachable]
 
 
-def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]]:
-    """Merge every reachable mesh node into one palette-skinned mesh.
+def collect_scene_geometry(scene: Scene, nodes=None) -> tuple[MeshGeometry, list[PsdWarning]]:
+    """Merge every reachable mesh node (or the mesh nodes ``nodes``, in that order: a rig's deformed meshes) into one
+    palette-skinned mesh.
 
     Returns
     -------
@@ -36,7 +37,7 @@ def collect_scene_geometry(scene: Scene) -> tuple[MeshGeometry, list[PsdWarning]
         says where each node landed
     warnings : list of PsdWarning
     """
-    nodes = reachable_mesh_nodes(scene)
+    nodes = reachable_mesh_nodes(scene) if nodes is None else [int(n) for n in nodes]
     pieces, warnings = [], []
     pal_nodes: list[int] = []
     pal_ibm: list[np.ndarray] = []

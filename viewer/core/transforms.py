@@ -287,3 +287,26 @@ def twist_angle(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
     flip = w < 0
     angle = 2.0 * np.arctan2(np.where(flip, -proj, proj), np.where(flip, -w, w))
     return np.where(angle <= -np.pi, angle + 2.0 * np.pi, angle)
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis × angle, radians) of ``q``, with ``q`` and ``−q`` giving the same one (the angle in
+    [0, π]). ``(..., 4)`` xyzw → ``(..., 3) float64``."""
+    q = _as_float(q)
+    q = np.where(q[..., 3:] < 0, -q, q)
+    v = q[..., :3]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., 3:])
+    # angle / s → 2 / w as s → 0 (the small-angle limit, exact to float64 below 1e-8)
+    factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / np.maximum(q[..., 3:], 1e-300))
+    return v * factor
+
+
+def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
+    """The unit quaternion (xyzw) of the rotation vector ``v`` (axis × angle, radians). ``(..., 3)`` → ``(..., 4)``."""
+    v = _as_float(v)
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(θ/2)/θ → 1/2 as θ → 0
+    k = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+    return np.concatenate([v * k, np.cos(half)], axis=-1)

@@ -304,10 +304,15 @@ class MeshRenderer:
                                       max_textures=tset.layout.texture_count, what=what[tset.name])
             self._textures.append((textures, tset.first_unit))
         if plan.weighted:
-            av = d["AXIS_VEC4S"]
-            centers = np.zeros((max(1, d["EXAMPLE_COUNT"]), 4 * av), dtype=np.float32)
-            centers[: d["EXAMPLE_COUNT"], : d["AXIS_COUNT"]] = static.weighted.centers
-            self._centers_bytes = centers.tobytes()
+            av, n = d["AXIS_VEC4S"], d["EXAMPLE_COUNT"]
+            centers = np.zeros((max(1, n), 4 * av), dtype=np.float32)
+            centers[:n, : d["AXIS_COUNT"]] = static.weighted.centers
+            masks = np.zeros_like(centers)
+            masks[:n, : d["AXIS_COUNT"]] = static.weighted.mask()
+            sigmas = np.zeros(4 * d["SIGMA_VEC4S"], np.float32)
+            sigmas[:n] = static.weighted.sigmas()
+            self._centers_bytes, self._masks_bytes, self._sigmas_bytes = (centers.tobytes(), masks.tobytes(),
+                                                                          sigmas.tobytes())
 
     def _axis_weight_blocks(self) -> np.ndarray:
         d = self.plan.defines
@@ -331,7 +336,8 @@ class MeshRenderer:
                 _set(program, name, unit)
             if self.plan.weighted:
                 _set(program, "u_centers", self._centers_bytes)
-                _set(program, "u_sigma", float(self.static.weighted.sigma))
+                _set(program, "u_masks", self._masks_bytes)
+                _set(program, "u_sigmas", self._sigmas_bytes)
             content = self._content + (self._skin_content if self._skinned else [])
             if kind == "feedback":
                 vao = self.ctx.vertex_array(program, content, skip_errors=True)

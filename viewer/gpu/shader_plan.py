@@ -129,7 +129,7 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
     d = {k: 0 for k in ("HAS_CORRECTIVE", "HAS_NORMAL_COEFFICIENTS", "COEFF_TEXTURES", "WEIGHTED", "KERNEL",
                         "EXAMPLE_COUNT", "AXIS_COUNT", "AXIS_WIDTH", "HAS_VERTEX_COLOR", "SPARSE", "HAS_TEXTURE")}
     d.update(COEFF_STRIDE=1, COEFF_WIDTH=1, COEFF_VPT=1, ACTIVATION_GROUPS=groups, POLYNOMIAL=-1, AXIS_VEC4S=1,
-             CENTER_VEC4S=1, SKIN_SETS=1)
+             CENTER_VEC4S=1, SIGMA_VEC4S=1, SKIN_SETS=1)
     sets: list[TextureSet] = []
     unit = BONE_UNIT + 1
     uniform_vectors = UNIFORM_VECTOR_MARGIN
@@ -161,11 +161,13 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
             av = activation_groups(a)
             axis_layout = plan_vertex_layout(rows, av, max_size=limits.max_texture_size, byte_limit=byte_limit,
                                              max_textures=1, what="weighted-PSD axis weights")
+            sigma_vec4s = max(1, activation_groups(n))
             d.update(WEIGHTED=1, KERNEL=lookup(wp.kernel).id, POLYNOMIAL=int(wp.polynomial), EXAMPLE_COUNT=n,
-                     AXIS_COUNT=a, AXIS_VEC4S=av, CENTER_VEC4S=max(1, n * av), AXIS_WIDTH=axis_layout.width)
+                     AXIS_COUNT=a, AXIS_VEC4S=av, CENTER_VEC4S=max(1, n * av), SIGMA_VEC4S=sigma_vec4s,
+                     AXIS_WIDTH=axis_layout.width)
             sets.append(TextureSet("u_axis_weights", axis_layout, unit))
             unit += 1
-            uniform_vectors += av + n * av
+            uniform_vectors += av + 2 * n * av + sigma_vec4s  # pose, centres, masks, sigmas
         else:
             uniform_vectors += groups
     if uniform_vectors > limits.max_vertex_uniform_vectors:
