@@ -154,7 +154,7 @@ def test_gltf_animation_sampled_at_fps():
     seq = read_sequence(FIGURE, animation="0", fps=FIGURE_FPS)
     rig = _rig(FIGURE, True)
     duration = rig.scene.animations[0].duration
-    assert seq.frame_count == int(np.floor(duration * FIGURE_FPS + 1e-9)) + 1
+    assert seq.frame_count == int(np.floor(duration * FIGURE_FPS + 1e-4)) + 1
     np.testing.assert_allclose(seq.frames[5], rig.deform(animation=0, time=5 / FIGURE_FPS), atol=1e-6)
 
 
@@ -203,3 +203,34 @@ def test_refusals_are_one_line_naming_the_file(tmp_path, case, expected):
         read_sequence(source, **kwargs)
     text = str(info.value)
     assert expected in text and "\n" not in text and "(file " in text
+
+
+def snake_sequence(frames: int = 400, rings: int = 100, around: int = 100, segments: int = 30
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A tube of ``rings × around`` vertices (10,000 by default) in ``segments`` rigid segments bending as a
+    travelling wave (forward kinematics of a chain): the size of the issue's memory bound, made analytically."""
+    from scipy.spatial.transform import Rotation
+
+    z = np.linspace(0.0, 3.0, rings)
+    a = np.linspace(0.0, 2 * np.pi, around, endpoint=False)
+    zz, aa = np.meshgrid(z, a, indexing="ij")
+    rest = np.stack([0.1 * np.cos(aa), 0.1 * np.sin(aa), zz], axis=-1).reshape(-1, 3)
+    i = np.arange(rings - 1)[:, None] * around
+    j = np.arange(around)[None, :]
+    q00, q01 = (i + j).ravel(), (i + (j + 1) % around).ravel()
+    tris = np.concatenate([np.stack([q00, q00 + around, q01 + around], 1), np.stack([q00, q01 + around, q01], 1)])
+    segment = np.minimum((rest[:, 2] / 3.0 * segments).astype(int), segments - 1)
+    length = 3.0 / segments
+    angle = 0.15 * np.sin(2 * np.pi * (0.5 * np.arange(frames)[:, None] / 24 - np.arange(segments)[None, :] / 10))
+    out = np.empty((frames, len(rest), 3))
+    for f in range(frames):
+        r, origin = np.eye(3), np.zeros(3)
+        rots, trans = [], []
+        for s in range(segments):
+            rots.append(r)
+            trans.append(origin - r @ np.array([0.0, 0.0, s * length]))
+            origin = origin + r @ np.array([0.0, 0.0, length])
+            r = r @ Rotation.from_rotvec([angle[f, s], 0.5 * angle[f, s], 0.0]).as_matrix()
+        rots, trans = np.stack(rots), np.stack(trans)
+        out[f] = np.einsum("vij,vj->vi", rots[segment], rest) + trans[segment]
+    return out, rest, tris

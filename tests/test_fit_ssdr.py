@@ -168,3 +168,22 @@ def test_side_by_side_with_dem_bones():
         e_theirs = ssdr.e_rms(rest, frames, recon)
         assert e_ours <= e_theirs, (bones, e_ours, e_theirs)
         assert len(np.unique(ours.joints[ours.weights > 0])) == bones
+
+
+@pytest.mark.slow
+def test_400_frames_of_10000_vertices_with_30_bones_fit_in_2_gib():
+    """The issue's bound, measured with tracemalloc (numpy's allocations) around the fit alone."""
+    import tracemalloc
+
+    from test_fit_sequences import snake_sequence
+
+    frames, rest, tris = snake_sequence()
+    tracemalloc.start()
+    try:
+        fit = ssdr.fit_skinning(rest, frames, 30, triangles=tris, iterations=10)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 2 * 2**30, peak
+    assert fit.bone_count == 30 and len(np.unique(fit.joints[fit.weights > 0])) == 30
+    assert ssdr.e_rms(rest, frames, fit.reconstruct(rest)) < 1.0  # rigid segments: a good fit, not just a small one

@@ -212,9 +212,13 @@ def replay(path: str | os.PathLike, frame_count: int, fps: float) -> np.ndarray:
     """The written rig posed at every key time ``k / fps`` through the runtime (``psd pose --animation 0 --time``),
     ``(F, V, 3) float64``."""
     from viewer.io.rigs import load_rig
+    from viewer.io.sequences import animation_frames
 
-    rig = load_rig(path)
-    return np.stack([rig.deform(animation=0, time=k / fps) for k in range(frame_count)]).astype(np.float64)
+    frames, _ = animation_frames(load_rig(path), 0, fps)
+    if len(frames) != frame_count:
+        raise PsdError(f"the written animation has {len(frames)} frames at {fps:g} fps, expected {frame_count}",
+                       file=path, pointer="/animations/0")
+    return frames.astype(np.float64)
 
 
 # ------------------------------------------------------------------------------------------------ output

@@ -414,12 +414,45 @@ def _simplex_gradient(g: np.ndarray, h: np.ndarray, w0: np.ndarray, steps: int) 
     return w
 
 
-def _simplex_exact(g: np.ndarray, h: np.ndarray) -> np.ndarray:
+def _support_solve(g: np.ndarray, h: np.ndarray, support: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The equality-constrained minimiser on each row's ``support`` (a boolean mask, others held at 0), and whether it
+    is the optimum on the whole simplex (primal and dual feasible: the KKT conditions of a convex problem)."""
+    n, c = h.shape
+    kkt = np.zeros((n, c + 1, c + 1))
+    both = support[:, :, None] & support[:, None, :]
+    kkt[:, :c, :c] = np.where(both, g, 0.0)
+    idx = np.arange(c)
+    kkt[:, idx, idx] = np.where(support, kkt[:, idx, idx], 1.0)
+    kkt[:, :c, c] = np.where(support, -1.0, 0.0)
+    kkt[:, c, :c] = support
+    rhs = np.concatenate([np.where(support, h, 0.0), np.ones((n, 1))], axis=1)
+    with np.errstate(all="ignore"):
+        try:
+            sol = np.linalg.solve(kkt, rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            return np.zeros((n, c)), np.zeros(n, bool)
+    w, mu = sol[:, :c], sol[:, c]
+    gradient = np.einsum("vij,vj->vi", g, w) - h  # (Gw − h)_i; equal to μ on the support
+    scale = np.abs(h).max(axis=1) + np.abs(g).max(axis=(1, 2)) + 1e-300
+    optimal = (np.isfinite(sol).all(axis=1) & (np.where(support, w, 0.0) >= -1e-12).all(axis=1)
+               & (np.where(support, 0.0, gradient - mu[:, None]) >= -1e-9 * scale[:, None]).all(axis=1))
+    return np.where(support, np.clip(w, 0.0, None), 0.0), optimal
+
+
+def _simplex_exact(g: np.ndarray, h: np.ndarray, w0: np.ndarray | None = None) -> np.ndarray:
     """The exact minimiser of ``wᵀGw − 2hᵀw`` on the simplex for small C: the best feasible solution among every
     active set (the optimum is the equality-constrained solution on its own support), ``(N, C)``.
 
-    The active sets of one size are solved together, one batched KKT solve per size."""
+    Rows whose current support (``w0 > 0``) is still optimal are settled by one solve on it (most rows, once the
+    weights have settled); the others try every active set, those of one size in one batched KKT solve."""
     n, c = h.shape
+    if w0 is not None:
+        w, optimal = _support_solve(g, h, w0 > 0)
+        if optimal.all():
+            return w / w.sum(axis=1, keepdims=True)
+        rest = ~optimal
+        w[rest] = _simplex_exact(g[rest], h[rest])
+        return w / w.sum(axis=1, keepdims=True)
     best = np.full(n, np.inf)
     out = np.zeros((n, c))
     out[:, 0] = 1.0
@@ -507,7 +540,7 @@ def _update_weights(p: _Problem, m: np.ndarray, joints: np.ndarray, weights: np.
             gc = gc[rows[:, None, None], keep[:, :, None], keep[:, None, :]]
             hc = np.take_along_axis(hc, keep, axis=1)
             w0 = np.take_along_axis(w, keep, axis=1)
-        w = _simplex_exact(gc, hc) if k <= EXACT_INFLUENCES else _simplex_gradient(gc, hc, w0, 4 * GRADIENT_STEPS)
+        w = _simplex_exact(gc, hc, w0) if k <= EXACT_INFLUENCES else _simplex_gradient(gc, hc, w0, 4 * GRADIENT_STEPS)
         w[w < WEIGHT_FLOOR] = 0.0
         w /= w.sum(axis=1, keepdims=True)
         order = np.argsort(-w, axis=1, kind="stable")

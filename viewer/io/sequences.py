@@ -30,8 +30,9 @@ from viewer.errors import PsdError
 #: A sequence needs at least this many frames: one frame has nothing to decompose (any single bone fits it).
 MIN_FRAMES = 2
 GLTF_FORMATS = (".glb", ".gltf")
-#: The sampled times of a glTF clip: k / fps for k while k / fps ≤ duration (plus this slack for round-off).
-TIME_SLACK = 1e-9
+#: The sampled times of a glTF clip: k / fps for k while k ≤ duration · fps + TIME_SLACK (frames): a last key stored
+#: as float32 seconds may fall a hair short of its whole frame.
+TIME_SLACK = 1e-4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,6 +225,21 @@ def animation_index(scene, name_or_index: str | int, source: str) -> int:
     raise PsdError(f"unknown animation {name_or_index!r}; the file has {names}", file=source, pointer="/animations")
 
 
+def sample_times(duration: float, fps: float) -> np.ndarray:
+    """The times ``k / fps`` of every frame within a clip of ``duration`` seconds, ``(F,) float64`` (the last key
+    counts when it is within :data:`TIME_SLACK` frames of a whole frame: float32 key times)."""
+    count = int(math.floor(float(duration) * fps + TIME_SLACK)) + 1
+    return np.arange(count) / fps
+
+
+def animation_frames(rig, animation: int, fps: float, *, mode: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Every frame of a clip posed by the runtime at ``fps``: ``(F, V, 3) float32`` world positions and the times
+    ``(F,)``. What ``psd fit`` reads from a glTF, and what ``psd pose --animation --fps`` writes."""
+    times = sample_times(rig.scene.animations[animation].duration, fps)
+    frames = np.stack([rig.deform(animation=animation, time=float(t), mode=mode) for t in times])
+    return frames, times
+
+
 def _sample_gltf(source: str, animation: str | int | None, fps: float):
     from viewer.io.rigs import load_rig
 
@@ -231,13 +247,10 @@ def _sample_gltf(source: str, animation: str | int | None, fps: float):
     if animation is None:
         names = ", ".join(a.name or str(i) for i, a in enumerate(rig.scene.animations)) or "none"
         raise PsdError(f"a glTF sequence needs --animation NAME|INDEX (the file's animations: {names})", file=source)
-    index = animation_index(rig.scene, animation, source)
-    duration = float(rig.scene.animations[index].duration)
-    count = int(math.floor(duration * fps + TIME_SLACK)) + 1
-    times = np.arange(count) / fps
-    frames = np.stack([rig.deform(animation=index, time=float(t)) for t in times]).astype(np.float64)
+    frames, times = animation_frames(rig, animation_index(rig.scene, animation, source), fps)
     triangles = np.asarray(rig.geometry.indices, np.int64).reshape(-1, 3)
-    return frames, (triangles if len(triangles) else None), tuple(f"time {t:g} s" for t in times), times
+    return (frames.astype(np.float64), (triangles if len(triangles) else None), tuple(f"time {t:g} s" for t in times),
+            times)
 
 
 # ----------------------------------------------------------------------------------------------------- all
