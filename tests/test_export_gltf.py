@@ -1,0 +1,235 @@
+"""``psd export RIG -o OUT.glb|OUT.gltf``: the baked glTF, checked with its real clients.
+
+three.js itself (in node: ``AnimationMixer`` playing the exported clip, its own morph application and
+``SkinnedMesh.applyBoneTransform``) must show ``psd pose --animation CLIP --time T`` to within the tolerance at every
+key and at 100 random times of each clip; the Khronos glTF-Validator must report no error (and nothing the source
+file did not already have); ``psd info`` must show the same pose space as before the export.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gltf_validator import issue_set, validate_many
+from three.harness import (BEND_CLIP, add_bend_clip, authored_figure, diagonal, largest_distance, psd, psd_pose,
+                           three_deform)
+from viewer import paths
+from viewer.commands.main import main
+from viewer.io.gltf_document import GltfDocument
+from viewer.io.rigs import load_rig
+
+#: three.js evaluates the skinning in float64 from float32 attributes and keys; the psd side is float32 too: a few
+#: float32 steps of the mesh's size apart where the bake itself is exact (at the keys).
+FLOAT32_SLACK = 4e-6
+TOLERANCE = 1e-4  # the default, as a fraction of the rest mesh's bounding-box diagonal
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """Each rig exported once: (source, exported file, clip name)."""
+    folder = tmp_path_factory.mktemp("export_gltf")
+    figure = add_bend_clip(authored_figure(folder / "figure"), folder / "figure_bend.glb")
+    out = {}
+    for key, source, options in (("arm", paths.bundled_rig("arm"), ()), ("face", paths.bundled_rig("face"), ()),
+                                 ("figure", figure, ()), ("figure_gltf", figure, ("--animation", BEND_CLIP))):
+        target = folder / (f"{key}.gltf" if key.endswith("gltf") else f"{key}_baked.glb")
+        psd("export", source, "-o", target, *options)
+        out[key] = (Path(source), target)
+    return out
+
+
+def rest_diagonal(rig_path) -> float:
+    return diagonal(load_rig(str(rig_path)).deform(mode="ssd" if load_rig(str(rig_path)).is_skinned else None))
+
+
+def test_the_validator_reports_no_error_and_nothing_new(exported):
+    sources = sorted({str(s) for s, _ in exported.values()})
+    reports = validate_many(sources + [str(t) for _, t in exported.values()])
+    before = dict(zip(sources, reports[:len(sources)]))
+    for (source, target), report in zip(exported.values(), reports[len(sources):]):
+        assert report["numErrors"] == 0, (target.name, report["errors"][:5])
+        new = {code for code, _, _ in issue_set(report, "warnings")} - {
+            code for code, _, _ in issue_set(before[str(source)], "warnings")}
+        assert not new, (target.name, new)
+
+
+def test_the_pose_space_is_kept(exported, capsys):
+    """extras.psd byte for byte, and psd info's pose-space section line for line."""
+    for source, target in exported.values():
+        assert GltfDocument(target).doc["extras"]["psd"] == GltfDocument(source).doc["extras"]["psd"]
+        sections = []
+        for f in (source, target):
+            capsys.readouterr()
+            assert main(["info", str(f)]) == 0
+            text = capsys.readouterr().out
+            sections.append(text[text.index("pose space"):text.index("warnings")])
+        assert sections[0] == sections[1]
+        assert "pose space: none" not in sections[1]
+
+
+def baked_clip_errors(source, target, clip: str, folder: Path, *, times=None, count: int = 100, seed: int = 0):
+    """three.js playing ``clip`` of ``target`` against psd pose at every key and ``count`` random times; returns
+    (largest error / rest diagonal, keys). The truth is ``psd pose TARGET --animation CLIP --time T``, and for the
+    generated sweep ``psd pose SOURCE --pose ...`` at the sweep's axis values (an abstract axis has no channel a
+    glTF animation could carry: psd shows it at its slider's value, the sweep's players at the baked weights)."""
+    from viewer.core.bake import SWEEP_NAME, sweep
+
+    rig = load_rig(str(target))
+    original = load_rig(str(source))
+    index = next(i for i, a in enumerate(rig.scene.animations) if a.name == clip)
+    anim = rig.scene.animations[index]
+    keys = np.unique(np.concatenate([c.times for c in anim.channels if c.path == "weights"]))
+    if times is None:
+        rng = np.random.default_rng(seed)
+        times = np.concatenate([keys, rng.uniform(keys[0], keys[-1], count)])
+    played, _ = three_deform({"rig": target, "meshes": [rig.mesh_node], "clip": clip, "times": times.tolist()},
+                             folder)
+    worst = 0.0
+    for k, t in enumerate(times):
+        if clip == SWEEP_NAME:
+            truth = original.deform(pose=sweep(original.pose_space).pose(float(t)))
+        else:
+            truth = rig.deform(animation=index, time=float(t))  # what psd pose --animation CLIP --time T writes
+        worst = max(worst, largest_distance(played[k], truth))
+    return worst / rest_diagonal(source), keys
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key,clip", [("arm", "psd_sweep"), ("face", "psd_sweep"), ("figure", BEND_CLIP),
+                                      ("figure", "animation_0")])
+def test_threejs_plays_the_baked_clip_as_psd_does(exported, key, clip, tmp_path):
+    source, target = exported[key]
+    error, keys = baked_clip_errors(source, target, clip, tmp_path)
+    assert error <= TOLERANCE + FLOAT32_SLACK, f"{key} {clip}: three.js is {error:.3g} of the bbox from psd pose"
+    if clip == "animation_0":  # RiggedFigure's own clip holds one pose: its two keys are enough
+        assert len(keys) == 2
+
+
+@pytest.mark.slow
+def test_threejs_at_the_keys_is_psd_to_float_precision(exported, tmp_path):
+    source, target = exported["figure"]
+    rig = load_rig(str(target))
+    anim = next(a for a in rig.scene.animations if a.name == BEND_CLIP)
+    keys = np.unique(np.concatenate([c.times for c in anim.channels if c.path == "weights"]))
+    error, _ = baked_clip_errors(source, target, BEND_CLIP, tmp_path, times=keys)
+    assert error <= FLOAT32_SLACK
+    # and psd pose itself, through the command line, at one key (the bulk above runs what it runs: Rig.deform)
+    index = [a.name for a in rig.scene.animations].index(BEND_CLIP)
+    cli = psd_pose(target, tmp_path / "cli", "--animation", BEND_CLIP, "--time", f"{keys[3]:.9g}")
+    assert largest_distance(cli, rig.deform(animation=index, time=float(f"{keys[3]:.9g}"))) == 0.0
+
+
+def test_the_sweep_is_the_pose_it_names(exported, tmp_path):
+    """The sweep baked into the arm turns the joints as --pose does: psd pose of the exported clip at a time equals
+    psd pose of the source rig at the sweep's axis values there (read back from the exported rotation channels)."""
+    from viewer.core.bake import sweep
+
+    source, target = exported["arm"]
+    s = sweep(load_rig(str(source)).pose_space)
+    for t in (0.37, 1.5, 2.81):
+        pose = [f"{name}={value:.12g}" for name, value in s.pose(t).items()]
+        want = psd_pose(source, tmp_path / "a", *sum((["--pose", p] for p in pose), []))
+        got = psd_pose(target, tmp_path / "b", "--animation", "psd_sweep", "--time", str(t))
+        assert largest_distance(got, want) <= 1e-6 * diagonal(want)
+
+
+@pytest.mark.slow
+def test_a_smaller_tolerance_inserts_more_keys_and_holds(exported, tmp_path):
+    source, _ = exported["figure"]
+    figure = exported["figure_gltf"][0]
+    counts = {}
+    for tolerance in (1e-3, 1e-5):
+        target = tmp_path / f"tol_{tolerance:g}.glb"
+        psd("export", figure, "-o", target, "--animation", BEND_CLIP, "--tolerance", str(tolerance))
+        error, keys = baked_clip_errors(source, target, BEND_CLIP, tmp_path / f"t{tolerance:g}", count=60)
+        counts[tolerance] = len(keys)
+        assert error <= tolerance + FLOAT32_SLACK
+    assert counts[1e-5] > counts[1e-3] >= 5  # the clip's own five knee keys (and the hip's three) are always kept
+
+
+def test_the_gltf_form_is_written_too(exported):
+    _, target = exported["figure_gltf"]
+    doc = json.loads(target.read_text())
+    assert doc["buffers"][0]["uri"].startswith("data:")
+    anim = next(a for a in doc["animations"] if a.get("name") == BEND_CLIP)
+    baked = [c for c in anim["channels"] if c.get("extras", {}).get("psd_baked")]
+    assert [c["target"]["path"] for c in baked] == ["weights"]
+    others = next(a for a in doc["animations"] if a.get("name") != BEND_CLIP)
+    assert not any(c.get("extras", {}).get("psd_baked") for c in others["channels"])  # only the clip asked for
+
+
+def test_exporting_again_changes_no_weight(exported, tmp_path):
+    _, target = exported["figure"]
+    again = tmp_path / "again.glb"
+    psd("export", target, "-o", again, "--animation", BEND_CLIP)
+    a, b = load_rig(str(target)), load_rig(str(again))
+    for rig in (a, b):
+        rig.index = [x.name for x in rig.scene.animations].index(BEND_CLIP)
+    assert len(a.scene.animations) == len(b.scene.animations)
+    for t in (0.1, 0.55, 1.3):
+        assert np.array_equal(a.deform(animation=a.index, time=t), b.deform(animation=b.index, time=t))
+
+
+def test_the_files_own_blend_shapes_stay_animated(tmp_path):
+    """A blend shape no example uses keeps the weights the file's own animation gives it, merged into the one
+    weights channel with the correctives (three.js plays both)."""
+    face = tmp_path / "face.glb"
+    doc = GltfDocument(paths.bundled_rig("face"))
+    examples = doc.doc["extras"]["psd"]["examples"]
+    joy = next(e["target"] for e in examples if e["name"] == "joy")
+    examples[:] = [e for e in examples if e["name"] != "joy"]  # its morph target stays: a blend shape of the file's
+    doc.save(face)
+    rig = load_rig(str(face))
+    doc = GltfDocument(face)
+    times = np.array([0.0, 1.0, 2.0], np.float32)
+    weights = np.zeros((3, rig.geometry.target_count), np.float32)
+    weights[:, joy] = [0.0, 1.0, 0.25]
+    source = doc.append_accessor(times.reshape(-1, 1), target=None, name="smile times")
+    output = doc.append_accessor(weights.reshape(-1, 1), target=None, name="smile weights")
+    axis_keys = doc.append_accessor(np.zeros((3, 3), np.float32), target=None, name="still")
+    doc.doc["animations"] = [{"name": "smile", "samplers": [
+        {"input": source, "output": output, "interpolation": "LINEAR"},
+        {"input": source, "output": axis_keys, "interpolation": "LINEAR"}],
+        "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}},
+                     {"sampler": 1, "target": {"node": 0, "path": "translation"}}]}]
+    doc.save(face)
+    target = tmp_path / "face_baked.glb"
+    psd("export", face, "-o", target)
+    error, _ = baked_clip_errors(face, target, "smile", tmp_path / "three", count=30)
+    assert error <= TOLERANCE + FLOAT32_SLACK
+    played, info = three_deform({"rig": target, "meshes": [0], "clip": "smile", "times": [1.0]}, tmp_path / "w")
+    assert info["weights"][0][0][joy] == pytest.approx(1.0)
+    assert validate_many([target])[0]["numErrors"] == 0
+
+
+@pytest.mark.parametrize("argv,expected", [
+    (["arm", "--animation", "Walk"], "the file has no animations; --animation sweep"),
+    ([str(paths.assets_dir() / "samples" / "RobotExpressive" / "RobotExpressive.glb")], "no pose space (extras.psd)"),
+    (["arm", "--tolerance", "0"], "--tolerance 0"),
+])
+def test_refusals_are_one_line(argv, expected, tmp_path, capsys):
+    code = main(["export", *argv, "-o", str(tmp_path / "out.glb")])
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out.glb").exists()
+
+
+def test_weighted_psd_is_refused_naming_the_field(tmp_path, capsys):
+    arm = tmp_path / "arm.glb"
+    doc = GltfDocument(paths.bundled_rig("arm"))
+    doc.doc["extras"]["psd"]["solver"]["weighted"] = True
+    doc.save(arm)
+    code = main(["export", str(arm), "-o", str(tmp_path / "out.glb")])
+    err = capsys.readouterr().err
+    assert code == 2 and "weighted PSD" in err and "/extras/psd/solver/weighted" in err, err
+
+
+def test_none_exports_the_rig_at_rest(tmp_path):
+    target = tmp_path / "arm_rest.glb"
+    psd("export", "arm", "-o", target, "--animation", "none")
+    assert not GltfDocument(target).doc.get("animations")
+    assert validate_many([target])[0]["numErrors"] == 0
