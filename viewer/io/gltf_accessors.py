@@ -456,3 +456,34 @@ def dequantize(raw: np.ndarray, component: int) -> np.ndarray:
 
 def _used(used_by: str) -> str:
     return f", used by {used_by}" if used_by else ""
+
+
+#: The largest magnitude a float32 accessor holds (``np.finfo(np.float32).max``, about 3.4e38).
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def storable_float32(array: np.ndarray, what: str, *, file: str | os.PathLike | None = None,
+                     keep_nonfinite: bool = False) -> np.ndarray:
+    """``array`` as float32 for a glTF accessor, or a PsdError naming ``what`` is written (``accessor 'psd: example
+    smile POSITION'``), the element (row) and its value when one is not finite or beyond float32's range: a
+    float64 of 1e39 became infinity, and the file could not be written (``ValueError: out of range float``).
+    ``keep_nonfinite``: NaN and infinity given as such are kept (a test writing a bad file on purpose); a finite
+    value that the cast would turn into infinity is still refused."""
+    a = np.asarray(array)
+    with np.errstate(all="ignore"):
+        cast = a.astype(np.float32)
+    if _all_finite(cast):
+        return cast
+    flat = cast.reshape(len(cast), -1) if cast.ndim > 1 else cast.reshape(-1, 1)
+    given = a.reshape(flat.shape)
+    broken = ~np.isfinite(flat)
+    if keep_nonfinite:
+        broken &= np.isfinite(given)
+        if not broken.any():
+            return cast
+    row = int(np.flatnonzero(broken.any(axis=1))[0])
+    bad = float(given[row][broken[row]][0])
+    reason = "is not a number" if bad != bad else (f"is beyond float32's range (±{FLOAT32_MAX:.3g})"
+                                                   if np.isfinite(bad) else "is not finite")
+    raise PsdError(f"cannot store {what}: element {row} holds {bad:.6g}, which {reason}; a glTF accessor holds "
+                   "32-bit floats", file=file)

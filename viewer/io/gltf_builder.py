@@ -13,6 +13,7 @@ import numpy as np
 from viewer.core.geometry import column_extent
 from viewer.io.atomic import write_bytes_atomic
 from viewer.io.glb import ARRAY_BUFFER, COMPONENT_TYPES, ELEMENT_ARRAY_BUFFER, TYPES_BY_COMPONENTS, pack_glb
+from viewer.io.gltf_accessors import storable_float32
 
 __all__ = ["ARRAY_BUFFER", "ELEMENT_ARRAY_BUFFER", "GltfBuilder"]
 
@@ -26,7 +27,7 @@ class GltfBuilder:
         self._blob = bytearray()
 
     def add_accessor(self, array: np.ndarray, *, target: int | None = None, normalized: bool = False,
-                     bounds: bool | None = None, matrix: bool = False) -> int:
+                     bounds: bool | None = None, matrix: bool = False, name: str | None = None) -> int:
         """Append ``array`` and return its accessor index.
 
         Parameters
@@ -35,12 +36,20 @@ class GltfBuilder:
             (count, 4, 4) matrices for column vectors (stored column-major as glTF requires).
         target : ARRAY_BUFFER or ELEMENT_ARRAY_BUFFER, optional
         bounds : write ``min``/``max``; defaults to True for float VEC3 (POSITION needs them).
+        name : what the data is (``"POSITION of mesh 0"``), for the error when a float is beyond float32's range.
+
+        Raises
+        ------
+        PsdError
+            A finite float beyond float32's range (it would be written as infinity), naming the accessor, the
+            element and the value. NaN and infinity given as such are written: tests of the loader make bad files.
         """
         a = np.asarray(array)
+        if matrix or a.dtype.kind == "f":  # every number checked: beyond float32 it would be written as infinity
+            a = storable_float32(a, f"accessor {len(self.json['accessors'])}" + (f" ({name!r})" if name else ""),
+                                 keep_nonfinite=True)  # NaN given as NaN: the loader's tests write them on purpose
         if matrix:
-            a = np.ascontiguousarray(a.astype(np.float32).transpose(0, 2, 1)).reshape(len(a), 16)
-        if a.dtype == np.float64:
-            a = a.astype(np.float32)
+            a = np.ascontiguousarray(a.transpose(0, 2, 1)).reshape(len(a), 16)
         if a.dtype not in COMPONENT_TYPES:
             raise TypeError(f"unsupported accessor dtype {a.dtype}")
         a = np.ascontiguousarray(a.reshape(len(a), -1))

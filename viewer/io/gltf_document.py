@@ -29,8 +29,9 @@ import numpy as np
 
 from viewer.core.geometry import column_extent
 from viewer.errors import PsdError
-from viewer.io.atomic import write_bytes_atomic
+from viewer.io.atomic import OutputError, check_outputs, folder_lock, sibling_name, write_bytes_atomic
 from viewer.io.glb import ARRAY_BUFFER, COMPONENT_TYPES, FLOAT, TYPES_BY_COMPONENTS, pack_glb
+from viewer.io.gltf_accessors import storable_float32
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
 
 #: The name prefix of accessors this module made: only those are dropped again when an edit releases them, so the
@@ -48,14 +49,20 @@ class GltfDocument:
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
+        # The files a save may write over, as they were before reading (a change between is caught as a change).
+        self._stamps: dict[Path, tuple | None] = {_real(self.path): _stamp(self.path)}
         reader = ContainerReader(str(self.path), Limits(), [])
         doc, bin_chunk, is_glb = reader.read_document()
         self.doc: dict = copy.deepcopy(doc)
         self.is_glb = bool(is_glb)
-        buffers = reader.read_buffers(bin_chunk, is_glb=is_glb)
-        self.buffers: list[bytearray | None] = [bytearray(b) if b is not None else None for b in buffers]
         self._embedded = [isinstance(b, dict) and str(b.get("uri", "")).startswith("data:")
                           for b in self.doc.get("buffers", [])]
+        first = (self.doc.get("buffers") or [None])[0]
+        if not self.is_glb and isinstance(first, dict) and isinstance(first.get("uri"), str) and not self._embedded[0]:
+            side = _real(self.path.parent / first["uri"])  # rewritten in place by a save over the file
+            self._stamps.setdefault(side, _stamp(side))
+        buffers = reader.read_buffers(bin_chunk, is_glb=is_glb)
+        self.buffers: list[bytearray | None] = [bytearray(b) if b is not None else None for b in buffers]
         self.released: set[int] = set()  # accessors an edit stopped using (dropped on writing if unreferenced)
 
     def release(self, accessor: int) -> None:
@@ -69,8 +76,8 @@ class GltfDocument:
         """Append ``array`` ``(count, n)`` (float32 or an integer type) to buffer 0 as a new accessor, named
         ``psd: <name>`` (what :func:`_compact` may drop again once released)."""
         a = np.ascontiguousarray(np.asarray(array))
-        if a.dtype == np.float64:
-            a = a.astype(np.float32)
+        if a.dtype.kind == "f":
+            a = storable_float32(a, f"accessor {OWN_PREFIX}{name}" if name else "a new accessor", file=self.path)
         if a.dtype not in COMPONENT_TYPES:
             raise PsdError(f"cannot store {a.dtype} data in glTF")
         a = a.reshape(len(a), -1)
@@ -110,7 +117,9 @@ class GltfDocument:
         again and again (the viewer's live link) from growing."""
         accessors = self.doc.get("accessors", [])
         acc = accessors[index] if 0 <= index < len(accessors) else None
-        a = np.ascontiguousarray(np.asarray(array, np.float32)).reshape(len(array), -1)
+        label = acc.get("name") if isinstance(acc, dict) and isinstance(acc.get("name"), str) else None
+        a = storable_float32(array, f"accessor {index}" + (f" ({label!r})" if label else ""), file=self.path)
+        a = np.ascontiguousarray(a).reshape(len(array), -1)
         if not isinstance(acc, dict) or "sparse" in acc or acc.get("componentType") != FLOAT or \
                 acc.get("count") != len(a) or acc.get("type") != TYPES_BY_COMPONENTS.get(a.shape[1]) or \
                 "bufferView" not in acc:
@@ -184,10 +193,24 @@ class GltfDocument:
         """Write the document as ``out`` (default: over the file it came from), after checking that the loader
         reads it back (or that ``check(probe path)`` accepts it: an edit that must also solve); side files first,
         the main file last (each atomically). The probe is written beside ``out``, after the files the document
-        names were copied there, so it loads as the output will."""
-        out = Path(out) if out is not None else self.path
-        data, side = self.to_bytes(out)
-        probe = out.parent / f".{out.name}.check{out.suffix}"
+        names were copied there, so it loads as the output will.
+
+        Every path written (``out``, its ``.bin``, the probe) is checked first (``viewer.io.atomic.check_outputs``),
+        so a refusal leaves nothing behind. A file written over that changed since this document read it (another
+        edit, the viewer's live link) is refused, never overwritten: the check and the write hold a lock on its
+        folder, so of two edits at the same time one lands and the other is refused with a message saying so."""
+        try:
+            if out is not None:
+                check_outputs([out])  # the name as given: ``newdir/`` is a folder, not a file named newdir
+            out = Path(out) if out is not None else self.path
+            if out.suffix.lower() not in (".glb", ".gltf"):
+                raise OutputError(f"cannot write {str(out)!r}", path=str(out), reason="expected a file name ending "
+                                  "in .glb or .gltf (the file's form follows its extension)")
+            data, side = self.to_bytes(out)
+            probe = out.parent / sibling_name(out, f"check{out.suffix}")
+            check_outputs([out, *side, probe])
+        except OutputError as e:
+            raise PsdError(f"cannot write there ({e.reason}); nothing was written", file=e.path or str(out)) from None
         from viewer.io.gltf import load_scene
 
         copied: list[Path] = []
@@ -218,14 +241,37 @@ class GltfDocument:
                 raise PsdError(f"{why}; nothing was written", file=str(out), pointer=e.pointer, field=e.field) from None
             finally:
                 probe.unlink(missing_ok=True)
+            written = {_real(p) for p in (out, *side)}
+            with folder_lock(out.parent):
+                for source, stamp in self._stamps.items():
+                    if source in written and _stamp(source) != stamp:
+                        raise PsdError(f"{source.name} changed since this edit read it (another edit, or the viewer's "
+                                       "live link, wrote it meanwhile): nothing was written, so that edit is kept; "
+                                       "run this edit again on the new file", file=str(out))
+                for path, blob in side.items():
+                    write_bytes_atomic(path, blob)
+                write_bytes_atomic(out, data)
+                for source in self._stamps:
+                    if source in written:
+                        self._stamps[source] = _stamp(source)
         except PsdError:
             for c in copied:
                 c.unlink(missing_ok=True)
             raise
-        for path, blob in side.items():
-            write_bytes_atomic(path, blob)
-        write_bytes_atomic(out, data)
         return out
+
+
+def _real(path: Path) -> Path:
+    return Path(os.path.realpath(path))
+
+
+def _stamp(path: Path) -> tuple | None:
+    """What tells a file's versions apart: its inode (an atomic write makes a new one), size and modification time."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
 
 
 def _accessor_slots(doc: dict):
