@@ -110,3 +110,30 @@ def write_chain_rig(path, *, examples=None, solver=None, targets=None, seed: int
     b.json["extras"] = {"psd": psd}
     b.write(path)
     return psd
+
+
+def flat_pose_space(doc: dict) -> dict:
+    """A file's ``extras.psd`` in either layout of the rig format read flat, as tests check it: every driver's
+    ``axes`` and ``examples`` (each example with ``target`` when it has one target on the first mesh, and
+    ``targets`` as ``[(mesh, target)]``), ``mesh_node`` (the first deformed mesh), ``solver`` (the first driver's),
+    ``drivers`` (their names) and ``version``. Written from docs/rig-format.md, not from the parser."""
+    psd = doc["extras"]["psd"]
+    if "drivers" not in psd and "meshes" not in psd:
+        examples = [dict(e, targets=[(0, e["target"])]) for e in psd.get("examples", [])]
+        return {"version": 1, "axes": psd.get("axes", []), "examples": examples, "mesh_node": psd.get("mesh_node"),
+                "solver": psd.get("solver", {}), "drivers": ["pose"], "driver_of": {}}
+    axes, examples, driver_of = [], [], {}
+    for d in psd["drivers"]:
+        axes += d.get("axes", [])
+        for e in d.get("examples", []):
+            targets = [(t.get("mesh", 0), t["target"]) for t in e.get("targets", [])]
+            flat = dict(e, targets=targets)
+            if len(targets) == 1 and targets[0][0] == 0:
+                flat["target"] = targets[0][1]
+            examples.append(flat)
+            driver_of[e["name"]] = d["name"]
+        for a in d.get("axes", []):
+            driver_of[a["name"]] = d["name"]
+    return {"version": psd.get("version"), "axes": axes, "examples": examples,
+            "mesh_node": psd["meshes"][0]["node"], "solver": psd["drivers"][0].get("solver", {}),
+            "drivers": [d["name"] for d in psd["drivers"]], "driver_of": driver_of}

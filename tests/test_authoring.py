@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from cli_fuzz import split_glb
+from rig_factory import flat_pose_space
 from viewer import paths
 from viewer.commands.main import main
 from viewer.io.rigs import load_rig
@@ -117,7 +118,8 @@ def test_three_layered_examples_each_reproduced_at_its_pose(tmp_path, capsys):
     shutil.copy(FIGURE, rig_path)
     run(capsys, "axis", "add", rig_path, "knee_L", "--joint", "leg_joint_L_2", "--rotation-axis", "0,0,1",
         "--min", "0", "--max", "120")
-    run(capsys, "axis", "add", rig_path, "tension", "--min", "0", "--max", "1")
+    # tension shapes the knee (examples at knee and tension together): one driver, so --driver puts it with knee_L
+    run(capsys, "axis", "add", rig_path, "tension", "--min", "0", "--max", "1", "--driver", "pose")
     layers = [("knee_60", {"knee_L": 60.0}), ("knee_110", {"knee_L": 110.0}),
               ("knee_110_tense", {"knee_L": 110.0, "tension": 1.0})]
     sculpts = {}
@@ -310,7 +312,7 @@ def test_mesh_option_picks_the_deformed_mesh_of_a_multi_mesh_character(tmp_path,
     run(capsys, "axis", "add", rig_path, "smile_L", "--min", "0", "--max", "1", "--mesh", "Head")
     doc, _ = split_glb(rig_path.read_bytes())
     head = next(i for i, n in enumerate(doc["nodes"]) if n.get("name") == "Head" and "mesh" in n)
-    assert doc["extras"]["psd"]["mesh_node"] == head
+    assert flat_pose_space(doc)["mesh_node"] == head
     line = refused(capsys, "axis", "add", rig_path, "wide", "--min", "0", "--max", "1", "--mesh", "Torso")
     assert "deforms node" in line
 
@@ -333,7 +335,8 @@ def test_mirror_of_an_example_on_an_unsided_axis_is_not_made(tmp_path, capsys):
     skipped with a warning, and nothing is written."""
     rig_path = tmp_path / "arm.glb"
     shutil.copy(ARM, rig_path)
-    run(capsys, "axis", "add", rig_path, "tension", "--min", "0", "--max", "1")
+    # tension shapes the knee (examples at knee and tension together): one driver, so --driver puts it with knee_L
+    run(capsys, "axis", "add", rig_path, "tension", "--min", "0", "--max", "1", "--driver", "pose")
     rest = load_rig(str(rig_path)).geometry.positions.astype(np.float64)
     np.save(tmp_path / "t.npy", bump(rest, rest[0], 0.2 * diagonal_of(rest), 0.01 * diagonal_of(rest)))
     run(capsys, "example", "add", rig_path, "tense_L", "--pose", "tension=1", "--sculpt", tmp_path / "t.npy",
@@ -388,7 +391,7 @@ def test_singular_blended_skinning_is_solved_by_least_squares_and_reported(tmp_p
     """The candy wrapper: at a 180° twist a ring weighted half mid, half tip has a blended skin matrix of rank 1
     (its y and z columns cancel). Those vertices cannot be inverted; they are solved by least squares, reported with
     their count and the worst ones, and every other vertex is inverted exactly."""
-    from rig_factory import AXES, write_chain_rig
+    from rig_factory import flat_pose_space, AXES, write_chain_rig
 
     rig_path = tmp_path / "chain.glb"
     axes = [dict(a, min=-180.0, max=180.0) if a["name"] == "twist" else a for a in AXES]

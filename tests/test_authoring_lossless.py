@@ -23,6 +23,7 @@ import struct
 from pathlib import Path
 
 import numpy as np
+from rig_factory import flat_pose_space
 import pytest
 
 from gltf_validator import issue_set, validate_many
@@ -111,7 +112,7 @@ def sculpt_at(capsys, rig: Path, folder: Path, name: str, poses: list[str], cent
 
 
 def psd_mesh(doc: dict) -> int:
-    return doc["nodes"][doc["extras"]["psd"]["mesh_node"]]["mesh"]
+    return doc["nodes"][flat_pose_space(doc)["mesh_node"]]["mesh"]
 
 
 def target_count(doc: dict, mesh: int) -> list[int]:
@@ -131,9 +132,19 @@ def assert_lossless(before: dict, after: dict, mesh: int, added: int, *, buffer_
         if isinstance(before.get(key), list) and key not in ("accessors", "bufferViews"):
             assert len(after.get(key, [])) == len(before[key]), f"top-level {key} changed length"
     simple = set(before) | set(after)
-    simple -= {"accessors", "bufferViews", "buffers", "extras", "meshes", "animations"}
+    simple -= {"accessors", "bufferViews", "buffers", "extras", "meshes", "animations", "scenes"}
     for key in simple:
         assert after.get(key) == before.get(key), f"top-level {key} changed"
+    # the scenes: as they were, but for the copy of a version-2 pose space in the default scene's extras (Blender
+    # keeps scene extras and drops the root's; docs/rig-format.md)
+    scenes = copy.deepcopy(after.get("scenes"))
+    for scene in scenes or []:
+        if isinstance(scene.get("extras"), dict) and "psd" in scene["extras"]:
+            assert scene["extras"]["psd"] == after["extras"]["psd"], "the scene's copy of extras.psd differs"
+            del scene["extras"]["psd"]
+            if not scene["extras"] and "extras" not in (before["scenes"][0] if before.get("scenes") else {}):
+                del scene["extras"]
+    assert scenes == before.get("scenes"), "top-level scenes changed"
     # old accessors and views are kept as they were, in place; the new ones are appended
     for key in ("accessors", "bufferViews"):
         old = before.get(key, [])
@@ -291,7 +302,7 @@ def test_the_animations_still_play_after_an_edit(tmp_path, capsys, sample):
     old, new = load_scene(str(sample)), load_scene(str(rig))
     old_rig, new_rig = load_rig(str(sample)), load_rig(str(rig))
     assert len(new.animations) == len(old.animations) > 0
-    node = after["extras"]["psd"]["mesh_node"]
+    node = flat_pose_space(after)["mesh_node"]
     for a, anim in enumerate(old.animations):
         assert new.animations[a].name == anim.name
         for ca, cb in zip(anim.channels, new.animations[a].channels):
@@ -339,7 +350,7 @@ def test_example_remove_renumbers_and_returns_to_the_original(tmp_path, capsys, 
     mesh = psd_mesh(two)
     t0 = len(before["meshes"][mesh]["primitives"][0].get("targets", []))
     assert_lossless(before, two, mesh, added=2)
-    assert [(e["name"], e["target"]) for e in two["extras"]["psd"]["examples"]] == [("first", t0), ("second", t0 + 1)]
+    assert [(e["name"], e["target"]) for e in flat_pose_space(two)["examples"]] == [("first", t0), ("second", t0 + 1)]
     rig_two = load_rig(str(rig))
     deltas_second = np.array(rig_two.geometry.targets[t0 + 1])
     assert np.abs(deltas_second).max() > 0
@@ -348,7 +359,7 @@ def test_example_remove_renumbers_and_returns_to_the_original(tmp_path, capsys, 
     run(capsys, "example", "remove", rig, "first")
     one, _ = read_gltf(rig)
     assert_lossless(before, one, mesh, added=1)
-    assert [(e["name"], e["target"]) for e in one["extras"]["psd"]["examples"]] == [("second", t0)]
+    assert [(e["name"], e["target"]) for e in flat_pose_space(one)["examples"]] == [("second", t0)]
     # the first's accessors and bytes were dropped (renumbering the later ones); the second's are the same data
     strip = lambda acc: {k: v for k, v in acc.items() if k != "bufferView"}  # noqa: E731
     assert [{k: strip(one["accessors"][i]) for k, i in p["targets"][t0].items()}
@@ -369,7 +380,7 @@ def test_example_remove_renumbers_and_returns_to_the_original(tmp_path, capsys, 
 
     run(capsys, "example", "remove", rig, "second")
     none, _ = read_gltf(rig)
-    assert none["extras"]["psd"]["examples"] == []
+    assert flat_pose_space(none)["examples"] == []
     assert target_count(none, mesh) == target_count(before, mesh)
     for pb, pa in zip(before["meshes"][mesh]["primitives"], none["meshes"][mesh]["primitives"]):
         assert pa == pb

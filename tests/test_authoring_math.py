@@ -21,6 +21,7 @@ from scipy.interpolate import RBFInterpolator
 from scipy.spatial.transform import Rotation
 
 from cli_fuzz import split_glb
+from rig_factory import flat_pose_space
 from viewer import paths
 from viewer.commands.main import main
 from viewer.io.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
@@ -143,8 +144,8 @@ def reference_lbs(path, joint_degrees: dict[str, tuple], *, order: str = "ZYX", 
 
 def example_target(path, example: str) -> np.ndarray:
     doc, blob = read_glb(path)
-    mesh = doc["meshes"][doc["nodes"][doc["extras"]["psd"]["mesh_node"]]["mesh"]]
-    k = next(e["target"] for e in doc["extras"]["psd"]["examples"] if e["name"] == example)
+    mesh = doc["meshes"][doc["nodes"][flat_pose_space(doc)["mesh_node"]]["mesh"]]
+    k = next(e["target"] for e in flat_pose_space(doc)["examples"] if e["name"] == example)
     return np.concatenate([accessor(doc, blob, p["targets"][k]["POSITION"]) for p in mesh["primitives"]])
 
 
@@ -354,7 +355,7 @@ def test_mirror_on_an_exactly_symmetric_rig(tmp_path, capsys):
     out, err = run_err(capsys, "mirror", rig)
     assert "mirrored knee_R_45, knee_R_90" in out and "warning" not in err
     doc, _ = read_glb(rig)
-    psd = doc["extras"]["psd"]
+    psd = flat_pose_space(doc)
     axes = {a["name"]: a for a in psd["axes"]}
     assert axes["knee_R"]["joint"] == 5 and (axes["knee_R"]["min"], axes["knee_R"]["max"]) == (0, 120)
     assert {e["name"]: e["pose"] for e in psd["examples"]} == {
@@ -397,7 +398,7 @@ def test_mirror_on_an_exactly_symmetric_rig(tmp_path, capsys):
     out = run(capsys, "mirror", rig)
     assert "mirrored knee_L_90" in out
     assert np.abs(example_target(rig, "knee_L_90") - left_targets[90]).max() == 0.0
-    assert [a["name"] for a in read_glb(rig)[0]["extras"]["psd"]["axes"]] == ["knee_L", "knee_R"]
+    assert [a["name"] for a in flat_pose_space(read_glb(rig)[0])["axes"]] == ["knee_L", "knee_R"]
 
 
 def test_mirror_reports_unmatched_vertices(tmp_path, capsys):
@@ -439,7 +440,7 @@ def test_mirror_on_a_mesh_with_seam_duplicates(tmp_path, capsys):
     run(capsys, "example", "add", rig, "knee_L_90", "--pose", "knee_L=90", "--sculpt", tmp_path / "sculpt.npy")
     out, err = run_err(capsys, "mirror", rig)
     assert "mirrored knee_R_90" in out and "no mirror vertex" not in err
-    axes = {a["name"]: a for a in read_glb(rig)[0]["extras"]["psd"]["axes"]}
+    axes = {a["name"]: a for a in flat_pose_space(read_glb(rig)[0])["axes"]}
     assert doc["nodes"][axes["knee_R"]["joint"]]["name"] == "leg_joint_R_2"
 
     # the reference map: every vertex at exactly the reflected position
@@ -497,7 +498,7 @@ def face_examples():
     """The face rig's examples as the solve should see them, from the JSON: u = (value − default)/(max − min),
     the default pose first as a zero example (no example sits there), deltas flattened over every coordinate."""
     doc, blob = read_glb(FACE)
-    psd = doc["extras"]["psd"]
+    psd = flat_pose_space(doc)
     axes = psd["axes"]
     mesh = doc["meshes"][doc["nodes"][psd["mesh_node"]]["mesh"]]
     names, centers, values = [], [], []
@@ -645,10 +646,10 @@ def test_tune_write_stores_the_best_setting_only(tmp_path, capsys):
     zero = float(re.search(r"predicting zero \(no interpolation\): LOO RMS (\S+)", text).group(1))
     assert float(lowest.group(5)) < 0.5 * zero
     after, after_bin = read_glb(rig)
-    solver = after["extras"]["psd"]["solver"]
+    solver = flat_pose_space(after)["solver"]
     assert solver["kernel"] == best.group(1) and solver["smoothing"] == pytest.approx(float(best.group(3)))
     assert solver["polynomial"] == int(best.group(4)) and solver["method"] == "rbf"
-    assert solver["weighted"] == before["extras"]["psd"]["solver"]["weighted"]
+    assert solver["weighted"] == flat_pose_space(before)["solver"]["weighted"]
     if best.group(2) != "-":
         assert solver["sigma"] == pytest.approx(float(best.group(2)), rel=1e-3)
     del after["extras"]["psd"]["solver"], before["extras"]["psd"]["solver"]
@@ -672,7 +673,7 @@ def test_axis_remove_refused_while_an_example_uses_it(tmp_path, capsys):
     run(capsys, "example", "remove", rig, "knee_L_90")
     run(capsys, "axis", "remove", rig, "knee_L")
     doc, _ = read_glb(rig)
-    assert doc["extras"]["psd"]["axes"] == [] and doc["extras"]["psd"]["examples"] == []
+    assert flat_pose_space(doc)["axes"] == [] and flat_pose_space(doc)["examples"] == []
     assert "targets" not in doc["meshes"][0]["primitives"][0]
     # the bundled face: every example uses valence, the message names them
     line = refused(capsys, "axis", "remove", FACE, "valence")

@@ -204,6 +204,6 @@ def test_minimal_version_1_pose_space_loads_with_defaults_and_newer_versions_war
     np.testing.assert_allclose(rig.deform({"bend": 60.0}), rig.deform({"bend": 60.0}, mode="blend", weights=[1.0]),
                                atol=POSITION_ATOL)
     write_chain_rig(path, examples=[("bend_60", {"bend": 60.0})],
-                    replace_psd={**minimal, "version": 2, "future_block": {}})
+                    replace_psd={**minimal, "version": 3, "future_block": {}})
     codes = {w.code for w in load_rig(path).warnings}
     assert {"RIG_NEWER_VERSION", "RIG_UNKNOWN_FIELD"} <= codes

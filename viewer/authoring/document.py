@@ -5,6 +5,7 @@ everything that counts them: ``mesh.weights``, ``targetNames``, node weights, we
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -49,44 +50,291 @@ def open_document(path):
     return GltfDocument(path)
 
 
-def pose_space_json(doc, scene, *, create: bool, mesh=None) -> dict:
-    from viewer.io.rig_format import default_mesh_node
+#: A new pose space's solver (what ``psd axis add`` writes when it makes a plain glTF a rig).
+NEW_SOLVER = {"method": "rbf", "kernel": "gaussian", "sigma": 0.35, "smoothing": 0.0, "polynomial": -1,
+              "weighted": False}
 
-    extras = doc.doc.setdefault("extras", {})
-    if not isinstance(extras, dict):
-        raise PsdError("the root 'extras' is not an object", file=str(doc.path), pointer="/extras")
-    psd = extras.get("psd")
-    if psd is None:
-        if not create:
-            raise PsdError("this file has no pose space (extras.psd): add an axis first (psd axis add)",
-                           file=str(doc.path), pointer="/extras/psd")
+
+class PoseSpaceJson:
+    """The ``extras.psd`` object of a document, in either layout of the rig format, for edits.
+
+    Version 1 is one driver on one mesh (``axes``, ``examples``, ``solver``, ``mesh_node``); version 2 has
+    ``drivers`` and ``meshes`` (docs/rig-format.md). Edits see drivers either way (:meth:`drivers`: version 1's one
+    driver is a view of the top-level lists, so edits write through) and the file stays version 1 until an edit needs
+    version 2 (:meth:`upgrade`: a second driver or mesh, a swing axis, a helper joint).
+    """
+
+    def __init__(self, doc, psd: dict):
+        self.doc = doc
+        self.psd = psd
+
+    @property
+    def file(self) -> str:
+        return str(self.doc.path)
+
+    @property
+    def version(self) -> int:
+        return 2 if ("drivers" in self.psd or "meshes" in self.psd) else 1
+
+    # ------------------------------------------------------------------ structure
+    def drivers(self) -> list[dict]:
+        """Every driver as ``{"name", "axes", "examples", "solver"}`` dicts (version 1: one, over the top level)."""
+        if self.version == 1:
+            self.psd.setdefault("axes", [])
+            self.psd.setdefault("examples", [])
+            if getattr(self, "_v1", None) is None:
+                self._v1 = _V1Driver(self.psd)  # one view, so that drivers compare by identity
+            return [self._v1]
+        return self.psd.setdefault("drivers", [])
+
+    def meshes(self) -> list[int]:
+        """The deformed mesh nodes (version 1: ``[mesh_node]``)."""
+        if self.version == 1:
+            return [int(self.psd["mesh_node"])]
+        return [int(m["node"]) for m in self.psd.get("meshes", [])]
+
+    def mesh_of(self, m: int) -> int:
+        """The glTF mesh index of deformed mesh ``m``."""
+        node = self.meshes()[m]
+        return int(self.doc.doc["nodes"][node]["mesh"])
+
+    def upgrade(self) -> None:
+        """Rewrite a version-1 object as version 2, in place (same driver, axes, examples and solver; names beside
+        node indices)."""
+        if self.version == 2:
+            return
+        old = self.psd
+        node = int(old["mesh_node"])
+        driver = {"name": self._v1_driver_name(), "axes": old.get("axes", []),
+                  "examples": [_v2_example(e) for e in old.get("examples", [])],
+                  "solver": old.get("solver", dict(NEW_SOLVER))}
+        new = {"version": 2, "meshes": [self._node_entry(node)], "drivers": [driver]}
+        for key in ("generator", "description"):
+            if key in old:
+                new[key] = old[key]
+        old.clear()
+        old.update(new)
+        self._v1 = None
+        for d in self.drivers():
+            for axis in d["axes"]:
+                self.name_joint(axis)
+
+    def _v1_driver_name(self) -> str:
+        """Version 1's driver, named when the file becomes version 2: after its joint when its axes turn one, else
+        ``abstract`` when none turns a joint, else ``pose``."""
+        joints = {a.get("joint") for a in self.psd.get("axes", []) if isinstance(a, dict)}
+        if len(joints) == 1 and None not in joints:
+            name = self.doc.doc["nodes"][int(next(iter(joints)))].get("name")
+            if isinstance(name, str) and name:
+                return name
+        return "abstract" if joints == {None} else "pose"
+
+    def _node_entry(self, node: int) -> dict:
+        name = self.doc.doc["nodes"][node].get("name")
+        return {"node": node, "name": name} if isinstance(name, str) and name else {"node": node}
+
+    def name_joint(self, entry: dict) -> None:
+        """Write the node's name beside a joint index (version 2 finds the node again by it)."""
+        joint = entry.get("joint")
+        if isinstance(joint, int):
+            name = self.doc.doc["nodes"][joint].get("name")
+            if isinstance(name, str) and name:
+                entry["joint_name"] = name
+
+    def add_mesh(self, node: int) -> int:
+        """Deformed mesh index of ``node``, added to ``meshes`` when new (upgrading to version 2)."""
+        if node in self.meshes():
+            return self.meshes().index(node)
+        self.upgrade()
+        self.psd["meshes"].append(self._node_entry(node))
+        return len(self.psd["meshes"]) - 1
+
+    # ------------------------------------------------------------------ lookups
+    def axis(self, name: str) -> tuple[dict, dict]:
+        """``(driver, axis)`` of axis ``name``."""
+        for d in self.drivers():
+            for a in d["axes"]:
+                if isinstance(a, dict) and a.get("name") == name:
+                    return d, a
+        raise PsdError(f"no axis {name!r}; the rig has {', '.join(self.axis_names()) or 'none'}", file=self.file,
+                       pointer="/extras/psd")
+
+    def axis_names(self) -> list[str]:
+        return [a.get("name") for d in self.drivers() for a in d["axes"] if isinstance(a, dict)]
+
+    def example(self, name: str) -> tuple[dict, dict] | None:
+        """``(driver, example)`` of example ``name``, or None."""
+        for d in self.drivers():
+            for e in d["examples"]:
+                if isinstance(e, dict) and e.get("name") == name:
+                    return d, e
+        return None
+
+    def example_names(self) -> list[str]:
+        return [e.get("name") for d in self.drivers() for e in d["examples"] if isinstance(e, dict)]
+
+    def driver(self, name: str) -> dict | None:
+        return next((d for d in self.drivers() if d.get("name") == name), None)
+
+    def new_driver(self, name: str, solver: dict | None = None) -> dict:
+        """A new, empty driver ``name`` (upgrading to version 2), with the first driver's solver by default."""
+        self.upgrade()
+        first = self.drivers()[0]["solver"] if self.drivers() else NEW_SOLVER
+        driver = {"name": name, "axes": [], "examples": [], "solver": dict(solver or first)}
+        self.drivers().append(driver)
+        return driver
+
+    # ------------------------------------------------------------------ an example's targets
+    def targets(self, example: dict) -> list[tuple[int, int]]:
+        """``[(deformed mesh index, morph target index)]`` of an example."""
+        if self.version == 1:
+            return [(0, int(example["target"]))]
+        return [(int(t.get("mesh", 0)), int(t["target"])) for t in example.get("targets", [])]
+
+    def set_targets(self, example: dict, targets: list[tuple[int, int]]) -> None:
+        if self.version == 1 and len(targets) == 1 and targets[0][0] == 0:
+            example["target"] = int(targets[0][1])
+            return
+        self.upgrade()
+        example.pop("target", None)
+        example["targets"] = [{"mesh": int(m), "target": int(t)} for m, t in targets]
+
+    def renumber_after_removal(self, m: int, removed: int) -> None:
+        """Every example's target on deformed mesh ``m`` above ``removed`` moves down one."""
+        for d in self.drivers():
+            for e in d["examples"]:
+                if isinstance(e, dict):
+                    self.set_targets(e, [(mm, t - 1 if mm == m and t > removed else t)
+                                         for mm, t in self.targets(e)])
+
+
+class _V1Driver(dict):
+    """Version 1's one driver, a view over the top-level ``axes``, ``examples`` and ``solver`` of ``psd``."""
+
+    def __init__(self, psd: dict):
+        super().__init__(name="pose")
+        self.psd = psd
+
+    def __getitem__(self, key):
+        if key in ("axes", "examples"):
+            return self.psd.setdefault(key, [])
+        if key == "solver":
+            return self.psd.setdefault("solver", {})
+        return super().__getitem__(key)
+
+    def __setitem__(self, key, value):
+        if key in ("axes", "examples", "solver"):
+            self.psd[key] = value
+        else:
+            super().__setitem__(key, value)
+
+    def get(self, key, default=None):
+        if key in ("axes", "examples", "solver"):
+            return self.psd.get(key, default)
+        return super().get(key, default)
+
+
+def _v2_example(e: dict) -> dict:
+    out = {k: v for k, v in e.items() if k != "target"}
+    if isinstance(e, dict) and "target" in e:
+        out["targets"] = [{"mesh": 0, "target": e["target"]}]
+    return out
+
+
+class RigEdit:
+    """One edit of a rig file: the file as psd reads it (a refused file is refused here, with its own error), its
+    lossless document, and its pose space JSON (:class:`PoseSpaceJson`).
+
+    Parameters
+    ----------
+    path : the file (a bundled rig's name too: read-only, so only with ``out``)
+    out : where the edit will be written (None: over ``path``)
+    create : a plain glTF becomes a rig (``mesh``: the deformed mesh node, by name or index)
+    require : what the edit needs to find: ``"axes"``, ``"examples"`` (a message saying how to get them otherwise)
+    """
+
+    def __init__(self, path, *, out=None, create: bool = False, mesh=None, require: str | None = None):
+        from viewer import paths
+        from viewer.io.rigs import rig_from_scene
+
+        if paths.is_bundled_name(str(path)):
+            if out is None:
+                raise PsdError(f"{path!r} is a bundled rig and read-only: write the edited rig elsewhere with "
+                               f"-o OUT.glb (psd ... {path} ... -o my_{path}.glb)", file=str(paths.bundled_rig(path)))
+            path = paths.bundled_rig(str(path))
+        self.path = path
+        self.out = out
+        self.scene = read_scene(path)
+        self.rig = rig_from_scene(self.scene) if "psd" in self.scene.extras or self.scene.scene_extras.get("psd") \
+            else None
+        self.doc = open_document(path)
+        extras = self.doc.doc.setdefault("extras", {})
+        if not isinstance(extras, dict):
+            raise PsdError("the root 'extras' is not an object", file=str(path), pointer="/extras")
+        psd = extras.get("psd")
+        if psd is None and self.scene.scene_extras.get("psd") is not None:
+            psd = extras["psd"] = self.scene.scene_extras["psd"]  # read there (Blender): written at the root too
+        if psd is None:
+            if not create:
+                raise PsdError("this file has no pose space (extras.psd): add an axis first (psd axis add)",
+                               file=str(path), pointer="/extras/psd")
+            psd = extras["psd"] = self._new_pose_space(mesh)
+        elif mesh is not None and node_index(self.scene, mesh, mesh=True) not in PoseSpaceJson(self.doc, psd).meshes():
+            raise PsdError(f"--mesh {mesh}: the pose space deforms node(s) "
+                           f"{', '.join(map(str, PoseSpaceJson(self.doc, psd).meshes()))} already (--mesh chooses "
+                           "the mesh only when the first axis makes the file a rig)", file=str(path),
+                           pointer="/extras/psd")
+        self.json = PoseSpaceJson(self.doc, psd)
+        if require == "axes" and not self.json.axis_names():
+            raise PsdError("this file has no pose-space axes: add one first (psd axis add)", file=str(path),
+                           pointer="/extras/psd")
+        if require == "examples" and not self.json.example_names():
+            raise PsdError("this rig has no examples", file=str(path), pointer="/extras/psd")
+
+    def _new_pose_space(self, mesh) -> dict:
+        from viewer.io.rig_format import default_mesh_node
+
+        scene = self.scene
         node = default_mesh_node(scene) if mesh is None else node_index(scene, mesh, mesh=True)
         if node is None:
-            raise PsdError("this file has no mesh node to deform", file=str(doc.path), pointer="/nodes")
+            raise PsdError("this file has no mesh node to deform", file=str(self.path), pointer="/nodes")
         if scene.nodes[node].mesh is None:
             names = ", ".join(f"{i} {scene.nodes[i].name or ''}".strip() for i in scene.mesh_nodes()[:20])
-            raise PsdError(f"--mesh {mesh}: node {node} has no mesh; the mesh nodes are {names}", file=str(doc.path),
-                           pointer=f"/nodes/{node}")
-        psd = extras["psd"] = {"version": 1, "mesh_node": node, "axes": [], "examples": [],
-                               "solver": {"method": "rbf", "kernel": "gaussian", "sigma": 0.35, "smoothing": 0.0,
-                                          "polynomial": -1, "weighted": False}}
-    elif mesh is not None and node_index(scene, mesh, mesh=True) != psd.get("mesh_node"):
-        raise PsdError(f"--mesh {mesh}: the pose space deforms node {psd.get('mesh_node')} already (--mesh chooses it "
-                       "only when the first axis makes the file a rig)", file=str(doc.path),
-                       pointer="/extras/psd/mesh_node")
-    psd.setdefault("axes", [])
-    psd.setdefault("examples", [])
-    return psd
+            raise PsdError(f"--mesh {mesh}: node {node} has no mesh; the mesh nodes are {names}",
+                           file=str(self.path), pointer=f"/nodes/{node}")
+        return {"version": 1, "mesh_node": node, "axes": [], "examples": [], "solver": dict(NEW_SOLVER)}
 
+    def save(self, check: Callable | None = None) -> Path:
+        """Write the edit (atomically, after the probe: the written file loads as a rig and every driver solves;
+        ``check(rig)`` may ask more) and return where. A file psd would refuse is never written: the refusal says
+        what in it is wrong."""
+        from viewer.io.rigs import load_rig
 
-def deformed_mesh(doc, psd) -> int:
-    node = psd.get("mesh_node")
-    nodes = doc.doc.get("nodes", [])
-    if not isinstance(node, int) or not 0 <= node < len(nodes) or "mesh" not in nodes[node]:
-        raise PsdError(f"extras.psd.mesh_node {node!r} is not a mesh node", file=str(doc.path),
-                       pointer="/extras/psd/mesh_node")
-    return int(nodes[node]["mesh"])
+        if self.json.version == 2:
+            self.write_scene_copy()
 
+        def probe(path) -> None:
+            try:
+                rig = load_rig(str(path))
+                if rig.pose_space is not None:
+                    rig.solved
+                if check is not None:
+                    check(rig)
+            except PsdError as e:
+                raise PsdError(f"the edit would write a rig psd refuses: {e.message}", pointer=e.pointer,
+                               field=e.field) from None
+
+        return self.doc.save(self.out, check=probe)
+
+    def write_scene_copy(self) -> None:
+        """Version 2 is written to the default scene's extras too, so it survives Blender (docs/rig-format.md)."""
+        scenes = self.doc.doc.get("scenes")
+        index = self.doc.doc.get("scene", 0)
+        if isinstance(scenes, list) and isinstance(index, int) and 0 <= index < len(scenes) \
+                and isinstance(scenes[index], dict):
+            extras = scenes[index].setdefault("extras", {})
+            if isinstance(extras, dict):
+                extras["psd"] = self.json.psd
 
 
 def target_names(mesh: dict, count: int) -> list[str]:
@@ -172,6 +420,8 @@ def remove_target(doc, mesh_index: int, index: int) -> None:
     count = len(mesh["primitives"][0].get("targets", []))
     names = target_names(mesh, count)
     for p in mesh["primitives"]:
+        if index >= len(p.get("targets", [])):
+            continue  # a primitive without this target (the loader accepts it): nothing of it to remove
         for accessor in p["targets"][index].values():
             doc.release(accessor)
         del p["targets"][index]

@@ -4,21 +4,10 @@ morph target); the posed mesh to sculpt on (``psd pose --obj``)."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 
 import numpy as np
 
-from viewer.authoring.document import (
-    Warn,
-    add_target,
-    deformed_mesh,
-    open_document,
-    pose_space_json,
-    pose_text,
-    read_scene,
-    remove_target,
-    set_target,
-)
+from viewer.authoring.document import RigEdit, Warn, add_target, pose_text, remove_target, set_target
 from viewer.core.geometry import bbox_diagonal
 from viewer.errors import PsdError
 
@@ -66,28 +55,85 @@ def derived_normals(rig, delta: np.ndarray) -> np.ndarray:
     return (vertex_normals(g.positions + delta, g.indices) - g.normals).astype(np.float32)
 
 
+def example_driver(rig, pose: Mapping[str, float], driver: str | None = None) -> int:
+    """The driver an example at ``pose`` belongs to: the one of its axes (axes of two drivers refused, naming both),
+    ``driver`` for a pose that names none, or the rig's only driver."""
+    ps = rig.pose_space
+    found = sorted({ps.driver_of_axis(a) for a in pose})
+    if len(found) > 1:
+        names = [ps.drivers[d].name for d in found]
+        axes = ["{}: {}".format(ps.drivers[d].name, ", ".join(a for a in pose if ps.driver_of_axis(a) == d))
+                for d in found]
+        raise PsdError(f"the pose names axes of drivers {' and '.join(map(repr, names))} ({'; '.join(axes)}): an "
+                       "example belongs to one driver; pose the other driver's axes in an example of its own")
+    if found:
+        if driver is not None and ps.drivers[found[0]].name != driver:
+            raise PsdError(f"--driver {driver}: the pose's axes are driver {ps.drivers[found[0]].name!r}'s")
+        return found[0]
+    if driver is not None:
+        return [d.name for d in ps.drivers].index(ps.driver(driver).name)
+    if len(ps.drivers) == 1:
+        return 0
+    raise PsdError(f"an example at the default pose names no axis, so its driver is not known: give --driver "
+                   f"({', '.join(d.name for d in ps.drivers)})")
+
+
+def helper_offsets(rig, helpers: Mapping) -> list[dict]:
+    """``{joint name or index: (rx, ry, rz[, tx, ty, tz])}`` (degrees about the joint's local X, Y, Z, applied X
+    first as ``--joint``; translation in its parent's units) → the ``helpers`` entries of an example."""
+    from viewer.core.posing import joint_rotation
+
+    out = []
+    for key, values in helpers.items():
+        values = [float(v) for v in values]
+        if len(values) not in (3, 6) or not np.isfinite(values).all():
+            raise PsdError(f"--helper {key}: expected RX,RY,RZ[:TX,TY,TZ] (finite numbers)")
+        joint = key if isinstance(key, (int, np.integer)) else rig.joint_index(str(key))
+        q = joint_rotation(np.array([0.0, 0.0, 0.0, 1.0]), values[:3])
+        entry = {"joint": int(joint), "rotation": [float(x) for x in q]}
+        if len(values) == 6:
+            entry["translation"] = values[3:]
+        name = rig.scene.nodes[int(joint)].name
+        if name:
+            entry["joint_name"] = name
+        out.append(entry)
+    return out
+
+
+def _mesh_pieces(rig) -> list[slice]:
+    """The vertex range of each deformed mesh in the rig's concatenated vertices."""
+    parts = rig.parts
+    return list(parts.vertex_slices) if parts is not None and len(rig.pose_space.meshes) > 1 else \
+        [slice(0, rig.vertex_count)]
+
+
 def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, space: str = "posed", out=None,
-                warn: Warn | None = None, replace: bool = False) -> str:
-    """``psd example add``: the sculpt at ``pose`` becomes example ``name`` (a new morph target on the mesh).
+                warn: Warn | None = None, replace: bool = False, driver: str | None = None,
+                helpers: Mapping | None = None) -> str:
+    """``psd example add``: the sculpt at ``pose`` becomes example ``name`` of the driver of its axes: a new morph
+    target on each deformed mesh the sculpt changes (one mesh: always one), and ``helpers`` (joint → rx, ry, rz[, tx,
+    ty, tz]) the helper joints' offsets at the example.
 
     ``replace`` (the viewer's live link): an existing example of that name at the same pose gets the sculpt's
-    corrective in place of its own (same target index), instead of being refused."""
-    from viewer.io.rigs import load_rig
+    corrective in place of its own (same target indices), instead of being refused."""
     from viewer.io.sculpts import read_sculpt
 
-    rig = load_rig(str(path))
-    if rig.pose_space is None or not rig.pose_space.axes:
-        raise PsdError("this file has no pose-space axes: add one first (psd axis add)", file=str(path),
-                       pointer="/extras/psd/axes")
+    name = str(name).strip()
+    if not name:
+        raise PsdError("the example needs a name (an empty NAME was given)")
+    edit = RigEdit(path, out=out, require="axes")
+    rig, json = edit.rig, edit.json
     full = rig.pose_space.complete(pose)
-    if name in rig.example_names:
+    d = example_driver(rig, pose, driver)
+    existing = json.example(name)
+    if existing is not None:
         if not replace:
             raise PsdError(f"example {name!r} exists already (psd example remove it first)", file=str(path),
-                           pointer="/extras/psd/examples")
+                           pointer="/extras/psd")
         there = rig.example_pose(name)
         if there != full:
             raise PsdError(f"example {name!r} is at {pose_text(there)}, not {pose_text(full)}: remove it or pick "
-                           "another name", file=str(path), pointer="/extras/psd/examples")
+                           "another name", file=str(path), pointer="/extras/psd")
     sculpt = read_sculpt(sculpt_path, rig.vertex_count)
     delta, report = sculpt_to_delta(rig, full, sculpt, space)
     if report is not None and report.ill_conditioned and warn is not None:
@@ -97,29 +143,38 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
     if warn is not None and size > 0 and reach > SCULPT_REACH_WARN * size:
         warn(f"{sculpt_path}: the sculpt moves vertices up to {reach:.3g} ({reach / size:.2g}x the mesh's size) from "
              f"the mesh at {pose_text(full)}: is it this mesh, in this vertex order, posed at this pose?")
-    doc = open_document(path)
-    psd = pose_space_json(doc, rig.scene, create=False)
-    mesh_index = deformed_mesh(doc, psd)
-    if name in rig.example_names:
-        target = int(next(e["target"] for e in psd["examples"] if isinstance(e, dict) and e.get("name") == name))
-        set_target(doc, mesh_index, target, delta, derived_normals(rig, delta))
+    normals = derived_normals(rig, delta)
+    pieces = _mesh_pieces(rig)
+    if existing is not None:
+        for m, t in json.targets(existing[1]):
+            set_target(edit.doc, json.mesh_of(m), t, delta[pieces[m]], normals[pieces[m]])
+        targets = json.targets(existing[1])
     else:
-        target = add_target(doc, mesh_index, name, delta, derived_normals(rig, delta))
-        psd["examples"].append({"name": name, "target": target, "pose": {k: float(v) for k, v in dict(pose).items()}})
+        moved = [m for m, piece in enumerate(pieces) if np.any(delta[piece] != 0)] or [0]
+        targets = [(m, add_target(edit.doc, json.mesh_of(m), name, delta[pieces[m]], normals[pieces[m]]))
+                   for m in moved]
+        offsets = helper_offsets(rig, helpers or {})
+        if offsets or len(json.drivers()) > 1 or len(pieces) > 1:
+            json.upgrade()
+        example = {"name": name, "pose": {k: float(v) for k, v in dict(pose).items()}}
+        json.set_targets(example, targets)
+        if offsets:
+            example["helpers"] = offsets
+        json.drivers()[d]["examples"].append(example)
     posed = None
 
-    def check(probe: Path) -> None:
+    def check(checked) -> None:
         nonlocal posed
-        checked = load_rig(str(probe))
-        checked.solved  # a meaningless solve is refused here, before anything is written
         posed = checked.deform(full, mode="psd")
 
-    written = doc.save(out, check=check)
+    written = edit.save(check)
     err = ""
     if space == "posed" and posed is not None:
         diag = float(np.linalg.norm(np.ptp(sculpt, axis=0))) or 1.0
         err = f"; PSD at the pose matches the sculpt to {np.abs(posed - sculpt).max() / diag:.2g} of its size"
-    return f"wrote {written}: example {name!r} (target {target}) at {pose_text(full)}{err}"
+    where = ", ".join(f"target {t}" + (f" of mesh {json.meshes()[m]}" if len(pieces) > 1 else "") for m, t in targets)
+    in_driver = f" in driver {rig.pose_space.drivers[d].name!r}" if len(rig.pose_space.drivers) > 1 else ""
+    return f"wrote {written}: example {name!r} ({where}){in_driver} at {pose_text(full)}{err}"
 
 
 def write_posed_obj(path, rig, positions: np.ndarray, mode: str) -> str:
@@ -135,22 +190,24 @@ def write_posed_obj(path, rig, positions: np.ndarray, mode: str) -> str:
 
 
 def example_remove(path, name: str, *, out=None) -> str:
-    """``psd example remove``: its morph target goes too, and the later targets are renumbered."""
-    scene = read_scene(path)
-    doc = open_document(path)
-    psd = pose_space_json(doc, scene, create=False)
-    found = [k for k, e in enumerate(psd["examples"]) if isinstance(e, dict) and e.get("name") == name]
-    if not found:
-        names = [e.get("name") for e in psd["examples"] if isinstance(e, dict)]
-        raise PsdError(f"no example {name!r}; the rig has {', '.join(map(str, names)) or 'none'}", file=str(path),
-                       pointer="/extras/psd/examples")
-    example = psd["examples"].pop(found[0])
-    target = int(example["target"])
-    shared = [e.get("name") for e in psd["examples"] if e.get("target") == target]
-    if not shared:  # another example using the same target keeps it
-        remove_target(doc, deformed_mesh(doc, psd), target)
-        for e in psd["examples"]:
-            if isinstance(e.get("target"), int) and e["target"] > target:
-                e["target"] -= 1
-    return f"wrote {doc.save(out)}: example {name!r} removed" + ("" if shared else f" with target {target}")
-
+    """``psd example remove``: its morph targets go too (unless another example shares one), and the later targets
+    of each mesh are renumbered."""
+    edit = RigEdit(path, out=out)
+    json = edit.json
+    found = json.example(name)
+    if found is None:
+        raise PsdError(f"no example {name!r}; the rig has {', '.join(map(str, json.example_names())) or 'none'}",
+                       file=str(path), pointer="/extras/psd")
+    driver, example = found
+    driver["examples"] = [e for e in driver["examples"] if e is not example]
+    removed = []
+    for m, t in sorted(json.targets(example), key=lambda mt: -mt[1]):
+        shared = [e.get("name") for d in json.drivers() for e in d["examples"]
+                  if isinstance(e, dict) and (m, t) in json.targets(e)]
+        if shared:  # another example using the same target keeps it
+            continue
+        remove_target(edit.doc, json.mesh_of(m), t)
+        json.renumber_after_removal(m, t)
+        removed.append(t)
+    what = f" with target{'s' if len(removed) > 1 else ''} {', '.join(map(str, sorted(removed)))}" if removed else ""
+    return f"wrote {edit.save()}: example {name!r} removed{what}"

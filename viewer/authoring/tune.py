@@ -4,23 +4,51 @@ from __future__ import annotations
 
 import numpy as np
 
-from viewer.authoring.document import open_document, pose_space_json
-from viewer.errors import PsdError
+from viewer.authoring.document import RigEdit
 
 
-def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
-    """``psd tune``: the leave-one-out table per kernel, the per-example errors, the best setting (``--write``
-    stores it)."""
+def tune_text(path, *, kernels=None, write: bool = False, out=None, driver: str | None = None) -> str:
+    """``psd tune``: per driver (every one, or ``driver``), the leave-one-out table per kernel, the per-example
+    errors, the best setting (``--write`` stores it in that driver's solver)."""
+    edit = RigEdit(path, out=out, require="examples")
+    ps = edit.rig.pose_space
+    chosen = [k for k, d in enumerate(ps.drivers) if driver is None or d.name == driver]
+    if not chosen:
+        ps.driver(driver)  # the unknown-driver error, with the list
+    sections, written = [], False
+    for k in chosen:
+        text, best = _tune_driver(edit.rig, k, kernels=kernels, write=write)
+        if len(ps.drivers) > 1:
+            text = f"driver {ps.drivers[k].name}:\n" + text
+        sections.append(text)
+        if best is not None:
+            solver = edit.json.drivers()[k].get("solver")
+            solver = dict(solver) if isinstance(solver, dict) else {}
+            solver.update(method="rbf", kernel=best.kernel, smoothing=best.smoothing, polynomial=best.polynomial)
+            if best.sigma is not None:
+                solver["sigma"] = best.sigma
+            edit.json.drivers()[k]["solver"] = solver
+            written = True
+    text = "\n".join(sections)
+    if written:
+        where = "extras.psd.solver" if len(ps.drivers) == 1 else \
+            "the solver of driver(s) " + ", ".join(ps.drivers[k].name for k in chosen)
+        text += f"\nwrote {edit.save()}: {where}"
+    return text
+
+
+def _tune_driver(rig, index: int, *, kernels, write: bool):
+    """The table of driver ``index`` and, with ``write`` and an informative best, the setting to store."""
     from viewer.core.solve import basis_examples, example_gram
     from viewer.core.tuning import SMOOTHINGS, tune
-    from viewer.io.rigs import load_rig
 
-    rig = load_rig(str(path))
-    if rig.pose_space is None or not rig.pose_space.examples:
-        raise PsdError("this rig has no examples to tune", file=str(path), pointer="/extras/psd/examples")
-    centers, names, targets = basis_examples(rig.pose_space)
+    space = rig.pose_space.driver_space(index)
+    centers, names, targets = basis_examples(space)
+    if len(centers) < 2:
+        return (f"leave-one-out needs at least two examples with the default pose; this driver has {len(names)} "
+                f"({', '.join(names)}): nothing to tune" + (" (nothing written)" if write else "")), None
     gram, m = example_gram(rig.geometry, targets)
-    lo, hi = rig.pose_space.box()
+    lo, hi = space.box()
     result = tune(centers, names, gram, m, kernels=kernels,
                   box=(np.minimum(lo, centers.min(axis=0)), np.maximum(hi, centers.max(axis=0))))
     lines = [f"leave-one-out RMS error (scene units, every vertex coordinate) of {len(names)} examples "
@@ -38,7 +66,7 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
             lines.append(f"  {label:<10} {text}   ({cond:.2g})" if np.isfinite(cond) else f"  {label:<10} {text}")
     if result.best is None:
         lines.append("no setting gives a defined leave-one-out error")
-        return "\n".join(lines)
+        return "\n".join(lines), None
     b = result.best
     lines.append(f"predicting zero (no interpolation): LOO RMS {result.zero_rms:.4g}")
     setting = (f"kernel {b.kernel}, sigma {f'{b.sigma:.4g}' if b.sigma is not None else '-'}, smoothing "
@@ -50,16 +78,6 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None) -> str:
         lines.append("no setting predicts a left-out example clearly better than zero: the examples do not predict "
                      "one another (too few, or independent shapes), so leave-one-out cannot choose a setting; keep "
                      "the current one" + (" (nothing written)" if write else ""))
-        return "\n".join(lines)
+        return "\n".join(lines), None
     lines.append(f"best: {setting}")
-    if write:
-        doc = open_document(path)
-        psd = pose_space_json(doc, rig.scene, create=False)
-        solver = dict(psd.get("solver") or {})
-        solver.update(method="rbf", kernel=b.kernel, smoothing=b.smoothing, polynomial=b.polynomial)
-        if b.sigma is not None:
-            solver["sigma"] = b.sigma
-        psd["solver"] = solver
-        lines.append(f"wrote {doc.save(out, check=lambda probe: load_rig(str(probe)).solved)}: extras.psd.solver")
-    return "\n".join(lines)
-
+    return "\n".join(lines), (b if write else None)

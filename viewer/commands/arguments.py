@@ -213,6 +213,27 @@ def parse_joint_items(items) -> dict[str, tuple[float, float, float]]:
     return joints
 
 
+def parse_helper_items(items) -> dict[str, tuple[float, ...]]:
+    """``["knee_cap=20,0,0:0,0.01,0"]`` (repeated ``--helper JOINT=RX,RY,RZ[:TX,TY,TZ]``) → ``{"knee_cap": (20, 0, 0,
+    0, 0.01, 0)}`` (degrees, then scene units)."""
+    helpers: dict[str, tuple[float, ...]] = {}
+    for item in items or []:
+        name, sep, value = str(item).partition("=")
+        name = name.strip()
+        rotation, colon, translation = value.partition(":")
+        try:
+            values = tuple(float(x) for x in rotation.split(",")) + (
+                tuple(float(x) for x in translation.split(",")) if colon else ())
+        except ValueError:
+            values = ()
+        if not sep or not name or len(values) not in (3, 6) or not all(np.isfinite(values)):
+            raise PsdError(f"--helper {item!r} is not JOINT=RX,RY,RZ or JOINT=RX,RY,RZ:TX,TY,TZ (finite numbers)")
+        if name in helpers:
+            raise PsdError(f"--helper {name} is given twice; expected each helper joint once")
+        helpers[name] = values
+    return helpers
+
+
 def parse_weights(text: str | None) -> list[float] | None:
     """``--weights W0,W1,...`` → finite floats, or None for None."""
     if text is None:

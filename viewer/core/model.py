@@ -117,7 +117,8 @@ class Scene:
     """A loaded glTF file.
 
     ``roots`` are the nodes of the default scene (or every parentless node when the file has no scene).
-    ``extras`` is the root object's ``extras`` (the rig format lives in ``extras["psd"]``).
+    ``extras`` is the root object's ``extras`` (the rig format lives in ``extras["psd"]``); ``scene_extras`` the
+    default scene's (where the rig format is read when the root has none: Blender's exporter drops the root's).
     ``warnings`` lists what the loader fixed or ignored.
     """
 
@@ -130,6 +131,8 @@ class Scene:
     extras: dict = field(default_factory=dict)
     warnings: list[PsdWarning] = field(default_factory=list)
     textures: list[Texture] = field(default_factory=list)  # the base-colour textures primitives use
+    scene_extras: dict = field(default_factory=dict)  # the default scene's ``extras`` (Blender keeps these)
+    scene_index: int = 0  # the default scene's index (where scene_extras are)
 
     def mesh_nodes(self) -> list[int]:
         """Indices of nodes carrying a mesh, in file order."""

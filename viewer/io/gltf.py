@@ -144,7 +144,8 @@ class _Loader:
         extras = doc.get("extras", {})
         return Scene(source=self.file, nodes=nodes, meshes=meshes, skins=skins, animations=animations, roots=roots,
                      extras=extras if isinstance(extras, dict) else {}, warnings=self.warnings,
-                     textures=self.textures.textures)
+        scene_index, scene_extras = _default_scene_extras(doc)
+                     textures=self.textures.textures, scene_extras=scene_extras, scene_index=scene_index)
 
     def _check_root(self, doc: dict) -> None:
         js = self.js
@@ -775,3 +776,14 @@ class _Loader:
 def _name(obj: dict, default: str) -> str:
     name = obj.get("name")
     return name if isinstance(name, str) else default
+
+
+def _default_scene_extras(doc: dict) -> tuple[int, dict]:
+    """The default scene's index and its ``extras`` object ({} when absent or not an object)."""
+    scenes = doc.get("scenes")
+    index = doc.get("scene", 0)
+    if not isinstance(scenes, list) or isinstance(index, bool) or not isinstance(index, int) \
+            or not 0 <= index < len(scenes) or not isinstance(scenes[index], dict):
+        return 0, {}
+    extras = scenes[index].get("extras", {})
+    return index, extras if isinstance(extras, dict) else {}

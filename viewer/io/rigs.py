@@ -8,7 +8,7 @@ from viewer.core.rig import Rig
 from viewer.core.model import Scene
 from viewer.errors import PsdError
 from viewer.io.gltf import Limits, load_scene
-from viewer.io.rig_format import default_mesh_node, field_pointer, parse_pose_space
+from viewer.io.rig_format import default_mesh_node, field_pointer, parse_pose_space, pose_space_location
 
 
 def load_rig(path, *, solver: SolverSettings | None = None, limits: Limits | None = None,
@@ -27,5 +27,6 @@ def rig_from_scene(scene: Scene, *, solver: SolverSettings | None = None, whole_
         mesh_node = default_mesh_node(scene)
         if mesh_node is None:
             raise PsdError("the file has no mesh to deform", file=scene.source, pointer="/nodes")
+    where = pose_space_location(scene) or ()
     return Rig(scene, pose_space, mesh_node, solver=solver, warnings=list(scene.warnings) + warnings,
-               whole_scene=whole_scene, locate_field=field_pointer)
+               whole_scene=whole_scene, locate_field=lambda field: field_pointer(field, where))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from viewer.commands.arguments import Parser, add_edit_arguments, parse_pose_items
+from viewer.commands.arguments import Parser, add_edit_arguments, parse_helper_items, parse_pose_items
 from viewer.commands.report import warn
 from viewer.errors import EXIT_OK
 
@@ -17,6 +17,11 @@ def register(sub) -> None:
                    help=".obj, .glb/.gltf or .npy, vertices in psd pose --obj's order")
     a.add_argument("--space", choices=("posed", "rest"), default="posed",
                    help="posed (default): the sculpt as seen at the pose, skinning inverted; rest: as is")
+    a.add_argument("--driver", metavar="NAME", help="the example's driver (default: the driver of its --pose axes; "
+                   "needed for an example at the default pose of a rig with several drivers)")
+    a.add_argument("--helper", action="append", default=[], metavar="JOINT=RX,RY,RZ[:TX,TY,TZ]",
+                   help="a helper joint's offset at this example: degrees about its local X, Y, Z (applied X first, "
+                        "as --joint) and a translation; interpolated with the example's weight (repeatable)")
     add_edit_arguments(ex.add_parser("remove", help="remove an example and its morph target"),
                        name="the example to remove")
     p.set_defaults(run=run)
@@ -27,7 +32,7 @@ def run(args) -> int:
 
     if args.action == "add":
         print(example_add(args.rig, args.name, parse_pose_items(args.pose), args.sculpt, space=args.space,
-                          out=args.out, warn=warn))
+                          out=args.out, warn=warn, driver=args.driver, helpers=parse_helper_items(args.helper)))
     else:
         print(example_remove(args.rig, args.name, out=args.out))
     return EXIT_OK

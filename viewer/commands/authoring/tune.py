@@ -12,12 +12,13 @@ def register(sub) -> None:
     add_edit_arguments(p)
     p.add_argument("--kernel", action="append", choices=KERNEL_NAMES, metavar="K",
                    help="only this kernel (repeatable; default all)")
-    p.add_argument("--write", action="store_true", help="store the best setting in extras.psd.solver")
+    p.add_argument("--write", action="store_true", help="store the best setting in each driver's solver")
+    p.add_argument("--driver", metavar="NAME", help="tune this driver only (default: each one)")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     from viewer.authoring.tune import tune_text
 
-    print(tune_text(args.rig, kernels=args.kernel, write=args.write, out=args.out))
+    print(tune_text(args.rig, kernels=args.kernel, write=args.write, out=args.out, driver=args.driver))
     return EXIT_OK
