@@ -541,21 +541,30 @@ class Rig:
             return []
         out = []
         spread = bbox_diagonal(p)
+        world = diagonal
         if spread > ABSURD_SPREAD * diagonal and (self.geometry.joints is None or self.palette is not None):
-            # a mesh placed by node transforms (no skin, or the whole-scene palette): its rest size is in the world
-            diagonal = max(diagonal, bbox_diagonal(self.deform(mode="ssd" if self.is_skinned else None)))
-        if spread > ABSURD_SPREAD * diagonal:
-            out.append(f"the deformed mesh spans {spread:.3g} scene units, {spread / diagonal:.3g}x its rest size: a "
-                       "joint or node transform far from its bind pose (node transforms against the inverse bind "
-                       "matrices), or a scale animation")
-        if self.check_mode(mode) != "ssd":
+            # a mesh placed by node transforms (no skin, or the whole-scene palette): its rest size is in the world,
+            # the node transforms applied and no morph target (the default mode would count the deltas as the rest:
+            # a delta of 1000 on a 1.4-unit mesh then spread it over 500 units with no warning)
+            world = max(diagonal, bbox_diagonal(self.deform(mode="ssd")))
+        mode = self.check_mode(mode)
+        if mode != "ssd":
             d = self.corrective(pose, mode=mode, weights=weights, animation=animation, time=time, joints=joints)
             d = d.astype(np.float64)  # squares of a huge float32 delta overflow
             reach = float(np.sqrt(np.max(np.einsum("vi,vi->v", d, d), initial=0.0)))
             if reach > ABSURD_DISPLACEMENT * diagonal:
-                out.append(f"at this pose the correctives move vertices up to {reach:.3g} scene units, "
-                           f"{reach / diagonal:.3g}x the mesh's size (bounding-box diagonal {diagonal:.3g}): "
-                           "the pose is far outside the examples and extrapolated")
+                size = f"{reach / diagonal:.3g}x the mesh's size (bounding-box diagonal {diagonal:.3g})"
+                if modes.MODES[mode].kind == "psd":
+                    out.append(f"at this pose the correctives move vertices up to {reach:.3g} scene units, {size}: "
+                               "the pose is far outside the examples and extrapolated")
+                else:
+                    out.append(f"the morph targets at these weights move vertices up to {reach:.3g} scene units, "
+                               f"{size}: a target far larger than the mesh, or weights far above 1")
+        if spread > ABSURD_SPREAD * world and not out:  # (a displacement said already is the cause)
+            cause = ("a joint or node transform far from its bind pose (node transforms against the inverse bind "
+                     "matrices), or a scale animation") if self.is_skinned else "a node transform or scale animation"
+            out.append(f"the deformed mesh spans {spread:.3g} scene units, {spread / world:.3g}x its rest size: "
+                       f"{cause}")
         return out
 
     # ----------------------------------------------------------------- understanding the interpolant

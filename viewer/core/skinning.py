@@ -138,9 +138,25 @@ def skin_normals(normals, skin) -> np.ndarray:
 
 
 def normal_matrix(model) -> np.ndarray:
-    """The inverse transpose of a ``(4, 4)`` matrix's upper 3×3, ``(3, 3) float32``: computed once per frame for an
-    unskinned node (the shader's ``u_normal_matrix``), instead of per vertex."""
-    return np.linalg.inv(np.asarray(model, dtype=np.float64)[:3, :3]).T.astype(np.float32)
+    """The inverse transpose of a ``(4, 4)`` matrix's upper 3×3, up to a positive factor (normals are normalised
+    after it), ``(3, 3) float32``: computed once per frame for an unskinned node (the shader's ``u_normal_matrix``),
+    instead of per vertex.
+
+    Computed as the cofactor matrix (columns ``b × c, c × a, a × b`` of the columns ``a, b, c``) times the sign of
+    the determinant, which equals ``det · M⁻ᵀ`` and, unlike the inverse, exists for a singular matrix: a node scaled
+    to zero along one axis (a flattened mesh) keeps the normals of its plane, one scaled to zero everywhere gets
+    zero normals, instead of ``LinAlgError: Singular matrix``. Scaled to a largest entry of 1, so float32 holds it
+    (a matrix that is not finite gives zeros: its points are not finite either, and refused)."""
+    m = np.asarray(model, dtype=np.float64)[:3, :3]
+    size = float(np.abs(m).max())
+    if not np.isfinite(size) or size == 0.0:
+        return np.zeros((3, 3), np.float32)
+    a, b, c = (m / size).T
+    cofactor = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)
+    largest = float(np.abs(cofactor).max())
+    if largest == 0.0:
+        return np.zeros((3, 3), np.float32)
+    return (cofactor * ((-1.0 if a @ cofactor[:, 0] < 0 else 1.0) / largest)).astype(np.float32)
 
 
 def transform_points(model, positions) -> np.ndarray:

@@ -49,6 +49,8 @@ __all__ = ["Limits", "load_scene", "resolve_uri", "WEIGHT_SUM_TOLERANCE"]
 WEIGHT_SUM_TOLERANCE = 1e-4
 # Node rotations within this of unit length are normalised silently (float32 round-off), beyond it with a warning.
 ROTATION_UNIT_TOLERANCE = 1e-5
+#: What a rotation beyond MAGNITUDE_LIMIT was expected to be (refused: its length overflows, normalised it is lost).
+QUATERNION_EXPECTED = "a unit quaternion [x, y, z, w]"
 # Inverse bind matrices: last row must be [0, 0, 0, 1] to this absolute tolerance (float32 exporters write 0/1).
 IBM_ROW_TOLERANCE = 1e-5
 COMPRESSION_EXTENSIONS = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
@@ -308,7 +310,7 @@ class _Loader:
         return self.acc.floats32(i, used_by)
 
     def _check_magnitude(self, values: np.ndarray, what: str, pointer: str, limit: float = MAGNITUDE_LIMIT,
-                         unit: str = "scene units") -> None:
+                         unit: str = "scene units", expected: str = "a model's size") -> None:
         """Refuse values beyond ``limit`` (:data:`MAGNITUDE_LIMIT`), naming the largest and its element (row).
         Vertex data is scanned with one min and one max pass (no temporary); only a failure looks further."""
         values = np.asarray(values)
@@ -318,8 +320,9 @@ class _Loader:
         flat = np.abs(rows.astype(np.float64)).reshape(-1)
         k = int(np.argmax(flat))
         element = f" (element {k // rows.shape[1]})" if len(rows) > 1 else ""
-        raise PsdError(f"{what} holds {float(rows.reshape(-1)[k]):.6g}{element}, beyond {limit:.3g} {unit}: "
-                       "expected a model's size", file=self.file, pointer=pointer)
+        units = f" {unit}" if unit else ""
+        raise PsdError(f"{what} holds {float(rows.reshape(-1)[k]):.6g}{element}, beyond {limit:.3g}{units}: "
+                       f"expected {expected}", file=self.file, pointer=pointer)
 
     def _check_outliers(self, positions: np.ndarray, index: int, pointer: str) -> None:
         """Warn when a few vertices lie far outside the rest of the mesh (its 5th-95th percentile box grown by
@@ -504,6 +507,9 @@ class _Loader:
             for key, values in (("matrix", matrix), ("translation", t), ("scale", s)):
                 if values is not None:
                     self._check_magnitude(values, f"node {i} {key}", json_pointer(*p, key))
+            if r is not None:  # [1e308, 0, 0, 1]: its length overflowed, and "normalised" it became zeros
+                self._check_magnitude(r, f"node {i} rotation", json_pointer(*p, "rotation"), unit="",
+                                      expected=QUATERNION_EXPECTED)
             if matrix is not None:
                 if t is not None or r is not None or s is not None:
                     self.warn("NODE_MATRIX_AND_TRS", f"node {i} has both matrix and TRS; the matrix is used",
@@ -762,6 +768,9 @@ class _Loader:
         values = values.reshape(keys, width).copy()
         if path in ("translation", "scale"):
             self._check_magnitude(values, f"sampler output accessor {oi} ({path})", opp)
+        if path == "rotation":
+            self._check_magnitude(values, f"sampler output accessor {oi} (rotation)", opp, unit="",
+                                  expected=QUATERNION_EXPECTED)
         if path == "rotation":
             rows = np.arange(1, keys, 3) if interp == "CUBICSPLINE" else np.arange(keys)
             norms = np.linalg.norm(values[rows], axis=1)
