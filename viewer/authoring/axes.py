@@ -118,6 +118,7 @@ def axis_add(path, name: str, *, joint=None, rotation_axis=None, minimum: float,
                 raise PsdError(f"joint {index} ({scene.nodes[index].name}) drives axes of driver {d.get('name')!r}; "
                                f"a joint drives the axes of one driver (leave --driver out, or use "
                                f"--driver {d.get('name')})")
+    fresh = not [a for a in target_driver["axes"] if isinstance(a, dict)]
     for n, component in zip(names, ("x", "y") if swing else (None,)):
         entry = {"name": n, **axis}
         if component is not None:
@@ -125,6 +126,9 @@ def axis_add(path, name: str, *, joint=None, rotation_axis=None, minimum: float,
         if json.version == 2:
             json.name_joint(entry)
         target_driver["axes"].append(entry)
+    if fresh and driver is None and json.version == 2 and target_driver.get("name") == "pose" and index is not None \
+            and len(json.drivers()) == 1:
+        target_driver["name"] = scene.nodes[index].name or f"joint_{index}"  # named as version 1's would be
     written = edit.save()
     if joint is None:
         kind = "abstract"

@@ -51,6 +51,12 @@ def blended_skin_matrices(joints: np.ndarray, weights: np.ndarray, bones: np.nda
     return np.asarray(w @ np.asarray(bones, np.float64).reshape(len(bones), 16)).reshape(v, 4, 4)
 
 
+#: A sculpted vertex within this many float32 epsilons (relative to its coordinates) of where skinning puts its rest
+#: position was not moved by the artist: the posed mesh is deformed in float32 (a few roundings per coordinate),
+#: written and read back. 32 ε is 3.8e-6 of the coordinates: micrometres on a human-sized rig.
+UNTOUCHED_TOLERANCE = 32 * float(np.finfo(np.float32).eps)
+
+
 def invert_skinning(sculpt: np.ndarray, rest: np.ndarray, matrices: np.ndarray) -> tuple[np.ndarray, InverseReport]:
     """Rest positions whose skinning is ``sculpt``.
 
@@ -84,5 +90,13 @@ def invert_skinning(sculpt: np.ndarray, rest: np.ndarray, matrices: np.ndarray) 
         pinv = np.linalg.pinv(a[bad], rcond=PINV_RCOND)
         residual = b[bad] - np.einsum("vij,vj->vi", a[bad], r[bad])
         out[bad] = r[bad] + np.einsum("vij,vj->vi", pinv, residual)
+    # A vertex the sculpt did not move (where skinning puts its rest position, to float32 precision: the posed mesh the
+    # artist started from) keeps its rest position exactly; solving would leave rounding noise as a delta, and a
+    # corrective that seems to move every vertex (weighted PSD then solves every vertex, psd info counts them).
+    skinned = np.einsum("vij,vj->vi", a, r) + t
+    scale = np.maximum(np.abs(skinned).max(axis=1), np.abs(t).max(axis=1))
+    untouched = np.all(np.abs(s - skinned) <= UNTOUCHED_TOLERANCE * np.maximum(scale, np.finfo(np.float32).tiny)[:, None],
+                       axis=1)
+    out[untouched] = r[untouched]
     order = bad[np.argsort(-np.nan_to_num(cond[bad], posinf=np.finfo(float).max))][:WORST_REPORTED]
     return out, InverseReport(len(s), int(len(bad)), [(int(v), float(cond[v])) for v in order])

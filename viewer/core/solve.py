@@ -221,7 +221,11 @@ def solve_pose_space(pose_space: PoseSpace, geometry: MeshGeometry, settings: So
                 out[k, :, 3:] += normal_deltas[t, vertices]
         return out
 
-    aw = np.asarray(axis_weights, np.float32)[rows]
+    aw = np.array(np.asarray(axis_weights, np.float32)[rows])
+    # A vertex the examples move but no axis's joint weighs (a neighbour of the sculpt, bound to another joint only)
+    # would see every example at distance 0, a singular system: it measures the pose with every axis of the driver
+    # instead, as plain PSD does.
+    aw[aw.sum(axis=1) == 0] = 1.0
     coefficients = wpsd.solve_weighted(centers, take, aw, kernel=settings.kernel, sigma=resolved.sigma,
                                        smoothing=settings.smoothing, polynomial=settings.polynomial, names=names,
                                        report=warnings, progress=progress, channels=6)
