@@ -2,8 +2,8 @@
 run, on the same sequences with the same bones and influences: E_RMS, the largest vertex error over the bounding-box
 diagonal, wall time, peak memory, and the bones each really used.
 
-Each fit runs in a child process of its own (spawned: a fork would inherit the parent's worker threads without their
-threads), so that its peak memory is its own (``VmHWM`` reset through ``/proc/self/clear_refs`` once the sequence is
+Each fit runs in a fresh Python process of its own (the sequence handed over as an ``.npz``; a fork would inherit
+the parent's worker pools without their threads), so that its peak memory is its own (``VmHWM`` reset through ``/proc/self/clear_refs`` once the sequence is
 in, read at the end) and one tool's allocator does not flatter the other's; the runs of the two tools alternate, and with ``repeats`` > 1 each keeps its fastest wall time.
 Machines shared with other work are noisy: compare the ratios of one run, not absolute seconds across runs.
 
@@ -13,8 +13,11 @@ Machines shared with other work are noisy: compare the ratios of one run, not ab
 
 from __future__ import annotations
 
-import multiprocessing
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -93,27 +96,33 @@ def _run(tool: str, sequence, bones: int, influences: int, iterations: int) -> d
             "bones_used": used}
 
 
-def _child(conn, tool, sequence, bones, influences, iterations):
+def child_main(argv: list[str]) -> None:
+    """The child process: ``TOOL SEQUENCE.npz BONES INFLUENCES ITERATIONS``; prints one JSON line."""
+    tool, path, bones, influences, iterations = argv
+    from viewer.io.sequences import MeshSequence
+
+    with np.load(path) as data:
+        triangles = data["triangles"] if data["triangles"].size else None
+        seq = MeshSequence(data["frames"], data["rest"], triangles, (), path, "rest")
     try:
-        conn.send(_run(tool, sequence, bones, influences, iterations))
+        result = _run(tool, seq, int(bones), int(influences), int(iterations))
     except Exception as e:  # the parent reports it in the row
-        conn.send({"error": f"{type(e).__name__}: {e}"})
-    finally:
-        conn.close()
+        result = {"error": f"{type(e).__name__}: {e}"}
+    print(json.dumps(result))
 
 
-def _in_child(tool: str, sequence, bones: int, influences: int, iterations: int) -> dict:
-    ctx = multiprocessing.get_context("spawn")
-    here, there = ctx.Pipe(duplex=False)
-    process = ctx.Process(target=_child, args=(there, tool, sequence, bones, influences, iterations))
-    process.start()
-    there.close()
-    try:
-        result = here.recv()
-    except EOFError:
-        result = {"error": f"the child process died (exit {process.exitcode})"}
-    process.join()
-    return result
+def _in_child(tool: str, sequence, bones: int, influences: int, iterations: int, folder: Path) -> dict:
+    path = folder / "sequence.npz"
+    if not path.exists():
+        tris = sequence.triangles if sequence.triangles is not None else np.zeros((0, 3), np.int64)
+        np.savez(path, frames=sequence.frames, rest=sequence.rest, triangles=tris)
+    code = "import sys; from viewer.commands.bench_fit import child_main; child_main(sys.argv[1:])"
+    done = subprocess.run([sys.executable, "-c", code, tool, str(path), str(bones), str(influences),
+                           str(iterations)], capture_output=True, text=True, cwd=os.getcwd())
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    if done.returncode != 0 or not lines:
+        return {"error": f"the child process failed (exit {done.returncode}): {done.stderr.strip()[-300:]}"}
+    return json.loads(lines[-1])
 
 
 def dem_bones_available() -> bool:
@@ -137,21 +146,28 @@ def fit_benchmark(sequences: Iterable, bones: Sequence[int] = (10, 20), *, influ
     have_peer = dem_bones_available()
     for source in sequences:
         name, seq = load(source)
-        for b in bones:
-            best: dict[str, dict] = {}
-            for _ in range(max(1, repeats)):
-                for tool in TOOLS:
-                    if tool == "dem bones" and not have_peer:
-                        best[tool] = {"error": "py-dem-bones is not installed (pip install py-dem-bones)"}
-                        continue
-                    if progress is not None:
-                        progress(f"{name}: {tool}, {b} bones")
-                    r = _in_child(tool, seq, b, influences, iterations)
-                    if tool not in best or ("wall_s" in r and r["wall_s"] < best[tool].get("wall_s", np.inf)):
-                        best[tool] = r
+        with tempfile.TemporaryDirectory(prefix="psd-bench-fit-") as tmp:
+            rows += _sequence_rows(name, seq, bones, influences, iterations, repeats, have_peer, Path(tmp), progress)
+    return rows
+
+
+def _sequence_rows(name, seq, bones, influences, iterations, repeats, have_peer, folder, progress) -> list[dict]:
+    rows = []
+    for b in bones:
+        best: dict[str, dict] = {}
+        for _ in range(max(1, repeats)):
             for tool in TOOLS:
-                rows.append({"sequence": name, "vertices": seq.vertex_count, "frames": seq.frame_count, "bones": b,
-                             "influences": influences, "tool": tool, **best[tool]})
+                if tool == "dem bones" and not have_peer:
+                    best[tool] = {"error": "py-dem-bones is not installed (pip install py-dem-bones)"}
+                    continue
+                if progress is not None:
+                    progress(f"{name}: {tool}, {b} bones")
+                r = _in_child(tool, seq, b, influences, iterations, folder)
+                if tool not in best or ("wall_s" in r and r["wall_s"] < best[tool].get("wall_s", np.inf)):
+                    best[tool] = r
+        for tool in TOOLS:
+            rows.append({"sequence": name, "vertices": seq.vertex_count, "frames": seq.frame_count, "bones": b,
+                         "influences": influences, "tool": tool, **best[tool]})
     return rows
 
 
