@@ -209,3 +209,25 @@ def test_sixteen_correctives_cut_e_rms_to_a_third_and_replay_exactly(tmp_path):
     assert replay_error(out, result, seq) < REPLAY_TOL
     # and what psd replays is the input to the same third
     assert ssdr.e_rms(rest, frames, replay(out, len(frames), FPS)) <= e_lbs / 3
+
+
+@pytest.mark.slow
+def test_a_multi_piece_character_clip_becomes_bones(tmp_path, capsys):
+    """RobotExpressive's Wave (every mesh node of the file as one multi-piece mesh, skinned and morphed) sampled at
+    8 fps: exactly the bones asked for, a valid file, and a replay equal to the fit."""
+    from test_fit_sequences import ROBOT
+
+    out, report = tmp_path / "robot.glb", tmp_path / "robot.json"
+    code = main(["fit", str(ROBOT), "--animation", "Wave", "--fps", "8", "--bones", "12", "--iterations", "8",
+                 "--correctives", "4", "-o", str(out), "--report", str(report)])
+    assert code == 0, capsys.readouterr().err
+    doc = json.loads(report.read_text())
+    skinning = next(s for s in doc["stages"] if s["stage"].startswith("skinning"))
+    corrected = next(s for s in doc["stages"] if s["stage"].startswith("correctives"))
+    replayed = next(s for s in doc["stages"] if s["stage"].startswith("replay"))
+    assert corrected["e_rms"] < skinning["e_rms"]
+    assert replayed["e_rms"] == pytest.approx(corrected["e_rms"], rel=1e-3, abs=1e-3)
+    rig = load_rig(out)
+    assert len(np.unique(rig.geometry.joints[rig.geometry.weights > 0])) == 12
+    summary = validate(out)
+    assert summary["numErrors"] == 0, summary["errors"]

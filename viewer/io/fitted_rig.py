@@ -33,6 +33,8 @@ ROOT_NODE = 1
 FIRST_BONE_NODE = 2
 INFLUENCES_PER_SET = 4
 GENERATOR = "psd-viewer psd fit"
+#: The normal of a vertex in no (non-degenerate) triangle: glTF requires unit normals, and it shades nothing.
+LOOSE_NORMAL = (0.0, 0.0, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,7 +111,9 @@ def build(rig: FittedRig) -> GltfBuilder:
     primitive: dict = {"attributes": attributes, "material": 0}
     if rig.triangles is not None and len(rig.triangles):
         tris = np.asarray(rig.triangles, np.int64).reshape(-1, 3)
-        attributes["NORMAL"] = builder.add_accessor(vertex_normals(rest, tris), target=ARRAY_BUFFER, bounds=False)
+        normals = vertex_normals(rest, tris)
+        normals[~(np.abs(normals).sum(axis=1) > 0)] = LOOSE_NORMAL  # in no triangle: any unit vector (glTF's rule)
+        attributes["NORMAL"] = builder.add_accessor(normals, target=ARRAY_BUFFER, bounds=False)
         index_type = np.uint16 if v < 65535 else np.uint32
         primitive["indices"] = builder.add_accessor(tris.astype(index_type).reshape(-1), target=ELEMENT_ARRAY_BUFFER)
         primitive["mode"] = 4
