@@ -26,6 +26,7 @@ import numpy as np
 from viewer.commands.imagediff import ImageComparison, compare_images, diff_image
 from viewer.commands.manifest import Case, load_manifest
 from viewer.errors import EXIT_DIFFERS, EXIT_OK, PsdError
+from viewer.io.atomic import StagedOutputs
 
 
 def register(sub) -> None:
@@ -196,16 +197,18 @@ def render_all(cases: Sequence[Case], cameras: Mapping[str, object], jobs_count:
 
 # ------------------------------------------------------------------------------------------------ comparing
 def compare_case(case: Case, image: np.ndarray, vertices: np.ndarray | None, *, update: bool,
-                 out_dir: Path | None) -> Outcome:
-    """Compare (or, with ``update``, write) the references of one case."""
+                 out_dir: Path | None, staged=None) -> Outcome:
+    """Compare (or, with ``update``, write) the references of one case; ``staged``
+    (``viewer.io.atomic.StagedOutputs``): where the references go, to be put in place with the others at the end."""
     from viewer.core.geometry import bbox_diagonal
-    from viewer.io.atomic import write_npy_atomic
-    from viewer.io.images import load_png, save_png
+    from viewer.io.atomic import npy_bytes, write_bytes_atomic
+    from viewer.io.images import encode_png, load_png, save_png
 
     if update:
-        save_png(case.image_path, image)
+        write = staged.write if staged is not None else write_bytes_atomic
+        write(case.image_path, encode_png(image))
         if vertices is not None:
-            write_npy_atomic(case.vertices_path, vertices)
+            write(case.vertices_path, npy_bytes(vertices))
         return Outcome(case, "updated", message=f"wrote {case.image_path.name}")
     if not case.image_path.is_file():
         return Outcome(case, "missing", message=f"no reference {case.image_path}: run psd check with --update")
@@ -281,6 +284,24 @@ def summary(outcomes: Sequence[Outcome]) -> str:
 
 
 # ------------------------------------------------------------------------------------------------ the command
+def planned_outputs(cases: Sequence[Case], *, update: bool, junit: str | None, out_dir: str | None) -> list:
+    """Every file a run may write, as ``(what, path)`` for ``viewer.io.atomic.check_outputs``: with ``update``
+    each case's references, the ``--junit`` report, and in ``--out`` each case's three failure images (the folder
+    checked as a folder). Checked before anything is rendered, so a refusal leaves nothing behind."""
+    from viewer.io.atomic import check_folder
+
+    outputs: list = [("--junit", junit)] if junit is not None else []
+    for c in cases if update else []:
+        outputs.append((f"case {c.name!r} reference", c.image_path))
+        if c.vertices:
+            outputs.append((f"case {c.name!r} vertices", c.vertices_path))
+    if out_dir is not None:
+        check_folder(out_dir, option="--out")
+    for c in cases if out_dir is not None else []:
+        outputs += [("--out", Path(out_dir) / f"{c.name}.{kind}.png") for kind in ("actual", "expected", "diff")]
+    return outputs
+
+
 def run_check(manifest: str | os.PathLike, *, update: bool = False, junit: str | None = None,
               out_dir: str | None = None, jobs_count: int = 1, only: Sequence[str] = (),
               echo: Callable[[str], None] = print, warn: Callable[[str], None] | None = None) -> int:
@@ -296,6 +317,7 @@ def run_check(manifest: str | os.PathLike, *, update: bool = False, junit: str |
         cases = [c for c in cases if c.name in only]
     if not isinstance(jobs_count, int) or jobs_count < 1:
         raise PsdError(f"--jobs {jobs_count!r}: expected a positive number of processes")
+    staged = StagedOutputs(planned_outputs(cases, update=update, junit=junit, out_dir=out_dir))  # checked first
     rigs = RigCache()
     vertices: dict[str, np.ndarray] = {}
     for c in cases:  # resolve everything (and refuse a bad case) before any rendering
@@ -313,15 +335,15 @@ def run_check(manifest: str | os.PathLike, *, update: bool = False, junit: str |
     out_path = Path(out_dir) if out_dir else None
     outcomes = []
     per_case = (time.perf_counter() - t0) / max(1, len(cases))
-    for c in cases:
-        o = compare_case(c, images[c.name], vertices.get(c.name), update=update, out_dir=out_path)
-        o.seconds = per_case
-        outcomes.append(o)
-    seconds = time.perf_counter() - t0
-    if junit:
-        from viewer.io.atomic import write_bytes_atomic
-
-        write_bytes_atomic(junit, junit_xml(outcomes, Path(manifest).stem, seconds).encode("utf-8"))
+    with staged:  # the references and the report are put in place together, at the end
+        for c in cases:
+            o = compare_case(c, images[c.name], vertices.get(c.name), update=update, out_dir=out_path,
+                             staged=staged)
+            o.seconds = per_case
+            outcomes.append(o)
+        seconds = time.perf_counter() - t0
+        if junit:
+            staged.write(junit, junit_xml(outcomes, Path(manifest).stem, seconds).encode("utf-8"))
     echo(summary(outcomes))
     if update:
         echo(f"updated {len(outcomes)} reference(s) in {', '.join(sorted({str(c.references) for c in cases}))}")

@@ -244,8 +244,9 @@ def parse_case(m: Manifest, c, defaults: Mapping, base: Path, where: str, i: int
         raise m.fail(f"{label}: compare = {compare!r}: expected " + " or ".join(f'"{c}"' for c in COMPARE_MODES),
                      f"{where}/compare")
     references = merged.get("references", DEFAULT_REFERENCES)
-    if not isinstance(references, str):
-        raise m.fail(f"{label}: references = {references!r}: expected a folder name", f"{where}/references")
+    if not isinstance(references, str) or not references.strip():  # "" was the manifest's own folder
+        raise m.fail(f"{label}: references = {references!r}: expected a folder name such as \"{DEFAULT_REFERENCES}\" "
+                     "(relative to the manifest's folder)", f"{where}/references")
     return Case(
         name=name, rig=rig_resolved, request=request,
         size=_size(m, merged.get("size", f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}"), f"{where}/size"),

@@ -21,10 +21,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from viewer.io.atomic import write_npy_atomic
+    from viewer.io.atomic import check_outputs, write_npy_atomic
 
     if args.vertices is None and args.obj is None:
         raise PsdError("psd pose needs --vertices OUT.npy or --obj OUT.obj (or both)")
+    check_outputs([("--vertices", args.vertices), ("--obj", args.obj)])  # both, before any work: none is left alone
     rig = arguments.load_rig_from_args(args)
     request = arguments.pose_request(rig, args)
     if args.backend == "gpu":

@@ -5,6 +5,7 @@ Everything is solved on the CPU first (``Rig``); one :class:`~viewer.gpu.session
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -19,12 +20,31 @@ from viewer.commands.framing import (
     framing_requests,
     sheet_poses,
 )
+from viewer.core.camera import framing_sample
 from viewer.commands.pictures import FRAME_SIZE, SHEET_CELL, frame_image, render_sheet
 from viewer.commands.report import warn
 from viewer.errors import EXIT_OK, PsdError
 from viewer.gpu.renderer import DrawStyle
 from viewer.gpu.session import RenderSession
-from viewer.io.images import image_format, is_animation_file, save_animation, save_image, sequence_path, sequence_pattern
+from viewer.io.atomic import StagedOutputs, check_outputs
+from viewer.io.images import (
+    encode_image,
+    image_format,
+    is_animation_file,
+    save_animation,
+    save_image,
+    sequence_path,
+    sequence_pattern,
+)
+
+#: The most frames ``psd render --fps`` renders unless ``--max-frames`` says otherwise (7 minutes at 24 fps).
+MAX_FRAMES = 10_000
+#: An animated GIF / APNG is built in memory (Pillow holds every frame, and so do we): at most this many pixels in
+#: all (512 MiB of RGBA a copy). Numbered frames have no such bound: each is written as it is rendered.
+ANIMATION_MAX_PIXELS = 128_000_000
+#: Fitting one camera to a clip: frames deformed per batch, and the most points kept between batches.
+FRAMING_BATCH = 64
+FRAMING_MAX_POINTS = 4_000_000
 
 
 def register(sub) -> None:
@@ -44,6 +64,9 @@ def register(sub) -> None:
     p.add_argument("--label", action="store_true", help="draw each panel's mode and pose inside it")
     p.add_argument("--fps", type=float, metavar="N",
                    help="with --animation: render every frame of the clip at N frames per second")
+    p.add_argument("--max-frames", type=int, default=MAX_FRAMES, metavar="N",
+                   help=f"with --fps: the most frames a clip may have (default {MAX_FRAMES}; each numbered frame is "
+                        "written as it is rendered)")
     arguments.add_compare_option(p)
     p.add_argument("--heatmap", action="store_true", help="colour by corrective displacement magnitude")
     p.add_argument("--wireframe", action="store_true", help="overlay the mesh edges")
@@ -52,6 +75,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    if args.fps is None or is_animation_file(args.out):  # numbered frames are checked once their count is known
+        check_outputs([("--out", args.out)])
     image_format(args.out)  # before any work: a name we cannot write is refused first
     orbit = arguments.parse_camera(args.camera)
     target = arguments.parse_target(args.target)
@@ -68,17 +93,23 @@ def run(args) -> int:
         print(f"wrote {args.out}: contact sheet {image.shape[1]}x{image.shape[0]}")
     else:
         print(render_frames(rig, arguments.pose_request(rig, args), out=args.out, size=size, compare=args.compare,
-                            orbit=orbit, style=style, warn=warn, label=args.label, target=target, fps=args.fps))
+                            orbit=orbit, style=style, warn=warn, label=args.label, target=target, fps=args.fps,
+                            max_frames=args.max_frames))
     return EXIT_OK
 
 
 def render_frames(rig, request: Mapping, *, out, size: tuple[int, int] | None = None, compare: str | None = None,
                   orbit: tuple[float, float, float] | None = None, style: DrawStyle | None = None,
                   warn: Callable[[str], None] | None = None, label: bool = False, target=None,
-                  fps: float | None = None) -> str:
+                  fps: float | None = None, max_frames: int = MAX_FRAMES) -> str:
     """One frame of ``request`` (``Rig.frame_inputs`` keywords plus ``mode``), or a ``compare`` pair with that mode
     on the left, written to ``out``; with ``fps`` (an animated request) every frame of the clip, as numbered files
     (``out`` holds ``%04d``) or one animated GIF / APNG. Returns what was written, for the user.
+
+    A clip is bounded before anything is computed: at most ``max_frames`` frames (:data:`MAX_FRAMES` by default),
+    and an animated file, which is built in memory, at most :data:`ANIMATION_MAX_PIXELS` pixels in all. Numbered
+    frames are streamed: each is written (to a temporary beside it) as soon as it is rendered, and all are put in
+    place at the end, so a failure half-way leaves none of them.
 
     Parameters
     ----------
@@ -90,45 +121,81 @@ def render_frames(rig, request: Mapping, *, out, size: tuple[int, int] | None = 
     warn : callable(str), optional: where the result reports go (``Rig.result_warnings``)
     """
     size = size or FRAME_SIZE
-    sequence = fps is not None
-    if sequence:
-        if request.get("animation") is None:
-            raise PsdError("--fps needs --animation NAME|INDEX (a clip to render frame by frame)")
-        if not (np.isfinite(fps) and 0 < fps <= 1000):
-            raise PsdError(f"--fps {fps:g}: expected a rate in (0, 1000] frames per second")
-        times = clip_times(rig, request["animation"], fps)
-        check_sequence_output(out, len(times))
-        frames = [frame_requests(rig, dict(request, time=t), compare) for t in times]
-    else:
+    if fps is None:
         frames = [frame_requests(rig, request, compare)]
-    panel_aspect = (size[0] // 2 if len(frames[0]) == 2 else size[0]) / size[1]
-    checked = frames[0] if not sequence else [r for f in frames for r in f]
-    framing = framing_requests(rig, frames[0]) + ([r for f in frames[1:] for r in f] if sequence else [])
-    view = fit_view(orbit, deformed_points(rig, framing, warn, check=checked), panel_aspect, target)
-    with RenderSession(rig, style) as session:
-        images = [frame_image(session, f, view, size, label) for f in frames]
-    if not sequence:
-        save_image(out, images[0])
+        view = fit_view(orbit, deformed_points(rig, framing_requests(rig, frames[0]), warn, check=frames[0]),
+                        _aspect(frames[0], size), target)
+        with RenderSession(rig, style) as session:
+            image = frame_image(session, frames[0], view, size, label)
+        save_image(out, image)
         return f"wrote {out}: {size[0]}x{size[1]}"
-    return write_sequence(out, images, fps)
+    if request.get("animation") is None:
+        raise PsdError("--fps needs --animation NAME|INDEX (a clip to render frame by frame)")
+    if not (np.isfinite(fps) and 0 < fps <= 1000):
+        raise PsdError(f"--fps {fps:g}: expected a rate in (0, 1000] frames per second")
+    count = check_clip(rig, request["animation"], fps, size, out, max_frames)
+    animated = is_animation_file(out)
+    paths = [] if animated else [sequence_path(str(out), k) for k in range(count)]
+    staged = StagedOutputs([("--out", p) for p in paths])  # every frame's name checked before any work
+    times = clip_times(rig, request["animation"], fps)
+    frames = [frame_requests(rig, dict(request, time=t), compare) for t in times]
+    view = fit_view(orbit, clip_points(rig, frames, warn), _aspect(frames[0], size), target)
+    images = []
+    with staged, RenderSession(rig, style) as session:
+        for k, f in enumerate(frames):
+            image = frame_image(session, f, view, size, label)
+            if animated:
+                images.append(image)
+            else:
+                staged.write(paths[k], encode_image(image, image_format(paths[k])))
+    if animated:
+        save_animation(str(out), images, fps)
+        return f"wrote {out}: {len(images)} frames at {fps:g} fps, {size[0]}x{size[1]}"
+    return f"wrote {len(paths)} frames {paths[0]} .. {paths[-1]}: {size[0]}x{size[1]}"
 
 
-def check_sequence_output(out, count: int) -> None:
-    """A clip goes to numbered files (``%04d`` in the name) or one animated ``.gif`` / ``.apng``."""
+def _aspect(panels: list, size: tuple[int, int]) -> float:
+    return (size[0] // 2 if len(panels) == 2 else size[0]) / size[1]
+
+
+def check_clip(rig, animation: int, fps: float, size: tuple[int, int], out, max_frames: int = MAX_FRAMES) -> int:
+    """The number of frames of clip ``animation`` at ``fps``, refused before any of them is computed when it is
+    over ``max_frames`` (``--max-frames``), or, for an animated ``.gif`` / ``.apng`` (built in memory), when its
+    pixels are over :data:`ANIMATION_MAX_PIXELS`; and ``out`` checked for a clip (a numbered name or an animated
+    file)."""
+    if max_frames < 1:
+        raise PsdError(f"--max-frames {max_frames}: expected a positive number of frames")
     name = str(out)
+    clip = rig.scene.animations[animation]
+    duration = float(clip.duration)
+    frames = duration * fps + 1  # a float: a key at 1e30 s is 2.4e31 frames, never a list of them
+    if not frames <= max_frames:
+        raise PsdError(f"--fps {fps:g} over clip {clip.name!r} ({duration:.6g} s) is {frames:.4g} frames, more than "
+                       f"the limit of {max_frames}: lower --fps, or raise the limit with --max-frames N")
+    count = int(np.floor(duration * fps + 1e-9)) + 1
     if is_animation_file(name):
-        return
+        pixels = count * size[0] * size[1]
+        if pixels > ANIMATION_MAX_PIXELS:
+            raise PsdError(f"--out {name!r}: an animated {os.path.splitext(name)[1]} is built in memory, and {count} "
+                           f"frames of {size[0]}x{size[1]} are {pixels / 1e6:.0f} Mpx, over its limit of "
+                           f"{ANIMATION_MAX_PIXELS / 1e6:.0f} Mpx: write numbered frames instead (--out "
+                           "frames/clip_%04d.png, each written as it is rendered), or lower --fps or --size")
+        return count
     if sequence_pattern(name) is None:
         raise PsdError(f"--out {name!r}: a clip of {count} frames needs a numbered name such as frames/walk_%04d.png, "
                        "or an animated .gif or .apng")
+    return count
 
 
-def write_sequence(out, images: list[np.ndarray], fps: float) -> str:
-    name = str(out)
-    if is_animation_file(name):
-        save_animation(name, images, fps)
-        return f"wrote {name}: {len(images)} frames at {fps:g} fps, {images[0].shape[1]}x{images[0].shape[0]}"
-    paths = [sequence_path(name, k) for k in range(len(images))]
-    for path, image in zip(paths, images):
-        save_image(path, image)
-    return f"wrote {len(images)} frames {paths[0]} .. {paths[-1]}: {images[0].shape[1]}x{images[0].shape[0]}"
+def clip_points(rig, frames: list[list[dict]], warn: Callable[[str], None] | None = None) -> np.ndarray:
+    """The vertices one camera is fitted to over a clip: the first frame's framing (its panels and the clip sampled
+    end to end), then every frame, each result checked (``Rig.result_warnings``); deformed a batch of frames at a
+    time and thinned (``framing_sample``: every axis extreme kept) whenever the cloud passes
+    :data:`FRAMING_MAX_POINTS`, so a long clip of a large mesh is never held whole."""
+    cloud = deformed_points(rig, framing_requests(rig, frames[0]), warn, check=frames[0])
+    for start in range(1, len(frames), FRAMING_BATCH):
+        batch = [r for f in frames[start:start + FRAMING_BATCH] for r in f]
+        cloud = np.concatenate([cloud, deformed_points(rig, batch, warn)])
+        if len(cloud) > FRAMING_MAX_POINTS:
+            cloud = framing_sample(cloud, FRAMING_MAX_POINTS // 2)
+    return cloud

@@ -42,6 +42,7 @@ def window_size(text: str) -> tuple[int, int]:
 
 def run(args) -> int:
     from viewer.app.settings import load_settings
+    from viewer.io.atomic import check_outputs
     from viewer.io.images import image_format
     from viewer.io.rigs import load_rig
     from viewer.paths import resolve_rig
@@ -57,8 +58,9 @@ def run(args) -> int:
     for option, path in (("--screenshot", args.screenshot), ("--fallback", args.fallback)):
         if path is not None:
             if not str(path).strip():
-                raise PsdError(f"{option} '': expected a file name such as out/view.png")
+                raise PsdError(f"{option} {str(path)!r}: expected a file name such as out/view.png")
             image_format(path)  # a name Pillow cannot write is refused before the window opens
+        check_outputs([(option, path)])  # one at a time: only one of them is written
     rig = arguments.with_overrides(load_rig(rig_path, whole_scene=True), args)
 
     from viewer.app.launch import display_problem, open_window
@@ -86,10 +88,12 @@ def fallback_picture(rig, args) -> int:
     from viewer.commands.pictures import FRAME_SIZE, frame_image, render_sheet
     from viewer.commands.report import warn
     from viewer.gpu.session import RenderSession
+    from viewer.io.atomic import check_outputs
     from viewer.io.images import save_image
     from viewer.paths import rig_display_name
 
     out = args.fallback or args.screenshot or os.path.join("out", f"{rig_display_name(rig.source)}_sheet.png")
+    check_outputs([out])  # the default name too, before anything is drawn
     if rig.pose_space is not None and rig.pose_space.examples:
         save_image(out, render_sheet(rig, warn=warn))
         print(f"psd view: rendered a contact sheet to {out} instead of the window", flush=True)

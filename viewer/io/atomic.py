@@ -259,18 +259,20 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[None]:
         os.close(fd)  # closing releases the lock
 
 
-def _remove_stale_temporaries(folder: Path, name: str) -> None:
-    short = _temporary_prefix(folder, name)[1:].rsplit(".", 2)[0]
-    pattern = re.compile(rf"^\.{re.escape(short)}\.(\d+)\.[^.]+\.tmp$")
+def _remove_stale_temporaries(folder: Path, names: Iterable[str]) -> None:
+    """Remove the temporaries of ``names`` in ``folder`` whose writing process is gone (one listing of the folder
+    for all of them)."""
+    shorts = {_temporary_prefix(folder, name)[1:].rsplit(".", 2)[0] for name in names}
+    pattern = re.compile(r"^\.(.+)\.(\d+)\.[^.]+\.tmp$")
     try:
         entries = list(os.scandir(folder))
     except OSError:
         return
     for entry in entries:
         match = pattern.match(entry.name)
-        if not match:
+        if not match or match.group(1) not in shorts:
             continue
-        pid = int(match.group(1))
+        pid = int(match.group(2))
         if pid == os.getpid():
             continue
         try:
@@ -313,12 +315,13 @@ def _make_folder(path: Path, parent: Path) -> None:
         raise _fail(path, error) from None
 
 
-def _new_temporary(path: Path, st: os.stat_result | None) -> tuple[int, str]:
+def _new_temporary(path: Path, st: os.stat_result | None, *, clean: bool = True) -> tuple[int, str]:
     """A temporary beside ``path`` (its folder made if needed) with the mode a plain open() would give (or the old
-    file's)."""
+    file's); ``clean``: remove the stale temporaries of ``path`` first."""
     parent = path.parent
     _make_folder(path, parent)
-    _remove_stale_temporaries(parent, path.name)
+    if clean:
+        _remove_stale_temporaries(parent, [path.name])
     try:
         fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(parent, path.name), suffix=".tmp", dir=parent)
     except OSError as error:
@@ -403,6 +406,7 @@ class StagedOutputs:
         targets = check_outputs(items)
         self._targets = {os.fspath(item[1] if isinstance(item, tuple) else item): t for item, t in zip(items, targets)}
         self._staged: list[tuple[str, Path]] = []
+        self._cleaned: set[Path] = set()
 
     def write(self, path: str | os.PathLike, data: bytes) -> None:
         """Stage ``data`` for ``path`` (one of the outputs given)."""
@@ -413,13 +417,15 @@ class StagedOutputs:
         if st is not None and not stat.S_ISREG(st.st_mode):
             write_bytes_atomic(target, data)
             return
-        fd, tmp = _new_temporary(target, st)
+        fd, tmp = _new_temporary(target, st, clean=False)
+        if target.parent not in self._cleaned:  # one listing per folder, not one per file (a clip's 10 000 frames)
+            self._cleaned.add(target.parent)
+            names = [t.name for t in self._targets.values() if t.parent == target.parent]
+            _remove_stale_temporaries(target.parent, names)
         self._staged.append((tmp, target))
         try:
             with os.fdopen(fd, "wb") as f:
                 f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
         except OSError as error:
             raise _fail(target, error) from None
 
@@ -431,8 +437,18 @@ class StagedOutputs:
         self._staged = []
 
     def commit(self) -> None:
-        """Rename every staged temporary over its target."""
+        """Rename every staged temporary over its target, once all of them are on the disk (one ``sync`` for a
+        batch: a clip's thousands of frames, not a ``fsync`` each)."""
         try:
+            if len(self._staged) > 1:
+                os.sync()
+            elif self._staged:
+                tmp, target = self._staged[0]
+                try:
+                    with open(tmp, "rb+") as f:
+                        os.fsync(f.fileno())
+                except OSError as error:
+                    raise _fail(target, error) from None
             for k, (tmp, target) in enumerate(self._staged):
                 try:
                     os.replace(tmp, target)

@@ -752,6 +752,8 @@ class _Loader:
                       "channel ignored", ipp)
             return None
         times = self.acc.floats(ii, ipp)[:, 0]
+        self._check_magnitude(times, f"sampler input accessor {ii} (keyframe times)", ipp, unit="seconds",
+                              expected="a clip's length")
         if times[0] < 0:
             raise PsdError(f"keyframe time 0 is {times[0]}, expected >= 0", file=self.file, pointer=ipp)
         step = np.diff(times)
