@@ -63,6 +63,36 @@ def test_command_line_writes_a_valid_rig_and_a_report(tmp_path, capsys):
     assert len(rig.scene.animations) == 1 and rig.scene.animations[0].duration == pytest.approx(4 / FPS)
 
 
+def test_the_same_seed_writes_the_same_file(tmp_path):
+    frames, rest, tris = arm_sequence(8, mode="psd")
+    np.savez(tmp_path / "arm.npz", frames=frames, rest=rest, faces=tris)
+    paths = []
+    for name in ("a", "b"):
+        paths.append(tmp_path / f"{name}.glb")
+        assert main(["fit", str(tmp_path / "arm.npz"), "--bones", "4", "--iterations", "3", "--correctives", "2",
+                     "--seed", "5", "-o", str(paths[-1])]) == 0
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_progress_bar_shows_the_stage_and_the_error():
+    import io
+
+    from viewer.commands.fit import ProgressBar
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    bar = ProgressBar(term)
+    bar("fit", 3, 12, 9.25)
+    bar.close()
+    assert "fit" in term.getvalue() and "3/12" in term.getvalue() and "E_RMS 9.250" in term.getvalue()
+    quiet = io.StringIO()  # not a terminal (a log, CI): nothing
+    ProgressBar(quiet)("fit", 3, 12, 9.25)
+    assert quiet.getvalue() == ""
+
+
 @pytest.mark.parametrize("argv, expected", [
     (["--bones", "100000"], "is more than the"),
     (["--bones", "0"], "expected at least 1 bone"),
