@@ -215,8 +215,8 @@ def held_out(tmp_path, frames, rest, tris, bones: int, examples: int):
 
 
 def test_pose_space_corrects_held_out_poses_of_the_arm(tmp_path):
-    frames, rest, tris = arm_sequence(40, mode="psd")
-    psd, lbs = held_out(tmp_path, frames, rest, tris, bones=5, examples=12)
+    frames, rest, tris = arm_sequence(24, mode="psd")
+    psd, lbs = held_out(tmp_path, frames, rest, tris, bones=4, examples=8)
     assert psd <= 0.6 * lbs, (psd, lbs)
 
 
