@@ -27,6 +27,7 @@ from viewer.core.solve import IMPLICIT_DEFAULT_NAME, basis_examples
 from viewer.core.ssdr import SkinningFit, blend
 
 AXIS_LETTERS = "xyz"
+AXIS_DIRECTIONS = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 #: A joint axis whose values span less than this (degrees) over the sequence drives nothing and is left out.
 AXIS_MIN_RANGE_DEG = 1.0
 #: Two frames closer than this in the pose space (normalised units) are one example: the solve refuses duplicates.
@@ -304,6 +305,3 @@ def fit_pose_space(residuals: np.ndarray, local: np.ndarray, parents: np.ndarray
     weights = rbf.cardinal_weights(system, u)  # (F, N + implicit)
     activations = weights[:, real]
     return PoseSpaceFit(space, chosen, shapes, values, activations)
-
-
-AXIS_DIRECTIONS = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
