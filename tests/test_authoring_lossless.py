@@ -212,10 +212,19 @@ def assert_prefix(old: bytes, new: bytes):
     assert len(new) >= len(old) and new[:len(old)] == old, "the original buffer bytes are not kept in front"
 
 
+def one_mesh(rig: Path) -> list[str]:
+    """``--mesh`` of the first skinned or morphed mesh node of a file with several: one deformed mesh, whose edit the
+    checks here follow (a rig of several meshes is tests/test_drivers.py's)."""
+    from viewer.io.rig_format import default_mesh_node
+
+    scene = load_scene(str(rig))
+    return ["--mesh", str(default_mesh_node(scene))] if len(scene.mesh_nodes()) > 1 else []
+
+
 def add_axis_and_example(capsys, rig: Path, folder: Path, *, out: Path | None = None) -> Path:
     """``psd axis add RIG smile --min 0 --max 1`` then ``psd example add ... smile_full --pose smile=1``."""
     o = ["-o", out] if out is not None else []
-    run(capsys, "axis", "add", rig, "smile", "--min", "0", "--max", "1", *o)
+    run(capsys, "axis", "add", rig, "smile", "--min", "0", "--max", "1", *one_mesh(rig), *o)
     edited = out if out is not None else rig
     sculpt = sculpt_at(capsys, edited, folder, "smile_full", ["smile=1"])
     run(capsys, "example", "add", edited, "smile_full", "--pose", "smile=1", "--sculpt", sculpt)
@@ -410,7 +419,7 @@ def edit_chain(capsys, rig: Path, folder: Path, joint: str | None) -> list[Path]
         for p, data in snapshot.items():
             assert p.read_bytes() == data, f"-o modified {p.name}"
 
-    run(capsys, "axis", "add", rig, "smile", "--min", "0", "--max", "1", "-o", stages[0])
+    run(capsys, "axis", "add", rig, "smile", "--min", "0", "--max", "1", *one_mesh(rig), "-o", stages[0])
     untouched()
     pose2 = ["smile=0.5"]
     if joint is not None:

@@ -69,16 +69,27 @@ def read_glb(path) -> tuple[dict, bytes]:
 
 
 def accessor(doc: dict, blob: bytes, index: int) -> np.ndarray:
-    """An accessor as ``(count, width) float64`` (glTF 2.0 §3.6: byteStride, offsets, normalized integers)."""
+    """An accessor as ``(count, width) float64`` (glTF 2.0 §3.6: byteStride, offsets, normalized integers; §3.6.3
+    sparse accessors: zeros, or the bufferView's values, with the sparse values at the sparse indices)."""
     acc = doc["accessors"][index]
-    assert "sparse" not in acc
-    view = doc["bufferViews"][acc["bufferView"]]
     dtype = np.dtype(COMPONENTS[acc["componentType"]]).newbyteorder("<")
     width = WIDTHS[acc["type"]]
-    stride = view.get("byteStride") or dtype.itemsize * width
-    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-    raw = np.ndarray((acc["count"], width), dtype, buffer=blob, offset=start, strides=(stride, dtype.itemsize))
-    out = raw.astype(np.float64)
+    if "bufferView" in acc:
+        view = doc["bufferViews"][acc["bufferView"]]
+        stride = view.get("byteStride") or dtype.itemsize * width
+        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        raw = np.ndarray((acc["count"], width), dtype, buffer=blob, offset=start, strides=(stride, dtype.itemsize))
+        out = raw.astype(np.float64)
+    else:
+        out = np.zeros((acc["count"], width))
+    if "sparse" in acc:
+        sp = acc["sparse"]
+        iv, vv = doc["bufferViews"][sp["indices"]["bufferView"]], doc["bufferViews"][sp["values"]["bufferView"]]
+        idtype = np.dtype(COMPONENTS[sp["indices"]["componentType"]]).newbyteorder("<")
+        indices = np.frombuffer(blob, idtype, sp["count"], iv.get("byteOffset", 0) + sp["indices"].get("byteOffset", 0))
+        values = np.frombuffer(blob, dtype, sp["count"] * width, vv.get("byteOffset", 0) +
+                               sp["values"].get("byteOffset", 0)).reshape(-1, width)
+        out[indices.astype(np.int64)] = values
     if acc.get("normalized"):
         out /= np.iinfo(dtype).max
     return out
@@ -495,24 +506,36 @@ def brute_force_loo(centers, values, kernel, sigma, smoothing, degree) -> np.nda
 
 
 def face_examples():
-    """The face rig's examples as the solve should see them, from the JSON: u = (value − default)/(max − min),
-    the default pose first as a zero example (no example sits there), deltas flattened over every coordinate."""
+    """The face rig's emotion examples (the driver of ``valence``) as the solve should see them, from the JSON:
+    u = (value − default)/(max − min) over that driver's axes, the default pose first as a zero example (no example
+    sits there), deltas flattened over every coordinate of every deformed mesh (an example's targets concatenated in
+    the order of ``meshes``, zero where it has none)."""
     doc, blob = read_glb(FACE)
     psd = flat_pose_space(doc)
-    axes = psd["axes"]
-    mesh = doc["meshes"][doc["nodes"][psd["mesh_node"]]["mesh"]]
+    driver = psd["driver_of"].get("valence", "pose")
+    axes = [a for a in psd["axes"] if psd["driver_of"].get(a["name"], "pose") == driver]
+    raw = doc["extras"]["psd"]
+    mesh_nodes = [m["node"] for m in raw["meshes"]] if "meshes" in raw else [psd["mesh_node"]]
+    meshes = [doc["meshes"][doc["nodes"][n]["mesh"]] for n in mesh_nodes]
+    sizes = [sum(doc["accessors"][p["attributes"]["POSITION"]]["count"] for p in mesh["primitives"]) * 3
+             for mesh in meshes]
     names, centers, values = [], [], []
     for e in psd["examples"]:
+        if psd["driver_of"].get(e["name"], "pose") != driver:
+            continue
         names.append(e["name"])
         centers.append([(e["pose"].get(a["name"], a.get("default", 0.0)) - a.get("default", 0.0))
                         / (a["max"] - a["min"]) for a in axes])
-        values.append(np.concatenate([accessor(doc, blob, p["targets"][e["target"]]["POSITION"])
-                                      for p in mesh["primitives"]]).reshape(-1))
+        parts = [np.zeros(n) for n in sizes]
+        for m, t in e["targets"]:
+            parts[m] = np.concatenate([accessor(doc, blob, p["targets"][t]["POSITION"])
+                                       for p in meshes[m]["primitives"]]).reshape(-1)
+        values.append(np.concatenate(parts))
     assert np.min(np.linalg.norm(centers, axis=1)) > 1e-3
     names = ["(default pose)"] + names
     centers = np.vstack([np.zeros((1, len(axes))), centers])
     values = np.vstack([np.zeros((1, len(values[0]))), values])
-    return names, centers, values
+    return names, centers, values, driver
 
 
 def parse_tune(text: str):
@@ -543,15 +566,16 @@ def face():
     from viewer.core.tuning import tune
     from viewer.io.rigs import load_rig
 
-    names, centers, values = face_examples()
+    names, centers, values, driver = face_examples()
     rig = load_rig(str(FACE))
-    code_centers, code_names, targets = basis_examples(rig.pose_space)
+    space = rig.pose_space.driver_space([d.name for d in rig.pose_space.drivers].index(driver))
+    code_centers, code_names, targets = basis_examples(space)
     assert code_names == names and np.allclose(code_centers, centers, atol=1e-12)
     gram, m = example_gram(rig.geometry, targets)
     assert m == values.shape[1]
-    lo, hi = rig.pose_space.box()
+    lo, hi = space.box()
     box = (np.minimum(lo, centers.min(axis=0)), np.maximum(hi, centers.max(axis=0)))
-    return {"names": names, "centers": centers, "values": values,
+    return {"names": names, "centers": centers, "values": values, "driver": ["--driver", driver],
             "result": tune(code_centers, code_names, gram, m, box=box),
             "linear": tune(code_centers, code_names, gram, m, kernels=["linear"], box=box)}
 
@@ -568,7 +592,7 @@ SETTINGS = [("gaussian", 12, 0.0), ("gaussian", 18, 1e-4), ("linear", 0, 0.0), (
 
 def test_tune_rows_equal_brute_force_leave_one_out(face, capsys):
     n, m = face["values"].shape
-    text = run(capsys, "tune", FACE)
+    text = run(capsys, "tune", FACE, *face["driver"])
     table, best, _ = parse_tune(text)
     assert f"of {n} examples (with the default pose)" in text
     for kernel, sigma_index, smoothing in SETTINGS:
@@ -591,7 +615,7 @@ def test_tune_rows_equal_brute_force_leave_one_out(face, capsys):
 
 def test_tune_per_example_errors_worst_first(face, capsys):
     n, m = face["values"].shape
-    text = run(capsys, "tune", FACE, "--kernel", "linear")
+    text = run(capsys, "tune", FACE, "--kernel", "linear", *face["driver"])
     table, best, per_example = parse_tune(text)
     assert {k[0] for k in table} == {"linear"}
     b = face["linear"].best
@@ -621,7 +645,7 @@ def test_tune_write_keeps_the_setting_when_no_setting_beats_predicting_zero(face
     zero = float(np.sqrt((face["values"] ** 2).sum() / (n * m)))
     assert face["result"].zero_rms == pytest.approx(zero, rel=1e-6)  # float32 deltas, float64 Gram
     assert face["result"].best.loo_rms >= 0.95 * zero and not face["result"].informative
-    text = run(capsys, "tune", rig, "--write")
+    text = run(capsys, "tune", rig, "--write", *face["driver"])
     assert "nothing written" in text and "better than zero" in text
     assert rig.read_bytes() == FACE.read_bytes()
 

@@ -190,7 +190,7 @@ class Sculpting:
         angles = state.joint_rotations.get(joint, (0.0, 0.0, 0.0))
         carried = float(angles[local]) if all(a == 0 for i, a in enumerate(angles) if i != local) else None
         direction = tuple(1.0 if i == local else 0.0 for i in range(3))
-        mesh = None if state.base_rig.pose_space is not None else state.base_rig.mesh_node
+        mesh = None  # a plain glTF becomes a rig of every mesh node the window shows (psd axis add's default)
 
         def then():
             if carried is not None:

@@ -234,6 +234,13 @@ class _V1Driver(dict):
         return super().get(key, default)
 
 
+def _as_list(value) -> list:
+    """``--mesh`` given once (a name or index), several times (a list), or not at all."""
+    if value is None:
+        return []
+    return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
 def _v2_example(e: dict) -> dict:
     out = {k: v for k, v in e.items() if k != "target"}
     if isinstance(e, dict) and "target" in e:
@@ -279,11 +286,13 @@ class RigEdit:
                 raise PsdError("this file has no pose space (extras.psd): add an axis first (psd axis add)",
                                file=str(path), pointer="/extras/psd")
             psd = extras["psd"] = self._new_pose_space(mesh)
-        elif mesh is not None and node_index(self.scene, mesh, mesh=True) not in PoseSpaceJson(self.doc, psd).meshes():
-            raise PsdError(f"--mesh {mesh}: the pose space deforms node(s) "
-                           f"{', '.join(map(str, PoseSpaceJson(self.doc, psd).meshes()))} already (--mesh chooses "
-                           "the mesh only when the first axis makes the file a rig)", file=str(path),
-                           pointer="/extras/psd")
+        elif mesh:
+            have = PoseSpaceJson(self.doc, psd).meshes()
+            wanted = [node_index(self.scene, m, mesh=True) for m in _as_list(mesh)]
+            if sorted(wanted) != sorted(have):
+                raise PsdError(f"--mesh {' '.join(map(str, _as_list(mesh)))}: the pose space deforms node(s) "
+                               f"{', '.join(map(str, have))} already (--mesh chooses the meshes only when the first "
+                               "axis makes the file a rig)", file=str(path), pointer="/extras/psd")
         self.json = PoseSpaceJson(self.doc, psd)
         if require == "axes" and not self.json.axis_names():
             raise PsdError("this file has no pose-space axes: add one first (psd axis add)", file=str(path),
@@ -292,17 +301,31 @@ class RigEdit:
             raise PsdError("this rig has no examples", file=str(path), pointer="/extras/psd")
 
     def _new_pose_space(self, mesh) -> dict:
+        """The pose space a first axis makes: on the ``mesh`` nodes (names or indices), else on every mesh node the
+        scene draws (a character of several meshes: version 2), else on the first skinned or morphed one."""
+        from viewer.core.scene_mesh import reachable_mesh_nodes
         from viewer.io.rig_format import default_mesh_node
 
         scene = self.scene
-        node = default_mesh_node(scene) if mesh is None else node_index(scene, mesh, mesh=True)
-        if node is None:
+        if mesh:
+            nodes = [node_index(scene, m, mesh=True) for m in _as_list(mesh)]
+        else:
+            nodes = reachable_mesh_nodes(scene) or ([default_mesh_node(scene)] if default_mesh_node(scene) is not None
+                                                   else [])
+        if not nodes:
             raise PsdError("this file has no mesh node to deform", file=str(self.path), pointer="/nodes")
-        if scene.nodes[node].mesh is None:
-            names = ", ".join(f"{i} {scene.nodes[i].name or ''}".strip() for i in scene.mesh_nodes()[:20])
-            raise PsdError(f"--mesh {mesh}: node {node} has no mesh; the mesh nodes are {names}",
-                           file=str(self.path), pointer=f"/nodes/{node}")
-        return {"version": 1, "mesh_node": node, "axes": [], "examples": [], "solver": dict(NEW_SOLVER)}
+        for node, given in zip(nodes, _as_list(mesh) or nodes):
+            if scene.nodes[node].mesh is None:
+                names = ", ".join(f"{i} {scene.nodes[i].name or ''}".strip() for i in scene.mesh_nodes()[:20])
+                raise PsdError(f"--mesh {given}: node {node} has no mesh; the mesh nodes are {names}",
+                               file=str(self.path), pointer=f"/nodes/{node}")
+        if len(set(nodes)) != len(nodes):
+            raise PsdError(f"--mesh names node(s) twice ({', '.join(map(str, nodes))}); expected each mesh once")
+        if len(nodes) == 1:
+            return {"version": 1, "mesh_node": nodes[0], "axes": [], "examples": [], "solver": dict(NEW_SOLVER)}
+        json = PoseSpaceJson(self.doc, {})
+        return {"version": 2, "meshes": [json._node_entry(n) for n in nodes],
+                "drivers": [{"name": "pose", "axes": [], "examples": [], "solver": dict(NEW_SOLVER)}]}
 
     def save(self, check: Callable | None = None) -> Path:
         """Write the edit (atomically, after the probe: the written file loads as a rig and every driver solves;

@@ -100,11 +100,36 @@ def helper_offsets(rig, helpers: Mapping) -> list[dict]:
     return out
 
 
-def _mesh_pieces(rig) -> list[slice]:
+def mesh_pieces(rig) -> list[slice]:
     """The vertex range of each deformed mesh in the rig's concatenated vertices."""
     parts = rig.parts
     return list(parts.vertex_slices) if parts is not None and len(rig.pose_space.meshes) > 1 else \
         [slice(0, rig.vertex_count)]
+
+
+def mesh_names(rig) -> list[str]:
+    """The deformed meshes' names as ``psd pose --obj`` writes its objects (the nodes' names, else ``node_N``)."""
+    return [rig.scene.nodes[n].name or f"node_{n}" for n in rig.pose_space.meshes] if rig.pose_space is not None \
+        else [rig.scene.nodes[rig.mesh_node].name or f"node_{rig.mesh_node}"]
+
+
+def read_rig_sculpt(rig, sculpt_path, pose: Mapping[str, float], space: str) -> np.ndarray:
+    """A sculpt of every deformed mesh, ``(V, 3)``: an OBJ of objects named as the meshes (``psd pose --obj``)
+    replaces the meshes it has and keeps the others as psd shows them at ``pose`` (``space`` posed) or as they
+    are at rest; any other sculpt is read whole (:func:`viewer.io.sculpts.read_sculpt`)."""
+    from viewer.io.sculpts import read_sculpt_objects
+
+    pieces = mesh_pieces(rig)
+    names = mesh_names(rig)
+    got = read_sculpt_objects(sculpt_path, [(n, p.stop - p.start) for n, p in zip(names, pieces)])
+    if isinstance(got, np.ndarray):
+        return got
+    base = rig.deform(pose, mode="psd") if space == "posed" else rig.geometry.positions.astype(np.float64)
+    out = np.array(base, np.float64)
+    for name, piece in zip(names, pieces):
+        if name in got:
+            out[piece] = got[name]
+    return out
 
 
 def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, space: str = "posed", out=None,
@@ -116,8 +141,6 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
 
     ``replace`` (the viewer's live link): an existing example of that name at the same pose gets the sculpt's
     corrective in place of its own (same target indices), instead of being refused."""
-    from viewer.io.sculpts import read_sculpt
-
     name = str(name).strip()
     if not name:
         raise PsdError("the example needs a name (an empty NAME was given)")
@@ -134,7 +157,7 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
         if there != full:
             raise PsdError(f"example {name!r} is at {pose_text(there)}, not {pose_text(full)}: remove it or pick "
                            "another name", file=str(path), pointer="/extras/psd")
-    sculpt = read_sculpt(sculpt_path, rig.vertex_count)
+    sculpt = read_rig_sculpt(rig, sculpt_path, full, space)
     delta, report = sculpt_to_delta(rig, full, sculpt, space)
     if report is not None and report.ill_conditioned and warn is not None:
         warn(report.describe())
@@ -144,7 +167,7 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
         warn(f"{sculpt_path}: the sculpt moves vertices up to {reach:.3g} ({reach / size:.2g}x the mesh's size) from "
              f"the mesh at {pose_text(full)}: is it this mesh, in this vertex order, posed at this pose?")
     normals = derived_normals(rig, delta)
-    pieces = _mesh_pieces(rig)
+    pieces = mesh_pieces(rig)
     if existing is not None:
         for m, t in json.targets(existing[1]):
             set_target(edit.doc, json.mesh_of(m), t, delta[pieces[m]], normals[pieces[m]])
@@ -182,7 +205,8 @@ def write_posed_obj(path, rig, positions: np.ndarray, mode: str) -> str:
     welded) with its triangles, to sculpt on and bring back with ``psd example add``."""
     from viewer.io.sculpts import write_obj
 
-    write_obj(path, positions, rig.geometry.indices,
+    objects = list(zip(mesh_names(rig), mesh_pieces(rig))) if rig.pose_space is not None else None
+    write_obj(path, positions, rig.geometry.indices, objects=objects,
               comment=f"{rig.source} posed by psd ({mode}): {len(positions)} vertices in the mesh's order; sculpt "
                       "without welding or reordering, then psd example add")
     return f"wrote {path}: {len(positions)} vertices, {len(rig.geometry.indices)} triangles"

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from viewer.authoring.document import RigEdit, Warn, add_target, node_index, pose_text
-from viewer.authoring.examples import _mesh_pieces, derived_normals
+from viewer.authoring.examples import mesh_pieces, derived_normals
 from viewer.errors import PsdError
 
 MIRRORED = "_mirrored"  # the suffix of a mirrored example whose name says no side
@@ -187,7 +187,7 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
             f"{symmetry.MATCH_TOLERANCE:g} of the bounding-box diagonal; their mirrored deltas are zero")
     m = _Plane(rig, plane, tuple(maps) + symmetry.DEFAULT_MAP)
     ps = rig.pose_space
-    pieces = _mesh_pieces(rig)
+    pieces = mesh_pieces(rig)
     added, skipped, own = [], [], []
     taken = {x.name: ps.complete(dict(x.pose)) for x in ps.examples}  # example poses, to find existing mirrors
     for d_index, driver in enumerate(ps.drivers):

@@ -117,6 +117,63 @@ def _read_npy(path: Path, vertex_count: int, where: str | None) -> np.ndarray:
     return points
 
 
+def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], *,
+                        option: str | None = "--sculpt") -> dict[str, np.ndarray] | np.ndarray:
+    """A sculpt of a rig with several meshes: an OBJ of ``o NAME`` objects is matched to the meshes by name
+    (``meshes``: each mesh's node name and vertex count) and returned as ``{name: (n, 3) float64}`` for the objects
+    it has (a mesh it has no object for is unchanged); any other sculpt (one object, ``.npy``, glTF) is read as the
+    meshes' vertices concatenated (:func:`read_sculpt`), an array. A mismatch names the object and both counts."""
+    path = Path(path)
+    where = f"option {option}" if option else None
+    total = sum(n for _, n in meshes)
+    if path.suffix.lower() != ".obj":
+        return read_sculpt(path, total, option=option)
+    _check_readable(path, where)
+    objects = _obj_objects(path, where)
+    if len(objects) <= 1:
+        return read_sculpt(path, total, option=option)
+    counts = dict(meshes)
+    out: dict[str, np.ndarray] = {}
+    for name, points in objects:
+        if name not in counts:
+            raise PsdError(f"the OBJ's object {name!r} is none of the rig's meshes ({', '.join(counts)}): export "
+                           "the objects psd pose --obj wrote, with their names", file=str(path), pointer=where)
+        if name in out:
+            raise PsdError(f"the OBJ has two objects named {name!r}; expected each mesh once", file=str(path),
+                           pointer=where)
+        if len(points) != counts[name]:
+            raise PsdError(f"object {name!r} has {len(points)} vertices but the rig's mesh {name!r} has "
+                           f"{counts[name]}: export it without welding or reordering vertices (start from psd pose "
+                           "--obj)", file=str(path), pointer=where)
+        points = np.asarray(points, np.float64)
+        bad = np.flatnonzero(~np.isfinite(points).all(axis=1) | (np.abs(points).max(axis=1) > MAGNITUDE_LIMIT))
+        if len(bad):
+            raise PsdError(f"vertex {int(bad[0])} of object {name!r} is not a finite position within "
+                           f"{MAGNITUDE_LIMIT:.3g} scene units", file=str(path), pointer=where)
+        out[name] = points
+    return out
+
+
+def _obj_objects(path: Path, where: str | None) -> list[tuple[str | None, list]]:
+    """The OBJ's ``v`` lines by ``o`` object, in order: ``[(name or None, [(x, y, z), ...])]``."""
+    objects: list[tuple[str | None, list]] = [(None, [])]
+    try:
+        with open(path, "r", encoding="utf-8", errors="replace") as fh:
+            for number, line in enumerate(fh, start=1):
+                if line.startswith("o ") or line.startswith("o\t"):
+                    objects.append((line[2:].strip(), []))
+                elif line.startswith("v ") or line.startswith("v\t"):
+                    parts = line.split()
+                    try:
+                        objects[-1][1].append((float(parts[1]), float(parts[2]), float(parts[3])))
+                    except (IndexError, ValueError):
+                        raise PsdError(f"line {number} is not 'v X Y Z': {line.strip()[:60]!r}",
+                                       file=str(path), pointer=where) from None
+    except OSError as e:
+        raise PsdError(f"cannot read the sculpt: {e.strerror or e}", file=str(path), pointer=where) from None
+    return [o for o in objects if o[1]]
+
+
 def _read_obj(path: Path, vertex_count: int, where: str | None) -> np.ndarray:
     points = []
     try:
@@ -157,17 +214,27 @@ def _read_gltf(path: Path, vertex_count: int) -> np.ndarray:
     return p @ world[:3, :3].T + world[:3, 3]
 
 
-def obj_text(positions: np.ndarray, triangles: np.ndarray, *, comment: str = "") -> bytes:
-    """An OBJ of ``positions`` in order (one ``v`` line each, never welded) and ``triangles`` (1-based)."""
+def obj_text(positions: np.ndarray, triangles: np.ndarray, *, comment: str = "",
+             objects: list[tuple[str, slice]] | None = None) -> bytes:
+    """An OBJ of ``positions`` in order (one ``v`` line each, never welded) and ``triangles`` (1-based); with
+    ``objects`` (each a name and its vertex range, in order) one ``o NAME`` object per range, each with the
+    triangles of its vertices."""
+    positions = np.asarray(positions, np.float64)
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
     out = io.StringIO()
     if comment:
         out.write("".join(f"# {line}\n" for line in comment.splitlines()))
-    np.savetxt(out, np.asarray(positions, np.float64), fmt="v %.9g %.9g %.9g")
-    if len(triangles):
-        np.savetxt(out, np.asarray(triangles, np.int64).reshape(-1, 3) + 1, fmt="f %d %d %d")
+    for name, span in objects or [(None, slice(0, len(positions)))]:
+        if name is not None:
+            out.write(f"o {name}\n")
+        np.savetxt(out, positions[span], fmt="v %.9g %.9g %.9g")
+        mine = triangles[(triangles[:, 0] >= span.start) & (triangles[:, 0] < span.stop)] if objects else triangles
+        if len(mine):
+            np.savetxt(out, mine + 1, fmt="f %d %d %d")
     return out.getvalue().encode("utf-8")
 
 
-def write_obj(path: str | os.PathLike, positions: np.ndarray, triangles: np.ndarray, *, comment: str = "") -> None:
+def write_obj(path: str | os.PathLike, positions: np.ndarray, triangles: np.ndarray, *, comment: str = "",
+              objects: list[tuple[str, slice]] | None = None) -> None:
     """Write :func:`obj_text` atomically."""
-    write_bytes_atomic(path, obj_text(positions, triangles, comment=comment))
+    write_bytes_atomic(path, obj_text(positions, triangles, comment=comment, objects=objects))

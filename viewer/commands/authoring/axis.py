@@ -24,8 +24,8 @@ def register(sub) -> None:
     a.add_argument("--min", type=float, required=True, metavar="A")
     a.add_argument("--max", type=float, required=True, metavar="B")
     a.add_argument("--default", type=float, metavar="D", help="the rest value (default 0 if in range, else min)")
-    a.add_argument("--mesh", metavar="NODE", help="the mesh node the pose space deforms, when this axis makes the "
-                   "file a rig (name or index; default: the first skinned or morphed mesh node)")
+    a.add_argument("--mesh", metavar="NODE", action="append", help="a mesh node the pose space deforms, when this "
+                   "axis makes the file a rig (name or index, repeatable; default: every mesh node the scene draws)")
     add_edit_arguments(axis.add_parser("remove", help="remove an axis no example uses"), name="the axis to remove")
     p.set_defaults(run=run)
 
