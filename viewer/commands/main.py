@@ -25,7 +25,7 @@ from viewer.errors import EXIT_BAD_INPUT, EXIT_OK, GLBackendError, PsdError
 
 #: The command modules (``viewer.commands.NAME``), in the order ``psd --help`` lists them.
 COMMANDS = ("info", "pose", "render", "view", "authoring.joints", "authoring.axis", "authoring.example",
-            "authoring.mirror", "authoring.tune", "fit", "export", "check", "bench")
+            "authoring.mirror", "authoring.tune", "authoring.driver", "fit", "export", "check", "bench")
 
 #: What each command can do without OpenGL, appended to a GL failure.
 GL_ADVICE = {
