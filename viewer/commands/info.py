@@ -80,38 +80,20 @@ def describe(rig: Rig) -> str:
     if ps is None:
         out.append("pose space: none (plain glTF: modes ssd and blend)")
     else:
-        out.append(f"pose space: {len(ps.axes)} axes, {len(ps.examples)} examples")
-        for a in ps.axes:
-            drive = (f"joint {a.joint} ({s.nodes[a.joint].name or 'unnamed'}) about "
-                     f"[{', '.join(f'{x:g}' for x in a.rotation_axis)}], degrees") if a.joint is not None else "abstract"
-            out.append(f"  axis {a.name}: [{a.min:g}, {a.max:g}], default {a.default:g}, {drive}")
-        for e in ps.examples:
-            pose = ", ".join(f"{k}={v:g}" for k, v in e.pose.items()) or "default pose"
-            out.append(f"  example {e.name}: target {e.target} "
-                       f"({rig.geometry.target_names[e.target]}), pose {pose}")
-        out.append(f"solver: {rig.solver.describe()}")
+        if len(ps.meshes) > 1:
+            out.append("deformed meshes: " + ", ".join(f"{m} ({s.nodes[m].name or 'unnamed'})" for m in ps.meshes) +
+                       f": {rig.vertex_count} vertices in this order")
         solve = rig.solved
-        if IMPLICIT_DEFAULT_NAME in solve.names:
-            out.append("  the default pose is an implicit example with zero displacement")
-        d = solve.diagnostics
-        if d is not None:
-            if KERNELS[solve.settings.kernel].shaped:
-                sigma = f"{solve.settings.sigma:g}"
-                if d.sigma_chosen_by_loo:
-                    sigma += f" (chosen by leave-one-out, LOO RMS error {d.loo_error:.3g})"
-            else:
-                sigma = f"none (the {solve.settings.kernel} kernel has no width)"
-            out.append(f"  sigma: {sigma}")
-            out.append(f"  condition number: {d.condition_number:.3g}   relative residual: {d.relative_residual:.3g}")
-            if d.amplification is not None:
-                out.append(f"  amplification: correctives reach about {d.amplification:.3g}x the largest sculpted "
-                           "delta inside the axis ranges (the largest sum of |cardinal weights| sampled there)")
-            if d.nearest_pair is not None:
-                a, b, dist = d.nearest_pair
-                out.append(f"  closest examples: {a} and {b}, distance {dist:.3g} (normalised units)")
-            loo = leave_one_out_error(solve, rig.geometry)
-            if loo is not None and not d.sigma_chosen_by_loo:
-                out.append(f"  leave-one-out RMS error: {loo:.3g} (scene units, over every vertex coordinate)")
+        several = len(ps.drivers) > 1
+        out.append(f"pose space: {len(ps.axes)} axes, {len(ps.examples)} examples" +
+                   (f" in {len(ps.drivers)} drivers (independent pose spaces; their correctives add up)" if several
+                    else ""))
+        for k, driver in enumerate(ps.drivers):
+            lines = _driver_lines(rig, driver, solve.drivers[k], rig.solvers[k])
+            if several:
+                out.append(f"driver {driver.name}:")
+                lines = ["  " + line for line in lines]
+            out += lines
         form = ("per-vertex coefficients (weighted PSD)" if solve.weighted is not None
                 else "Lagrange form: the examples' morph-target deltas, weighted per frame")
         out.append(f"  correctives: {form}")
@@ -123,3 +105,50 @@ def describe(rig: Rig) -> str:
             out.append(f"  warning: {w}")
     out.extend(_warning_lines(rig.warnings))
     return "\n".join(out)
+
+
+def _axis_text(rig: Rig, a) -> str:
+    s = rig.scene
+    if a.kind == "abstract":
+        return "abstract"
+    joint = f"joint {a.joint} ({s.nodes[a.joint].name or 'unnamed'})"
+    if a.kind == "swing":
+        return (f"{joint} swing, component {a.swing}, about twist axis "
+                f"[{', '.join(f'{x:g}' for x in a.twist_axis)}], degrees")
+    return f"{joint} about [{', '.join(f'{x:g}' for x in a.rotation_axis)}], degrees"
+
+
+def _driver_lines(rig: Rig, driver, solve, settings) -> list[str]:
+    """The axes, examples, solver and diagnostics of one driver."""
+    out = []
+    for a in driver.axes:
+        out.append(f"  axis {a.name}: [{a.min:g}, {a.max:g}], default {a.default:g}, {_axis_text(rig, a)}")
+    for e in driver.examples:
+        pose = ", ".join(f"{k}={v:g}" for k, v in e.pose.items()) or "default pose"
+        targets = ", ".join(f"{t} ({rig.geometry.target_names[t]})" for t in e.targets)
+        helpers = f"; helper joints {', '.join(rig.scene.nodes[h.joint].name or str(h.joint) for h in e.helpers)}" \
+            if e.helpers else ""
+        out.append(f"  example {e.name}: target{'s' if len(e.targets) > 1 else ''} {targets}, pose {pose}{helpers}")
+    out.append(f"solver: {settings.describe()}")
+    if IMPLICIT_DEFAULT_NAME in solve.names:
+        out.append("  the default pose is an implicit example with zero displacement")
+    d = solve.diagnostics
+    if d is not None:
+        if KERNELS[solve.settings.kernel].shaped:
+            sigma = f"{solve.settings.sigma:g}"
+            if d.sigma_chosen_by_loo:
+                sigma += f" (chosen by leave-one-out, LOO RMS error {d.loo_error:.3g})"
+        else:
+            sigma = f"none (the {solve.settings.kernel} kernel has no width)"
+        out.append(f"  sigma: {sigma}")
+        out.append(f"  condition number: {d.condition_number:.3g}   relative residual: {d.relative_residual:.3g}")
+        if d.amplification is not None:
+            out.append(f"  amplification: correctives reach about {d.amplification:.3g}x the largest sculpted "
+                       "delta inside the axis ranges (the largest sum of |cardinal weights| sampled there)")
+        if d.nearest_pair is not None:
+            a, b, dist = d.nearest_pair
+            out.append(f"  closest examples: {a} and {b}, distance {dist:.3g} (normalised units)")
+        loo = leave_one_out_error(solve, rig.geometry)
+        if loo is not None and not d.sigma_chosen_by_loo:
+            out.append(f"  leave-one-out RMS error: {loo:.3g} (scene units, over every vertex coordinate)")
+    return out
