@@ -75,7 +75,7 @@ def describe(rig: Rig) -> str:
     out = _scene_lines(s)
     node = s.nodes[rig.mesh_node]
     out.append(f"deformed node: {rig.mesh_node} ({node.name or 'unnamed'}), mesh {node.mesh}, "
-               f"{rig.vertex_count} vertices, {'skinned (skin %d)' % rig.skin_index if rig.is_skinned else 'unskinned'}")
+               f"{rig.vertex_count} vertices, {_skinning_text(rig)}")
     ps = rig.pose_space
     if ps is None:
         out.append("pose space: none (plain glTF: modes ssd and blend)")
@@ -105,6 +105,14 @@ def describe(rig: Rig) -> str:
             out.append(f"  warning: {w}")
     out.extend(_warning_lines(rig.warnings))
     return "\n".join(out)
+
+
+def _skinning_text(rig: Rig) -> str:
+    if rig.skin_index is not None and rig.palette is None:
+        return f"skinned (skin {rig.skin_index})"
+    if rig.palette is not None:
+        return f"on a palette of {len(rig.palette.nodes)} bones and nodes (several meshes)"
+    return "unskinned"
 
 
 def _axis_text(rig: Rig, a) -> str:
