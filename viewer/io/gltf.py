@@ -144,9 +144,9 @@ class _Loader:
         roots = self._read_roots(nodes)
         animations = self._read_animations(nodes, meshes)
         extras = doc.get("extras", {})
+        scene_index, scene_extras = _default_scene_extras(doc)
         return Scene(source=self.file, nodes=nodes, meshes=meshes, skins=skins, animations=animations, roots=roots,
                      extras=extras if isinstance(extras, dict) else {}, warnings=self.warnings,
-        scene_index, scene_extras = _default_scene_extras(doc)
                      textures=self.textures.textures, scene_extras=scene_extras, scene_index=scene_index)
 
     def _check_root(self, doc: dict) -> None:
