@@ -85,6 +85,16 @@ def _limit(folder: Path, name: str, default: int) -> int:
         return default
 
 
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and its parents that do not exist yet (what writing into it will make)."""
+    out = []
+    for p in (folder, *folder.parents):
+        if os.path.lexists(p):
+            break
+        out.append(p)
+    return out
+
+
 def _existing_ancestor(path: Path) -> Path:
     """The nearest folder (or file) above ``path`` that exists, ``.`` at the top of a relative path."""
     for parent in path.parents:
@@ -407,6 +417,8 @@ class StagedOutputs:
         self._targets = {os.fspath(item[1] if isinstance(item, tuple) else item): t for item, t in zip(items, targets)}
         self._staged: list[tuple[str, Path]] = []
         self._cleaned: set[Path] = set()
+        self._new_folders = sorted({p for t in targets for p in _missing_folders(t.parent)},
+                                   key=lambda p: len(p.parts), reverse=True)  # removed again when nothing lands
 
     def write(self, path: str | os.PathLike, data: bytes) -> None:
         """Stage ``data`` for ``path`` (one of the outputs given)."""
@@ -430,11 +442,15 @@ class StagedOutputs:
             raise _fail(target, error) from None
 
     def discard(self) -> None:
-        """Remove every staged temporary (nothing is written)."""
+        """Remove every staged temporary, and the folders made for them that stayed empty (nothing is written)."""
         for tmp, _ in self._staged:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
         self._staged = []
+        for folder in self._new_folders:
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only an empty one goes
+        self._new_folders = []
 
     def commit(self) -> None:
         """Rename every staged temporary over its target, once all of them are on the disk (one ``sync`` for a
@@ -456,6 +472,7 @@ class StagedOutputs:
                     self._staged = self._staged[k + 1:]
                     raise _fail(target, error) from None
             self._staged = []
+            self._new_folders = []
         finally:
             self.discard()
 

@@ -77,7 +77,7 @@ class GltfDocument:
         ``psd: <name>`` (what :func:`_compact` may drop again once released)."""
         a = np.ascontiguousarray(np.asarray(array))
         if a.dtype.kind == "f":
-            a = storable_float32(a, f"accessor {OWN_PREFIX}{name}" if name else "a new accessor", file=self.path)
+            a = storable_float32(a, f"accessor {OWN_PREFIX + name!r}" if name else "a new accessor", file=self.path)
         if a.dtype not in COMPONENT_TYPES:
             raise PsdError(f"cannot store {a.dtype} data in glTF")
         a = a.reshape(len(a), -1)
