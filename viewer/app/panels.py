@@ -88,7 +88,11 @@ def _header(state: ViewerState, name: str, default_open: bool = False) -> bool:
 def pose_section(state: ViewerState) -> None:
     shown = state.effective_pose()
     animated = state.animation is not None
+    drivers = state.base_rig.pose_space.drivers
+    first_of = {d.axes[0].name: d.name for d in drivers if d.axes} if len(drivers) > 1 else {}
     for axis in state.axes:
+        if axis.name in first_of:  # a rig of several drivers: its sliders in groups, one per driver
+            imgui.separator_text(first_of[axis.name])
         imgui.push_id(axis.name)
         unit = "°" if axis.joint is not None else ""
         driven = animated and axis.joint is not None
@@ -280,6 +284,11 @@ def _released_slider(label: str, value: float, lo: float, hi: float, fmt: str, f
 
 
 def tune_section(state: ViewerState) -> None:
+    drivers = [d.name for d in state.base_rig.pose_space.drivers]
+    if len(drivers) > 1:  # each driver is tuned on its own
+        changed, k = imgui.combo("driver", state.tune_driver, drivers)
+        if changed:
+            state.set_tune_driver(drivers[k])
     s = state.solver
     if MODES[state.mode].key == "shepard":
         power = _released_slider("power", float(s.power), 0.5, 8.0, "%.2f")

@@ -30,12 +30,15 @@ class Prepared:
     seconds: float  # how long preparing took
 
 
-def prepared_key(generation: int, mode: str, solver: SolverSettings, storage=None) -> tuple:
-    """What identifies a prepared view: the file, the deformation kind, the storage and (psd modes) the settings."""
+def prepared_key(generation: int, mode: str, solvers, storage=None) -> tuple:
+    """What identifies a prepared view: the file, the deformation kind, the storage and (psd modes) the settings of
+    every driver (``solvers``: one per driver, or one for all)."""
     m = MODES[mode]
     if m.kind != "psd":
         return (generation, m.kind, storage)
-    return (generation, "psd", solver.replace(**dict(m.overrides)), storage)
+    if isinstance(solvers, SolverSettings):
+        solvers = (solvers,)
+    return (generation, "psd", tuple(s.replace(**dict(m.overrides)) for s in solvers), storage)
 
 
 class SolveCache:
@@ -58,7 +61,7 @@ class SolveCache:
     def clear(self) -> None:
         self.prepared.clear()
 
-    def request(self, base: Rig, generation: int, mode: str, solver: SolverSettings,
+    def request(self, base: Rig, generation: int, mode: str, solver,
                 current: Callable[[], int]) -> None:
         """Prepare ``mode`` of ``base`` with ``solver`` on the worker, unless it is prepared or on its way.
 
@@ -72,7 +75,7 @@ class SolveCache:
 
         def work(job: Job):
             t0 = time.perf_counter()
-            rig = base.with_solver(**dataclasses.asdict(key[2])) if m.kind == "psd" else base
+            rig = base.with_solvers(key[2]) if m.kind == "psd" else base
             if m.kind == "psd":
                 def progress(fraction: float) -> None:
                     job.progress = min(max(float(fraction), 0.0), 1.0)

@@ -84,8 +84,9 @@ class ViewerState:
         self.selected_joint = None
         self.sculpting.links.clear()
         self.path = str(path)
-        # The Tune panel's settings; method and weighted come from the mode (psd / wpsd / shepard).
-        self.solver = rig.solver.replace(method="rbf", weighted=False)
+        # The Tune panel's settings, one per driver; method and weighted come from the mode (psd / wpsd / shepard).
+        self.solvers = tuple(x.replace(method="rbf", weighted=False) for x in rig.solvers)
+        self.tune_driver = 0  # which driver the Tune panel edits
         self.pose: dict[str, float] = rig.pose_space.default_pose() if rig.pose_space else {}
         self.blend_weights: list[float] | None = None  # None: the file's (or the animation's) morph weights
         self.animation: int | None = None
@@ -287,6 +288,19 @@ class ViewerState:
         if self.split:
             self._request(self.compare_mode)
 
+    @property
+    def solver(self) -> SolverSettings:
+        """The settings the Tune panel shows: its driver's (:attr:`tune_driver`)."""
+        return self.solvers[self.tune_driver]
+
+    def set_tune_driver(self, name: str) -> None:
+        """Choose the driver the Tune panel edits (a rig of several drivers tunes each on its own)."""
+        names = [d.name for d in self.base_rig.pose_space.drivers] if self.base_rig.pose_space else []
+        if name not in names:
+            self.report_error(f"unknown driver {name!r}; the rig has {', '.join(names) or 'none'}")
+            return
+        self.tune_driver = names.index(name)
+
     def set_solver(self, **overrides) -> None:
         """Change kernel / sigma (number or "auto") / smoothing / polynomial / power and re-solve on the worker.
 
@@ -297,20 +311,20 @@ class ViewerState:
             self.report_error(f"unknown solver setting(s) {', '.join(sorted(unknown))}")
             return
         try:
-            settings = self.solver.replace(**overrides).validate()
+            settings = self.solver.replace(**overrides).validate()  # the Tune panel's driver's
         except PsdError as e:
             self.report_error(str(e.located(pointer="viewer Tune panel")))
             return
         if settings == self.solver:
             return
-        self.solver = settings
+        self.solvers = tuple(settings if k == self.tune_driver else x for k, x in enumerate(self.solvers))
         self._request(self.mode)
         if self.split:
             self._request(self.compare_mode)
         self._request_analysis()
 
     def _key(self, mode: str) -> tuple:
-        return prepared_key(self.generation, mode, self.solver, self.base_rig.storage)
+        return prepared_key(self.generation, mode, self.solvers, self.base_rig.storage)
 
     @property
     def half_precision(self) -> bool:
@@ -333,7 +347,7 @@ class ViewerState:
         self._request_analysis()
 
     def _request(self, mode: str) -> None:
-        self.solves.request(self.base_rig, self.generation, mode, self.solver, lambda: self.generation)
+        self.solves.request(self.base_rig, self.generation, mode, self.solvers, lambda: self.generation)
 
     def _request_analysis(self) -> None:
         if "psd" in self.available_modes() and MODES[self.mode].kind != "psd":
@@ -346,14 +360,14 @@ class ViewerState:
 
     def view(self, side: str = "main") -> Prepared | None:
         """What a side shows: the requested mode if solved, else the last prepared one of that rig (or None)."""
-        return self.solves.find(self.generation, self.mode if side == "main" else self.compare_mode, self.solver,
+        return self.solves.find(self.generation, self.mode if side == "main" else self.compare_mode, self.solvers,
                                 self.base_rig.storage)
 
     def analysis(self) -> Prepared | None:
         """The solved PSD whose activations the plots show (the main mode's, or plain PSD in SSD/keys modes)."""
         if MODES[self.mode].kind == "psd":
             return self.view("main")
-        return self.solves.latest_psd(self.generation, self.solver, self.base_rig.storage)
+        return self.solves.latest_psd(self.generation, self.solvers, self.base_rig.storage)
 
     def is_current(self, side: str = "main") -> bool:
         """True when the side shows exactly the requested mode and settings (not an older solve)."""

@@ -164,6 +164,15 @@ class Rig:
                                        for n, s in zip(names, self.solvers)])
         return self._copy(solvers=[s.replace(**overrides).validate() for s in self.solvers])
 
+    def with_solvers(self, solvers: Sequence[SolverSettings]) -> "Rig":
+        """The same rig with each driver's settings replaced (one per driver, or one for every driver), validated."""
+        solvers = list(solvers)
+        if len(solvers) == 1 and len(self.solvers) > 1:
+            solvers = solvers * len(self.solvers)
+        if len(solvers) != len(self.solvers):
+            raise PsdError(f"{len(solvers)} solver settings for {len(self.solvers)} drivers; expected one per driver")
+        return self._copy(solvers=[s.validate() for s in solvers])
+
     def with_storage(self, **overrides) -> "Rig":
         """The same rig with some storage settings replaced (``None`` leaves a setting as it is)."""
         import dataclasses
