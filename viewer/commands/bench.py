@@ -580,13 +580,42 @@ def register(sub) -> None:
     p.add_argument("--plot", metavar="OUT.png", help="also write a log-log plot of the costs against V x N")
     p.add_argument("--no-gpu", action="store_true", help="skip the GL columns and the Rhee 2006 table")
     p.add_argument("--no-viewer", action="store_true", help="skip the viewer frame times (they need a display or Xvfb)")
+    p.add_argument("--fit", nargs="+", metavar="SEQUENCE",
+                   help="instead: psd fit against Dem Bones (py-dem-bones) on these sequences (folders of OBJ frames "
+                        "with a rest.obj beside them, or .npz), side by side in one run (docs/fit.md)")
+    p.add_argument("--bones", default="10,20", metavar="B1,B2,...", help="with --fit: the bone counts (default 10,20)")
     p.set_defaults(run=run_command)
 
 
 def run_command(args) -> int:
+    echo = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+    if args.fit:
+        return run_fit_command(args, echo)
     results = run(quick=args.quick, json_path=args.json, plot_path=args.plot, gpu=not args.no_gpu,
-                  viewer=not args.no_viewer, echo=lambda line: print(line, file=sys.stderr, flush=True))
+                  viewer=not args.no_viewer, echo=echo)
     print(report(results))
+    return EXIT_OK
+
+
+def run_fit_command(args, echo) -> int:
+    """``psd bench --fit SEQUENCE ...``: the table of ``viewer.commands.bench_fit``; ``--json``, ``--plot``."""
+    from viewer.commands.bench_fit import fit_benchmark, format_table, plot_fit
+    from viewer.errors import PsdError
+    from viewer.io.atomic import write_bytes_atomic
+
+    try:
+        bones = tuple(int(b) for b in str(args.bones).split(","))
+    except ValueError:
+        bones = ()
+    if not bones or min(bones) < 1:
+        raise PsdError(f"--bones {args.bones!r}: expected positive bone counts such as 10,20")
+    rows = fit_benchmark(args.fit, bones=bones, progress=echo)
+    m = machine()
+    print(format_table(rows, machine=f"{m['cpu']}, {m['cores']} cores"))
+    if args.json:
+        write_bytes_atomic(args.json, json.dumps({"machine": m, "fit": rows}, indent=2, default=float).encode())
+    if args.plot:
+        plot_fit(rows, args.plot)
     return EXIT_OK
 
 

@@ -26,6 +26,27 @@ def clip_times(rig, animation: int, fps: float) -> list[float]:
     return [k / fps for k in range(max(1, count))]
 
 
+#: The most frames a clip command (``psd render --fps``, ``psd pose --fps``) makes unless ``--max-frames`` says
+#: otherwise (7 minutes at 24 fps).
+MAX_FRAMES = 10_000
+
+
+def check_clip_length(rig, animation: int, fps: float, max_frames: int = MAX_FRAMES) -> int:
+    """The number of frames of clip ``animation`` at ``fps`` (``clip_times``), refused before any is computed when
+    ``fps`` is not a rate in (0, 1000] or the count is over ``max_frames`` (``--max-frames``)."""
+    if not (np.isfinite(fps) and 0 < fps <= 1000):
+        raise PsdError(f"--fps {fps:g}: expected a rate in (0, 1000] frames per second")
+    if max_frames < 1:
+        raise PsdError(f"--max-frames {max_frames}: expected a positive number of frames")
+    clip = rig.scene.animations[animation]
+    duration = float(clip.duration)
+    frames = duration * fps + 1  # a float: a key at 1e30 s is 2.4e31 frames, never a list of them
+    if not frames <= max_frames:
+        raise PsdError(f"--fps {fps:g} over clip {clip.name!r} ({duration:.6g} s) is {frames:.4g} frames, more than "
+                       f"the limit of {max_frames}: lower --fps, or raise the limit with --max-frames N")
+    return len(clip_times(rig, animation, fps))
+
+
 def frame_requests(rig, request: Mapping, compare: str | None) -> list[dict]:
     """The panels of one frame: ``request``, with ``compare``'s mode on its left when given."""
     requests = [dict(request)]

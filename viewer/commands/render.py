@@ -12,6 +12,8 @@ import numpy as np
 
 from viewer.commands import arguments
 from viewer.commands.framing import (
+    MAX_FRAMES,
+    check_clip_length,
     check_sheet_size,
     clip_times,
     deformed_points,
@@ -37,8 +39,6 @@ from viewer.io.images import (
     sequence_pattern,
 )
 
-#: The most frames ``psd render --fps`` renders unless ``--max-frames`` says otherwise (7 minutes at 24 fps).
-MAX_FRAMES = 10_000
 #: An animated GIF / APNG is built in memory (Pillow holds every frame, and so do we): at most this many pixels in
 #: all (512 MiB of RGBA a copy). Numbered frames have no such bound: each is written as it is rendered.
 ANIMATION_MAX_PIXELS = 128_000_000
@@ -71,6 +71,9 @@ def register(sub) -> None:
     p.add_argument("--heatmap", action="store_true", help="colour by corrective displacement magnitude")
     p.add_argument("--wireframe", action="store_true", help="overlay the mesh edges")
     p.add_argument("--sheet", action="store_true", help="contact sheet of the examples and poses between them")
+    p.add_argument("--reference", metavar="MESH.obj|.npy",
+                   help="colour each vertex by its distance to this mesh at the pose (the same vertices in the same "
+                        "order: a frame of the sequence psd fit read, psd pose --obj), world units on the legend")
     p.set_defaults(run=run)
 
 
@@ -83,7 +86,12 @@ def run(args) -> int:
     size = arguments.parse_size(args.size) if args.size is not None else None
     rig = arguments.load_rig_from_args(args, whole_scene=True)
     style = DrawStyle(heatmap=args.heatmap, wireframe=args.wireframe)
-    if args.sheet:
+    if args.reference is not None:
+        print(render_reference(rig, arguments.pose_request(rig, args), args.reference, out=args.out, size=size,
+                               orbit=orbit, wireframe=args.wireframe, label=args.label, target=target,
+                               refused=[o for o, given in (("--sheet", args.sheet), ("--fps", args.fps is not None),
+                                                            ("--compare", args.compare)) if given]))
+    elif args.sheet:
         if rig.pose_space is None or not rig.pose_space.examples:
             raise PsdError("--sheet needs a rig with examples (extras.psd); this file has none", file=rig.source,
                            pointer="/extras/psd/examples")
@@ -163,16 +171,8 @@ def check_clip(rig, animation: int, fps: float, size: tuple[int, int], out, max_
     over ``max_frames`` (``--max-frames``), or, for an animated ``.gif`` / ``.apng`` (built in memory), when its
     pixels are over :data:`ANIMATION_MAX_PIXELS`; and ``out`` checked for a clip (a numbered name or an animated
     file)."""
-    if max_frames < 1:
-        raise PsdError(f"--max-frames {max_frames}: expected a positive number of frames")
     name = str(out)
-    clip = rig.scene.animations[animation]
-    duration = float(clip.duration)
-    frames = duration * fps + 1  # a float: a key at 1e30 s is 2.4e31 frames, never a list of them
-    if not frames <= max_frames:
-        raise PsdError(f"--fps {fps:g} over clip {clip.name!r} ({duration:.6g} s) is {frames:.4g} frames, more than "
-                       f"the limit of {max_frames}: lower --fps, or raise the limit with --max-frames N")
-    count = int(np.floor(duration * fps + 1e-9)) + 1
+    count = check_clip_length(rig, animation, fps, max_frames)
     if is_animation_file(name):
         pixels = count * size[0] * size[1]
         if pixels > ANIMATION_MAX_PIXELS:
@@ -199,3 +199,35 @@ def clip_points(rig, frames: list[list[dict]], warn: Callable[[str], None] | Non
         if len(cloud) > FRAMING_MAX_POINTS:
             cloud = framing_sample(cloud, FRAMING_MAX_POINTS // 2)
     return cloud
+
+
+def render_reference(rig, request: Mapping, reference, *, out, size=None, orbit=None, wireframe: bool = False,
+                     label: bool = False, target=None, refused=()) -> str:
+    """``psd render --reference MESH``: one frame coloured by each vertex's distance to ``reference`` (the heat
+    ramp from 0 to the largest distance), the legend in world units."""
+    from viewer.commands.compose import overlay_legend
+    from viewer.commands.framing import deform_keywords, fit_view
+    from viewer.core.shading import heat_ramp
+    from viewer.core.ssdr import vertex_distances
+    from viewer.io.sculpts import read_sculpt
+
+    if refused:
+        raise PsdError(f"--reference colours one frame: it does not go with {', '.join(refused)}")
+    size = size or FRAME_SIZE
+    reference_points = read_sculpt(reference, rig.vertex_count, option="--reference")
+    keywords = deform_keywords(request)
+    positions = rig.deform(**keywords)
+    for text in rig.result_warnings(positions, **keywords):
+        warn(text)
+    distance = vertex_distances(positions, reference_points)
+    scale = float(distance.max(initial=0.0))
+    colors = np.ones((rig.vertex_count, 4), np.float32)
+    colors[:, :3] = heat_ramp(distance / scale if scale > 0 else distance)
+    view = fit_view(orbit, framing_sample(positions), size[0] / size[1], target)
+    with RenderSession(rig, DrawStyle(wireframe=wireframe), vertex_colors=colors) as session:
+        image = frame_image(session, [dict(request)], view, size, label)
+    image = overlay_legend(image, scale, unit=" m")
+    save_image(out, image)
+    mean = float(distance.mean()) if len(distance) else 0.0
+    return (f"wrote {out}: {size[0]}x{size[1]}, distance to {reference}: largest {scale:.4g}, mean {mean:.4g} "
+            "(scene units)")

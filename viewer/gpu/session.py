@@ -6,6 +6,7 @@ their panels through it; captions, legends, sheets and files are theirs (``viewe
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
@@ -25,16 +26,21 @@ class RenderSession:
     style : how panels are drawn (heat map, wireframe); may be replaced between panels
     """
 
-    def __init__(self, rig, style: DrawStyle | None = None):
+    def __init__(self, rig, style: DrawStyle | None = None, *, vertex_colors: np.ndarray | None = None):
         self.rig = rig
         self.style = style or DrawStyle()
+        self.vertex_colors = vertex_colors  # (V, 4) float32 in place of the materials' colours (a custom heat map)
         self.ctx = create_headless_context()
         self.renderers: dict[str, MeshRenderer] = {}
 
     def renderer(self, mode: str) -> MeshRenderer:
         """The renderer of user-facing ``mode``, uploaded on first use."""
         if mode not in self.renderers:
-            self.renderers[mode] = MeshRenderer(self.ctx, self.rig.static_inputs(mode))
+            static = self.rig.static_inputs(mode)
+            if self.vertex_colors is not None:
+                static = dataclasses.replace(static, base_color=np.asarray(self.vertex_colors, np.float32),
+                                             textures=None, texture_ids=None, uv=None)
+            self.renderers[mode] = MeshRenderer(self.ctx, static)
         return self.renderers[mode]
 
     def panel(self, request: Mapping, camera: Camera, size: tuple[int, int]) -> np.ndarray:

@@ -402,6 +402,26 @@ def write_npy_atomic(path: str | os.PathLike, array: np.ndarray) -> None:
     write_bytes_atomic(path, npy_bytes(array))
 
 
+def write_npy_frames_atomic(path: str | os.PathLike, shape: tuple[int, ...], frames, dtype=np.float32) -> None:
+    """Write a ``.npy`` array of ``shape`` (frames first) from an iterable of its frames, each written as it comes:
+    the whole array is never held. Atomic: a frame that fails (or too few frames) leaves the old file."""
+    dtype = np.dtype(dtype)
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": np.lib.format.dtype_to_descr(dtype),
+                                                  "fortran_order": False, "shape": tuple(int(n) for n in shape)})
+    count = 0
+    with atomic_output(path) as f:
+        f.write(header.getvalue())
+        for frame in frames:
+            block = np.ascontiguousarray(frame, dtype=dtype)
+            if block.shape != tuple(shape[1:]):
+                raise ValueError(f"frame {count} has shape {block.shape}, expected {tuple(shape[1:])}")
+            f.write(block.tobytes())
+            count += 1
+        if count != shape[0]:
+            raise ValueError(f"{count} frames written, expected {shape[0]}")
+
+
 class StagedOutputs:
     """Several outputs written as one (the frames of a clip, a manifest's references and its report).
 
