@@ -100,9 +100,11 @@ def test_memory_an_npy_shorter_than_its_header_is_refused(tmp_path):
         read_sculpt(tmp_path / "short.npy", 5)
 
 
-def test_memory_an_obj_with_more_vertices_than_the_rig_stops_at_the_first_extra(tmp_path):
+def test_memory_an_obj_with_more_vertices_than_the_rig_keeps_only_the_rigs_count(tmp_path):
+    """The positions past the rig's count are counted, not kept (the refusal says how many, and what it means)."""
     (tmp_path / "big.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "v 1 1 1\n" * 1000)
-    with pytest.raises(PsdError, match=r"more 'v' lines than the 3 vertices of the rig's mesh \(line 4 is one more\)"):
+    with pytest.raises(PsdError, match=r"the sculpt has 1003 vertices but the rig's mesh has 3, many more: the export "
+                                       r"split vertices"):
         read_sculpt(tmp_path / "big.obj", 3)
 
 
@@ -125,3 +127,14 @@ def test_a_sculpt_path_that_is_a_fifo_says_so_and_does_not_wait_for_a_writer(tmp
 def test_a_missing_sculpt_is_still_not_found(tmp_path):
     with pytest.raises(PsdError, match=r"^sculpt file not found \(file .*nothing.obj, option --sculpt\)$"):
         read_sculpt(tmp_path / "nothing.obj", 3)
+
+
+@pytest.mark.parametrize("ext, fps, longest", [(".gif", "1e-3", "655.35 s"), (".apng", "0.002", "65.535 s")])
+def test_traceback_an_animated_file_at_a_rate_its_delay_field_cannot_hold_is_refused(tmp_path, capsys, ext, fps,
+                                                                                      longest):
+    """Found by the extended fuzz campaign: `--fps 1e-3 --out clip.gif` raised OverflowError in Pillow's writer."""
+    code, _, err = run(capsys, "render", ROBOT, "--animation", "1", "--fps", fps, "--size", "32x32",
+                       "--out", tmp_path / f"clip{ext}")
+    line = one_error(code, err)
+    assert f"a frame of an animated {ext} lasts at most {longest} (its delay field)" in line
+    assert listing(tmp_path) == []

@@ -42,6 +42,9 @@ from viewer.io.images import (
 #: An animated GIF / APNG is built in memory (Pillow holds every frame, and so do we): at most this many pixels in
 #: all (512 MiB of RGBA a copy). Numbered frames have no such bound: each is written as it is rendered.
 ANIMATION_MAX_PIXELS = 128_000_000
+#: The longest frame each animated format can say (ms): GIF's delay is 16 bits of 1/100 s, APNG's (as Pillow
+#: writes it) 16 bits of 1/1000 s.
+ANIMATION_LONGEST_FRAME_MS = {".gif": 655_350.0, ".apng": 65_535.0}
 #: Fitting one camera to a clip: frames deformed per batch, and the most points kept between batches.
 FRAMING_BATCH = 64
 FRAMING_MAX_POINTS = 4_000_000
@@ -174,6 +177,11 @@ def check_clip(rig, animation: int, fps: float, size: tuple[int, int], out, max_
     name = str(out)
     count = check_clip_length(rig, animation, fps, max_frames)
     if is_animation_file(name):
+        ext = os.path.splitext(name)[1].lower()
+        longest = ANIMATION_LONGEST_FRAME_MS[ext]
+        if 1000.0 / fps > longest:
+            raise PsdError(f"--fps {fps:g}: a frame of an animated {ext} lasts at most {longest / 1000:g} s (its delay "
+                           f"field), so --fps must be at least {1000.0 / longest:.3g}; or write numbered frames")
         pixels = count * size[0] * size[1]
         if pixels > ANIMATION_MAX_PIXELS:
             raise PsdError(f"--out {name!r}: an animated {os.path.splitext(name)[1]} is built in memory, and {count} "
