@@ -121,7 +121,10 @@ def read_rig_sculpt(rig, sculpt_path, pose: Mapping[str, float], space: str) -> 
 
     pieces = mesh_pieces(rig)
     names = mesh_names(rig)
-    got = read_sculpt_objects(sculpt_path, [(n, p.stop - p.start) for n, p in zip(names, pieces)])
+    mine = set(rig.pose_space.meshes) if rig.pose_space is not None else {rig.mesh_node}
+    others = [sum(len(p.positions) for p in rig.scene.meshes[rig.scene.nodes[n].mesh].primitives)
+              for n in rig.scene.mesh_nodes() if n not in mine]
+    got = read_sculpt_objects(sculpt_path, [(n, p.stop - p.start) for n, p in zip(names, pieces)], others=others)
     if isinstance(got, np.ndarray):
         return got
     base = rig.deform(pose, mode="psd") if space == "posed" else rig.geometry.positions.astype(np.float64)
@@ -132,15 +135,76 @@ def read_rig_sculpt(rig, sculpt_path, pose: Mapping[str, float], space: str) -> 
     return out
 
 
+#: A sculpt that lies this much closer to the posed mesh once turned by 90° about X (a Z-up export of a Y-up mesh)
+#: than as it is was exported with the wrong up axis.
+UP_AXIS_RATIO = 0.1
+#: ... and only when, as it is, it is this far from the posed mesh (in bounding-box diagonals): not a small sculpt.
+UP_AXIS_MIN_OFFSET = 0.05
+#: The turns an exporter's up axis makes: name, and the matrix applied to the sculpt to undo it.
+UP_AXIS_TURNS = (("Up Z (Blender's Forward Y, Up Z)", np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])),
+                 ("Up -Z", np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])))
+
+
+def check_up_axis(sculpt: np.ndarray, shown: np.ndarray, source) -> None:
+    """Refuse a sculpt exported with another up axis: one that matches the mesh psd shows at the pose far better
+    (:data:`UP_AXIS_RATIO`) after a quarter turn about X than as it is, naming the export setting to change."""
+    shown = np.asarray(shown, np.float64)
+    sculpt = np.asarray(sculpt, np.float64)
+    size = bbox_diagonal(shown) or 1.0
+    as_is = float(np.sqrt(np.mean(np.sum((sculpt - shown) ** 2, axis=1))))
+    if as_is < UP_AXIS_MIN_OFFSET * size:
+        return
+    for what, turn in UP_AXIS_TURNS:
+        turned = float(np.sqrt(np.mean(np.sum((sculpt @ turn.T - shown) ** 2, axis=1))))
+        if turned < UP_AXIS_RATIO * as_is:
+            raise PsdError(f"the sculpt lies {as_is:.3g} from the mesh at the pose, but only {turned:.3g} once turned "
+                           f"90 degrees about X: it was exported with {what}; export it Y-up instead (Blender's OBJ "
+                           "exporter: Forward -Z, Up Y, its default; glTF is Y-up always)", file=str(source),
+                           pointer="option --sculpt")
+
+
+def _example_from_target(edit, name: str, pose, target, d: int, full) -> str:
+    """``psd example add --target MORPH``: an existing morph target (by name or index, on the deformed mesh; the
+    first of several meshes that has it) becomes example ``name``'s corrective, in the rest frame as it is."""
+    rig, json = edit.rig, edit.json
+    names = rig.geometry.target_names
+    count = rig.geometry.target_count
+    if isinstance(target, str) and not target.strip().lstrip("-").isdigit():
+        matches = [k for k, n in enumerate(names) if n == target or n.split("/", 1)[-1] == target]
+        if not matches:
+            raise PsdError(f"--target {target!r}: no morph target of that name; the deformed mesh has "
+                           f"{', '.join(names[:30]) or 'none'}", file=str(edit.path))
+        index = matches[0]
+    else:
+        index = int(target)
+        if not 0 <= index < count:
+            raise PsdError(f"--target {target}: the deformed mesh has morph targets 0..{count - 1}",
+                           file=str(edit.path))
+    m, local = 0, index
+    if len(mesh_pieces(rig)) > 1:  # the rig's targets are its meshes' one after another
+        m, span = next((k, t) for k, t in enumerate(rig.geometry.parts.target_slices) if t.start <= index < t.stop)
+        local = index - span.start
+        json.upgrade()
+    elif len(json.drivers()) > 1:
+        json.upgrade()
+    example = {"name": name, "pose": {k: float(v) for k, v in dict(pose).items()}}
+    json.set_targets(example, [(m, local)])
+    json.drivers()[d]["examples"].append(example)
+    written = edit.save()
+    return f"wrote {written}: example {name!r} (target {index}, {names[index]}) at {pose_text(full)}"
+
+
 def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, space: str = "posed", out=None,
                 warn: Warn | None = None, replace: bool = False, driver: str | None = None,
-                helpers: Mapping | None = None) -> str:
+                helpers: Mapping | None = None, target=None) -> str:
     """``psd example add``: the sculpt at ``pose`` becomes example ``name`` of the driver of its axes: a new morph
     target on each deformed mesh the sculpt changes (one mesh: always one), and ``helpers`` (joint → rx, ry, rz[, tx,
     ty, tz]) the helper joints' offsets at the example.
 
     ``replace`` (the viewer's live link): an existing example of that name at the same pose gets the sculpt's
-    corrective in place of its own (same target indices), instead of being refused."""
+    corrective in place of its own (same target indices), instead of being refused. ``target`` (a morph target's
+    name or index, instead of a sculpt): that target of the file, in the rest frame, becomes the example's
+    corrective as it is (a shape key sculpted in Blender)."""
     name = str(name).strip()
     if not name:
         raise PsdError("the example needs a name (an empty NAME was given)")
@@ -157,7 +221,14 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
         if there != full:
             raise PsdError(f"example {name!r} is at {pose_text(there)}, not {pose_text(full)}: remove it or pick "
                            "another name", file=str(path), pointer="/extras/psd")
+    if target is not None:
+        return _example_from_target(edit, name, pose, target, d, full)
+    if sculpt_path is None:
+        raise PsdError("psd example add needs --sculpt FILE (a sculpt at the pose) or --target MORPH (a morph target "
+                       "the file has)")
     sculpt = read_rig_sculpt(rig, sculpt_path, full, space)
+    if space == "posed":
+        check_up_axis(sculpt, rig.deform(full, mode="psd"), sculpt_path)
     delta, report = sculpt_to_delta(rig, full, sculpt, space)
     if report is not None and report.ill_conditioned and warn is not None:
         warn(report.describe())
@@ -205,11 +276,14 @@ def write_posed_obj(path, rig, positions: np.ndarray, mode: str) -> str:
     welded) with its triangles, to sculpt on and bring back with ``psd example add``."""
     from viewer.io.sculpts import write_obj
 
+    g = rig.geometry
     objects = list(zip(mesh_names(rig), mesh_pieces(rig))) if rig.pose_space is not None else None
-    write_obj(path, positions, rig.geometry.indices, objects=objects,
-              comment=f"{rig.source} posed by psd ({mode}): {len(positions)} vertices in the mesh's order; sculpt "
-                      "without welding or reordering, then psd example add")
-    return f"wrote {path}: {len(positions)} vertices, {len(rig.geometry.indices)} triangles"
+    side = write_obj(path, positions, g.indices, objects=objects, uv=g.uv, texture_ids=g.texture_ids,
+                     textures=g.textures,
+                     comment=f"{rig.source} posed by psd ({mode}): {len(positions)} vertices in the mesh's order; "
+                             "sculpt without welding or reordering, then psd example add")
+    extra = f" (with {', '.join(side)})" if side else (", with its UVs" if g.uv is not None else "")
+    return f"wrote {path}: {len(positions)} vertices, {len(g.indices)} triangles{extra}"
 
 
 

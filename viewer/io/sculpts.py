@@ -26,12 +26,30 @@ SCULPT_FORMATS = (".obj", ".glb", ".gltf", ".npy")
 NPY_MAX_HEADER = 10_000
 
 
-def read_sculpt(path: str | os.PathLike, vertex_count: int, *, option: str | None = "--sculpt") -> np.ndarray:
-    """The sculpt's vertex positions ``(V, 3)`` float64; ``vertex_count`` is the rig mesh's.
+def count_advice(found: int, expected: int, others=()) -> str:
+    """What a vertex count that differs from the rig's most likely means, from the numbers (``others``: the vertex
+    counts of the file's other mesh nodes), for the refusal's message."""
+    if found > expected:
+        extra = found - expected
+        if extra in set(others) or extra in {sum(others)} and others:
+            return (f"{extra} more, another object's worth: the export took more than the mesh (export the selection "
+                    "only, or one object per mesh as psd pose --obj writes them)")
+        if found > 1.3 * expected:
+            return ("many more: the export split vertices, as a glTF export does at flat-shaded faces and UV seams "
+                    "(use Shade Smooth, or export OBJ without splitting)")
+        return "more: the export added vertices (export without triangulating or splitting)"
+    return ("fewer: the export welded vertices (Merge by Distance, or the exporter's weld option): start from psd pose "
+            "--obj and export without merging")
+
+
+def read_sculpt(path: str | os.PathLike, vertex_count: int, *, option: str | None = "--sculpt",
+                others=()) -> np.ndarray:
+    """The sculpt's vertex positions ``(V, 3)`` float64; ``vertex_count`` is the rig mesh's (``others``: the vertex
+    counts of the file's other meshes, for the advice of a mismatch, :func:`count_advice`).
 
     Sizes are checked against ``vertex_count`` before anything is read into memory: a ``.npy`` by its header (a
-    header claiming 10^12 rows is refused, not allocated), an OBJ line by line (refused at the first ``v`` line
-    beyond the count). Errors name the file and ``option`` (the flag that gave it; None in the viewer)."""
+    header claiming 10^12 rows is refused, not allocated), an OBJ line by line (its positions kept up to the count,
+    the rest only counted). Errors name the file and ``option`` (the flag that gave it; None in the viewer)."""
     path = Path(path)
     where = f"option {option}" if option else None
     ext = path.suffix.lower()
@@ -40,16 +58,18 @@ def read_sculpt(path: str | os.PathLike, vertex_count: int, *, option: str | Non
                        pointer=where)
     _check_readable(path, where)
     if ext == ".obj":
-        points = _read_obj(path, vertex_count, where)
+        points, found = _read_obj(path, vertex_count, where)
     elif ext == ".npy":
-        points = _read_npy(path, vertex_count, where)
+        points = _read_npy(path, vertex_count, where, others)
+        found = len(points)
     else:
         points = _read_gltf(path, vertex_count)
+        found = len(points)
     points = np.asarray(points, np.float64)
-    if len(points) != vertex_count:
-        raise PsdError(f"the sculpt has {len(points)} vertices but the rig's mesh has {vertex_count}: export the "
-                       "mesh without welding or reordering vertices (start from psd pose --obj)", file=str(path),
-                       pointer=where)
+    if found != vertex_count:
+        raise PsdError(f"the sculpt has {found} vertices but the rig's mesh has {vertex_count}, "
+                       f"{count_advice(found, vertex_count, others)}; export the mesh without welding or reordering "
+                       "vertices (start from psd pose --obj)", file=str(path), pointer=where)
     bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
     if len(bad):
         raise PsdError(f"vertex {int(bad[0])} of the sculpt is not finite ({len(bad)} vertices are not)",
@@ -87,7 +107,7 @@ def _check_readable(path: Path, where: str | None) -> None:
         raise PsdError("cannot read the sculpt: permission denied", file=str(path), pointer=where)
 
 
-def _read_npy(path: Path, vertex_count: int, where: str | None) -> np.ndarray:
+def _read_npy(path: Path, vertex_count: int, where: str | None, others=()) -> np.ndarray:
     """A ``(V, 3)`` array of numbers, its header checked against ``vertex_count`` and the file's size first."""
     fmt = np.lib.format
     try:
@@ -103,7 +123,8 @@ def _read_npy(path: Path, vertex_count: int, where: str | None) -> np.ndarray:
                                f"{vertex_count}, the rig mesh's vertex count", file=str(path), pointer=where)
             if shape[0] != vertex_count:
                 raise PsdError(f"the sculpt has {shape[0]} vertices (the rows its .npy header declares; nothing was "
-                               f"read) but the rig's mesh has {vertex_count}: export the mesh without welding or "
+                               f"read) but the rig's mesh has {vertex_count}, "
+                               f"{count_advice(shape[0], vertex_count, others)}; export the mesh without welding or "
                                "reordering vertices (start from psd pose --obj)", file=str(path), pointer=where)
             size = os.fstat(fh.fileno()).st_size
             need = offset + shape[0] * 3 * dtype.itemsize
@@ -117,8 +138,8 @@ def _read_npy(path: Path, vertex_count: int, where: str | None) -> np.ndarray:
     return points
 
 
-def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], *,
-                        option: str | None = "--sculpt") -> dict[str, np.ndarray] | np.ndarray:
+def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], *, option: str | None = "--sculpt",
+                        others=()) -> dict[str, np.ndarray] | np.ndarray:
     """A sculpt of a rig with several meshes: an OBJ of ``o NAME`` objects is matched to the meshes by name
     (``meshes``: each mesh's node name and vertex count) and returned as ``{name: (n, 3) float64}`` for the objects
     it has (a mesh it has no object for is unchanged); any other sculpt (one object, ``.npy``, glTF) is read as the
@@ -127,11 +148,11 @@ def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], 
     where = f"option {option}" if option else None
     total = sum(n for _, n in meshes)
     if path.suffix.lower() != ".obj":
-        return read_sculpt(path, total, option=option)
+        return read_sculpt(path, total, option=option, others=others)
     _check_readable(path, where)
     objects = _obj_objects(path, where)
     if len(objects) <= 1:
-        return read_sculpt(path, total, option=option)
+        return read_sculpt(path, total, option=option, others=others)
     counts = dict(meshes)
     out: dict[str, np.ndarray] = {}
     for name, points in objects:
@@ -174,16 +195,17 @@ def _obj_objects(path: Path, where: str | None) -> list[tuple[str | None, list]]
     return [o for o in objects if o[1]]
 
 
-def _read_obj(path: Path, vertex_count: int, where: str | None) -> np.ndarray:
+def _read_obj(path: Path, vertex_count: int, where: str | None) -> tuple[np.ndarray, int]:
+    """The first ``vertex_count`` positions of the OBJ's ``v`` lines, and how many ``v`` lines it has."""
     points = []
+    found = 0
     try:
         with open(path, "r", encoding="utf-8", errors="replace") as fh:
             for number, line in enumerate(fh, start=1):
                 if line.startswith("v ") or line.startswith("v\t"):
+                    found += 1
                     if len(points) == vertex_count:
-                        raise PsdError(f"the OBJ has more 'v' lines than the {vertex_count} vertices of the rig's mesh "
-                                       f"(line {number} is one more): export the mesh without adding vertices "
-                                       "(start from psd pose --obj)", file=str(path), pointer=where)
+                        continue  # counted, not kept: the count's refusal says how many
                     parts = line.split()
                     try:
                         points.append((float(parts[1]), float(parts[2]), float(parts[3])))
@@ -194,7 +216,7 @@ def _read_obj(path: Path, vertex_count: int, where: str | None) -> np.ndarray:
         raise PsdError(f"cannot read the sculpt: {e.strerror or e}", file=str(path), pointer=where) from None
     if not points:
         raise PsdError("the OBJ has no 'v' lines (vertex positions)", file=str(path), pointer=where)
-    return np.array(points)
+    return np.array(points), found
 
 
 def _read_gltf(path: Path, vertex_count: int) -> np.ndarray:
@@ -215,26 +237,82 @@ def _read_gltf(path: Path, vertex_count: int) -> np.ndarray:
 
 
 def obj_text(positions: np.ndarray, triangles: np.ndarray, *, comment: str = "",
-             objects: list[tuple[str, slice]] | None = None) -> bytes:
+             objects: list[tuple[str, slice]] | None = None, uv: np.ndarray | None = None,
+             face_materials: np.ndarray | None = None, materials: list[str] | None = None,
+             mtllib: str | None = None) -> bytes:
     """An OBJ of ``positions`` in order (one ``v`` line each, never welded) and ``triangles`` (1-based); with
     ``objects`` (each a name and its vertex range, in order) one ``o NAME`` object per range, each with the
-    triangles of its vertices."""
+    triangles of its vertices. With ``uv`` ((V, 2), glTF's top-left origin) one ``vt`` per vertex (OBJ's origin is
+    bottom-left: ``1 − v``) and faces ``f a/a b/b c/c``; with ``face_materials`` (per triangle, an index into
+    ``materials`` or −1) and ``mtllib``, ``usemtl`` where the material changes. The vertex count and order never
+    change."""
     positions = np.asarray(positions, np.float64)
     triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
     out = io.StringIO()
     if comment:
         out.write("".join(f"# {line}\n" for line in comment.splitlines()))
+    if mtllib:
+        out.write(f"mtllib {mtllib}\n")
     for name, span in objects or [(None, slice(0, len(positions)))]:
         if name is not None:
             out.write(f"o {name}\n")
         np.savetxt(out, positions[span], fmt="v %.9g %.9g %.9g")
-        mine = triangles[(triangles[:, 0] >= span.start) & (triangles[:, 0] < span.stop)] if objects else triangles
-        if len(mine):
-            np.savetxt(out, mine + 1, fmt="f %d %d %d")
+        if uv is not None:
+            texcoords = np.asarray(uv[span], np.float64).copy()
+            texcoords[:, 1] = 1.0 - texcoords[:, 1]
+            np.savetxt(out, texcoords, fmt="vt %.9g %.9g")
+        chosen = ((triangles[:, 0] >= span.start) & (triangles[:, 0] < span.stop)) if objects else \
+            np.ones(len(triangles), bool)
+        faces = triangles[chosen] + 1
+        groups = face_materials[chosen] if face_materials is not None else np.full(len(faces), -1)
+        fmt = "f %d/%d %d/%d %d/%d" if uv is not None else "f %d %d %d"
+        start = 0
+        while start < len(faces):
+            stop = start + 1
+            while stop < len(faces) and groups[stop] == groups[start]:
+                stop += 1
+            if materials is not None and groups[start] >= 0:
+                out.write(f"usemtl {materials[groups[start]]}\n")
+            block = faces[start:stop]
+            np.savetxt(out, np.repeat(block, 2, axis=1) if uv is not None else block, fmt=fmt)
+            start = stop
     return out.getvalue().encode("utf-8")
 
 
+def mtl_text(materials: list[tuple[str, str]]) -> bytes:
+    """A material library: each ``(name, texture file)`` a white diffuse material with that base-colour map."""
+    lines = ["# psd pose --obj: the meshes' base-colour textures"]
+    for name, image in materials:
+        lines += [f"newmtl {name}", "Kd 1 1 1", f"map_Kd {image}", ""]
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
 def write_obj(path: str | os.PathLike, positions: np.ndarray, triangles: np.ndarray, *, comment: str = "",
-              objects: list[tuple[str, slice]] | None = None) -> None:
-    """Write :func:`obj_text` atomically."""
-    write_bytes_atomic(path, obj_text(positions, triangles, comment=comment, objects=objects))
+              objects: list[tuple[str, slice]] | None = None, uv: np.ndarray | None = None,
+              texture_ids: np.ndarray | None = None, textures: list | None = None) -> list[str]:
+    """Write :func:`obj_text` atomically; with ``uv``, ``texture_ids`` (per vertex) and ``textures``
+    (``viewer.core.model.Texture``), also ``NAME.mtl`` and each texture used as ``NAME_texture_K.png`` beside it.
+    Returns the side files written."""
+    path = Path(path)
+    side: list[str] = []
+    face_materials = names = mtllib = None
+    if uv is not None and texture_ids is not None and textures:
+        from viewer.io.images import encode_png
+
+        tri = np.asarray(triangles, np.int64).reshape(-1, 3)
+        per_face = np.asarray(texture_ids, np.int64)[tri[:, 0]] if len(tri) else np.zeros(0, np.int64)
+        used = sorted(int(t) for t in set(per_face.tolist()) if t >= 0)
+        names = [f"psd_texture_{t}" for t in range(len(textures))]
+        mtllib = f"{path.stem}.mtl"
+        materials = []
+        for t in used:
+            image_name = f"{path.stem}_texture_{t}.png"
+            write_bytes_atomic(path.parent / image_name, encode_png(textures[t].image))
+            side.append(image_name)
+            materials.append((names[t], image_name))
+        write_bytes_atomic(path.parent / mtllib, mtl_text(materials))
+        side.append(mtllib)
+        face_materials = per_face
+    write_bytes_atomic(path, obj_text(positions, triangles, comment=comment, objects=objects, uv=uv,
+                                      face_materials=face_materials, materials=names, mtllib=mtllib))
+    return side
