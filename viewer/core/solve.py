@@ -186,6 +186,8 @@ def solve_pose_space(pose_space: PoseSpace, geometry: MeshGeometry, settings: So
     """
     settings.validate()
     centers, names, targets = basis_examples(pose_space)
+    if not pose_space.examples:  # a driver with no examples yet: the default pose alone, which moves nothing
+        return Solve(names, centers, targets, settings)
     if settings.method == "shepard":
         shepard.check_examples(centers, names)
         return Solve(names, centers, targets, settings)
@@ -239,6 +241,8 @@ def cardinal_weights(solve: Solve, u) -> np.ndarray:
     (RBF, and the plots of weighted PSD) or the normalised inverse-distance weights (Shepard)."""
     if solve.settings.method == "shepard":
         return shepard.shepard_activations(solve.centers, u, power=solve.settings.power)
+    if solve.system is None:  # no examples: the implicit default pose has all the weight (and no target)
+        return np.ones(len(solve.names))
     return rbf.cardinal_weights(solve.system, u)
 
 
@@ -382,14 +386,19 @@ def combine_weighted(result: RigSolve, vertex_count: int, axis_count: int) -> No
     is. Drivers must agree on the kernel and the polynomial degree (the shader evaluates one of each); a driver
     without per-vertex weights cannot be combined (Shepard).
     """
-    solves = result.drivers
+    alive = [k for k, s in enumerate(result.drivers) if any(len(t) for t in s.targets)]  # no examples: adds nothing
+    solves = [result.drivers[k] for k in alive]
+    indices = [result.axis_index[k] for k in alive]
+    names = [result.driver_names[k] for k in alive]
+    if not solves:
+        return
     if len(solves) == 1:
         s = solves[0]
         result.weighted, result.rows = s.weighted, s.rows
         result.weighted_coefficients, result.weighted_normal_coefficients = (s.weighted_coefficients,
                                                                              s.weighted_normal_coefficients)
         return
-    plain = [n for n, s in zip(result.driver_names, solves) if s.weighted is None]
+    plain = [n for n, s in zip(names, solves) if s.weighted is None]
     if plain:
         raise PsdError(f"weighted PSD needs every driver weighted (rbf with weighted: true); driver(s) "
                        f"{', '.join(plain)} are not: set weighted on every driver, or none",
@@ -413,7 +422,7 @@ def combine_weighted(result: RigSolve, vertex_count: int, axis_count: int) -> No
     sigmas = np.zeros(n_total, np.float32)
     axis_weights = np.ones((len(rows), axis_count), np.float32)
     k0 = 0
-    for s, index in zip(solves, result.axis_index):
+    for s, index in zip(solves, indices):
         wp, n = s.weighted, len(s.weighted.centers)
         at = slot[s.rows]
         centers[k0:k0 + n][:, index] = wp.centers
