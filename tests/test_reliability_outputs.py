@@ -223,3 +223,36 @@ def test_staged_outputs_remove_a_dead_writers_temporaries_once(tmp_path):
         for k in range(3):
             staged.write(tmp_path / f"f_{k:04d}.png", b"x")
     assert not dead.exists() and listing(tmp_path) == ["f_0000.png", "f_0001.png", "f_0002.png"]
+
+
+@pytest.mark.gl
+def test_view_of_a_plain_gltf_without_a_display_says_what_it_drew(tmp_path, capsys, monkeypatch):
+    """It said "--sheet needs a rig with examples", an option the user never gave."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    plain = paths.assets_dir() / "samples" / "SimpleMorph" / "glTF" / "SimpleMorph.gltf"
+    code, out, err = run(capsys, "view", plain, "--screenshot", tmp_path / "v.png")
+    assert code == 0, err
+    assert f"rendered SimpleMorph at its rest pose to {tmp_path / 'v.png'} instead of the window (the file has no " \
+           "pose-space examples for a contact sheet)" in out and "--sheet" not in out + err
+    assert listing(tmp_path) == ["v.png"]
+
+
+def test_stray_output_pose_writes_a_fifo_first_so_a_fifo_nobody_reads_leaves_nothing(tmp_path, capsys, monkeypatch):
+    """Found by the extended fuzz: `--vertices v.npy --obj FIFO` wrote v.npy, then the FIFO (no reader) failed."""
+    os.mkfifo(tmp_path / "pipe")
+    monkeypatch.setattr(atomic, "FIFO_WAIT_SECONDS", 0.0)
+    code, _, err = run(capsys, "pose", "arm", "--vertices", tmp_path / "v.npy", "--obj", tmp_path / "pipe")
+    assert "a FIFO that no process opened for reading" in one_error(code, err)
+    assert listing(tmp_path) == ["pipe"]
+
+
+@pytest.mark.parametrize("key, toml", [("references", '[defaults]\nreferences = "{long}"\n[[case]]\nname = "a"'),
+                                       ("name", '[[case]]\nname = "{long}"')])
+def test_traceback_a_manifest_name_the_file_system_cannot_hold_is_refused_with_its_key(tmp_path, capsys, key, toml):
+    """Found by the extended fuzz: a 300-byte references folder raised OSError (file name too long) on reading."""
+    manifest = tmp_path / "psd.toml"
+    manifest.write_text(toml.format(long="x" * 300) + '\nrig = "arm"\n')
+    code, _, err = run(capsys, "check", manifest)
+    line = one_error(code, err)
+    assert f"/case/0/{key}" in line and "longer than the 255 bytes a file name may have" in line

@@ -16,6 +16,7 @@ from viewer.commands.imagediff import DEFAULT_MAX_FRACTION, DEFAULT_THRESHOLD
 from viewer.core.modes import COMPARE_MODES
 from viewer.core.posespace import SOLVER_FIELDS
 from viewer.errors import PsdError, json_pointer
+from viewer.io.atomic import OutputError, check_name
 from viewer.io.typed_json import TypedJson, is_number
 
 DEFAULT_SIZE = (320, 240)
@@ -247,6 +248,11 @@ def parse_case(m: Manifest, c, defaults: Mapping, base: Path, where: str, i: int
     if not isinstance(references, str) or not references.strip():  # "" was the manifest's own folder
         raise m.fail(f"{label}: references = {references!r}: expected a folder name such as \"{DEFAULT_REFERENCES}\" "
                      "(relative to the manifest's folder)", f"{where}/references")
+    for key, path in (("references", base / references), ("name", base / references / f"{name}.npy")):
+        try:  # read and written: a name the file system cannot hold was an OSError on reading
+            check_name(path, folder=key == "references")
+        except OutputError as e:
+            raise m.fail(f"{label}: {key} = {merged.get(key)!r}: {e.reason}", f"{where}/{key}") from None
     return Case(
         name=name, rig=rig_resolved, request=request,
         size=_size(m, merged.get("size", f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}"), f"{where}/size"),

@@ -26,7 +26,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from viewer.io.atomic import check_outputs, write_npy_atomic
+    from viewer.io.atomic import check_outputs, write_npy_atomic, writes_directly
 
     if args.vertices is None and args.obj is None:
         raise PsdError("psd pose needs --vertices OUT.npy or --obj OUT.obj (or both)")
@@ -42,13 +42,20 @@ def run(args) -> int:
     else:
         positions = rig.deform(**request)
     report_result(rig, request, positions)
-    if args.vertices is not None:
+
+    def vertices() -> str:
         write_npy_atomic(args.vertices, np.asarray(positions, dtype=np.float32))
-        print(f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})")
-    if args.obj is not None:
+        return f"wrote {args.vertices}: {len(positions)} vertices ({request['mode']}, {args.backend})"
+
+    def obj() -> str:
         from viewer.authoring.examples import write_posed_obj
 
-        print(write_posed_obj(args.obj, rig, positions, request["mode"]))
+        return write_posed_obj(args.obj, rig, positions, request["mode"])
+
+    writes = [(path, write) for path, write in ((args.vertices, vertices), (args.obj, obj)) if path is not None]
+    # a FIFO or device first: its write can still fail after the check (nobody reads it), and then nothing is left
+    for _, write in sorted(writes, key=lambda w: not writes_directly(w[0])):
+        print(write())
     return EXIT_OK
 
 

@@ -185,6 +185,26 @@ def check_output(path: str | os.PathLike, *, option: str | None = None) -> tuple
     return target, st
 
 
+def check_name(path: str | os.PathLike, *, option: str | None = None, folder: bool = False) -> None:
+    """The checks on the text of a path alone (empty, NUL, a component or the whole path too long for the file
+    system; for a file, a trailing separator), for a name that is read as well as written (a manifest's references
+    folder): raises :class:`OutputError` whose ``reason`` a caller can word its own way."""
+    raw = os.fspath(path)
+    if folder and raw.endswith(_SEPARATORS) and raw.strip("".join(_SEPARATORS)):
+        raw = raw.rstrip("".join(_SEPARATORS))
+    _check_name(raw, option)
+
+
+def writes_directly(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is written directly rather than replaced (an existing FIFO or character device): such a
+    write can still fail after :func:`check_outputs` (a FIFO nobody reads), so a command writes it first."""
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return False
+    return stat.S_ISFIFO(mode) or stat.S_ISCHR(mode)
+
+
 def check_folder(path: str | os.PathLike, *, option: str | None = None) -> Path:
     """The check of an output *folder* (``psd check --out``, a manifest's references): an existing folder, or one
     that can be made where it is named; nothing is created."""
