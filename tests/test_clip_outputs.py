@@ -14,25 +14,13 @@ import re
 import numpy as np
 import pytest
 
+from cli_runner import refused, run
 from viewer import paths
-from viewer.commands.main import main
 from viewer.io.images import load_png
 
 FIGURE = paths.assets_dir() / "samples" / "RiggedFigure" / "glTF-Binary" / "RiggedFigure.glb"
 
 
-def run(capsys, *argv) -> str:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert code == 0, err
-    return out
-
-
-def refused(capsys, *argv) -> str:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert code == 2 and err.count("\n") == 1, (code, out, err)
-    return err
 
 
 def test_pose_fps_writes_every_frame_of_the_clip(tmp_path, capsys):

@@ -19,8 +19,8 @@ from scipy.spatial.transform import Rotation
 from cli_fuzz import join_glb, split_glb
 from gltf_validator import validate
 from rig_factory import flat_pose_space
+from cli_runner import refused, run
 from viewer import paths
-from viewer.commands.main import main
 from viewer.core.geometry import bbox_diagonal
 from viewer.io.rigs import load_rig
 
@@ -30,18 +30,6 @@ KNEE_L, KNEE_R = "leg_joint_L_2", "leg_joint_R_2"
 EXACT = 1e-6
 
 
-def run(capsys, *argv) -> str:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert code == 0, err
-    return out
-
-
-def refused(capsys, *argv) -> str:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert code == 2 and err.count("\n") == 1 and err.startswith("psd: error: "), (code, out, err)
-    return err
 
 
 def knee_rig(tmp_path, capsys):

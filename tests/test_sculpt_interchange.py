@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from cli_fuzz import join_glb, split_glb
+from cli_runner import refused, run
 from viewer import paths
 from viewer.commands.main import main
 from viewer.io.rigs import load_rig
@@ -23,18 +24,6 @@ MORPHS = paths.assets_dir() / "samples" / "MorphPrimitivesTest" / "glTF-Binary" 
 ROBOT = paths.assets_dir() / "samples" / "RobotExpressive" / "RobotExpressive.glb"
 
 
-def run(capsys, *argv) -> str:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert code == 0, err
-    return out
-
-
-def refused(capsys, *argv) -> str:
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    assert code == 2 and err.count("\n") == 1, (code, out, err)
-    return err
 
 
 @pytest.fixture

@@ -39,7 +39,7 @@ def _driver_for(json: PoseSpaceJson, scene, *, joint: int | None, driver: str | 
         found = json.driver(driver)
         if found is not None:
             return found
-        if not json.axis_names() and len(drivers) == 1 and json.version == 1:
+        if not json.axis_names() and len(drivers) == 1:  # a fresh pose space's one driver (either version)
             json.upgrade()
             json.drivers()[0]["name"] = driver
             return json.drivers()[0]
@@ -185,10 +185,7 @@ def driver_rename(path, name: str, new_name: str, *, out=None) -> str:
         raise PsdError("the driver needs a name (an empty NEW was given)")
     edit = RigEdit(path, out=out)
     json = edit.json
-    driver = json.driver(name)
-    if driver is None:
-        raise PsdError(f"no driver {name!r}; the rig has {', '.join(d.get('name') for d in json.drivers())}",
-                       file=str(path), pointer="/extras/psd")
+    json.existing_driver(name)
     if json.driver(new_name) is not None:
         raise PsdError(f"driver {new_name!r} exists already", file=str(path), pointer="/extras/psd")
     json.upgrade()
@@ -200,10 +197,7 @@ def driver_remove(path, name: str, *, out=None) -> str:
     """``psd driver remove``: refused while examples use it (remove them first, as for an axis)."""
     edit = RigEdit(path, out=out)
     json = edit.json
-    driver = json.driver(name)
-    if driver is None:
-        raise PsdError(f"no driver {name!r}; the rig has {', '.join(d.get('name') for d in json.drivers())}",
-                       file=str(path), pointer="/extras/psd")
+    driver = json.existing_driver(name)
     users = [e.get("name") for e in driver["examples"] if isinstance(e, dict)]
     if users:
         raise PsdError(f"driver {name!r} has example(s) {', '.join(map(str, users))}: remove them first",

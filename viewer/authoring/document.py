@@ -176,6 +176,22 @@ class PoseSpaceJson:
     def driver(self, name: str) -> dict | None:
         return next((d for d in self.drivers() if d.get("name") == name), None)
 
+    def existing_driver(self, name: str) -> dict:
+        """Driver ``name``, else the refusal listing the rig's drivers."""
+        found = self.driver(name)
+        if found is None:
+            raise PsdError(f"no driver {name!r}; the rig has {', '.join(d.get('name') for d in self.drivers())}",
+                           file=self.file, pointer="/extras/psd")
+        return found
+
+    def existing_example(self, name: str) -> tuple[dict, dict]:
+        """``(driver, example)`` of example ``name``, else the refusal listing the rig's examples."""
+        found = self.example(name)
+        if found is None:
+            raise PsdError(f"no example {name!r}; the rig has {', '.join(map(str, self.example_names())) or 'none'}",
+                           file=self.file, pointer="/extras/psd")
+        return found
+
     def new_driver(self, name: str, solver: dict | None = None) -> dict:
         """A new, empty driver ``name`` (upgrading to version 2), with the first driver's solver by default."""
         self.upgrade()

@@ -292,11 +292,7 @@ def example_remove(path, name: str, *, out=None) -> str:
     of each mesh are renumbered."""
     edit = RigEdit(path, out=out)
     json = edit.json
-    found = json.example(name)
-    if found is None:
-        raise PsdError(f"no example {name!r}; the rig has {', '.join(map(str, json.example_names())) or 'none'}",
-                       file=str(path), pointer="/extras/psd")
-    driver, example = found
+    driver, example = json.existing_example(name)
     driver["examples"] = [e for e in driver["examples"] if e is not example]
     removed = []
     for m, t in sorted(json.targets(example), key=lambda mt: -mt[1]):

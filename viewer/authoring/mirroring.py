@@ -88,7 +88,8 @@ class _Plane:
         s_world = self._world(joint, values.get("x", 0.0) * b1 + values.get("y", 0.0) * b2)
         target = self.mirror_joint(joint)
         s_target = self._local(target, self._axial(s_world))
-        _t2, c1, c2 = swing_basis(self.mirrored_twist_axis(src))
+        existing = [a.twist_axis for a in self.ps.axes if a.joint == target and a.kind == "swing"]  # its basis
+        _t2, c1, c2 = swing_basis(existing[0] if existing else self.mirrored_twist_axis(src))
         return target, {"x": float(s_target @ c1), "y": float(s_target @ c2)}
 
     def pose(self, example) -> tuple[dict[str, float], str]:
