@@ -86,9 +86,23 @@ def wide(base, settings):
     return base.with_solver(**settings, sigma=sigma)
 
 
+def emotion_face():
+    """The bundled face's emotion driver alone, on the face mesh alone (its first mesh, whose morph targets come first
+    in the rig's, so an example's first target is its index there): one pose space on one unskinned mesh, the
+    ill-conditioned case these tests are about (its gaze drivers, eyes and teeth are tests/test_face_rig.py's)."""
+    from viewer.core.posespace import Example, PoseSpace
+    from viewer.core.rig import Rig
+
+    full = load_rig(paths.bundled_rig("face"))
+    ps = full.pose_space
+    emotion = ps.drivers[ps.driver_of_axis("valence")]
+    examples = tuple(Example(e.name, e.targets[0], e.pose) for e in emotion.examples)
+    return Rig(full.scene, PoseSpace(ps.meshes[0], emotion.axes, examples, emotion.solver), ps.meshes[0])
+
+
 @pytest.fixture(scope="module", params=["arm", "face"])
 def base(request):
-    return load_rig(paths.bundled_rig(request.param))
+    return load_rig(paths.bundled_rig("arm")) if request.param == "arm" else emotion_face()
 
 
 def float64_reference(rig, pose) -> np.ndarray:

@@ -150,7 +150,7 @@ def pose_pad(state: ViewerState, pad: tuple[str, str]) -> None:
         implot.setup_axes(ax.name, ay.name)
         implot.setup_axes_limits(ax.min, ax.max, ay.min, ay.max, imgui.Cond_.always)
         names, xs, ys = [], [], []
-        for e in state.base_rig.pose_space.examples:
+        for e in state.pad_examples(pad):
             p = state.base_rig.example_pose(e.name)
             names.append(e.name)
             xs.append(p[ax.name])

@@ -197,9 +197,17 @@ class ViewerState:
             self.playing = False
 
     def pad_axes(self) -> tuple[str, str] | None:
-        """The first two abstract (non-joint) axes, for the 2-D pad; None when there are fewer than two."""
-        abstract = [a.name for a in self.axes if a.joint is None]
-        return (abstract[0], abstract[1]) if len(abstract) >= 2 else None
+        """The first two abstract (non-joint) axes of one driver, for the 2-D pad; None when no driver has two."""
+        for driver in self.base_rig.pose_space.drivers if self.base_rig.pose_space else ():
+            abstract = [a.name for a in driver.axes if a.joint is None]
+            if len(abstract) >= 2:
+                return abstract[0], abstract[1]
+        return None
+
+    def pad_examples(self, pad: tuple[str, str]) -> list:
+        """The examples the pad shows: those of the driver of its axes (another driver's sit elsewhere)."""
+        ps = self.base_rig.pose_space
+        return list(ps.drivers[ps.driver_of_axis(pad[0])].examples)
 
     def effective_pose(self) -> dict[str, float]:
         """The axis values the mesh shows: the sliders, with joint axes read from a playing animation."""

@@ -98,10 +98,10 @@ def axis_add(path, name: str, *, joint=None, rotation_axis=None, minimum: float,
         index = node_index(scene, joint)
         axis["joint"] = index
         if swing:
-            from viewer.io.rig_format import _first_child_direction
+            from viewer.io.rig_format import first_child_direction
 
             axis["twist_axis"] = _finite_direction(twist_axis if twist_axis is not None
-                                                   else _first_child_direction(scene, index), "--twist-axis")
+                                                   else first_child_direction(scene, index), "--twist-axis")
             for _, a in [json.axis(n) for n in json.axis_names()]:
                 if a.get("joint") == index and a.get("swing") is not None:
                     raise PsdError(f"axis {a.get('name')!r} is a swing axis of joint {index} already")

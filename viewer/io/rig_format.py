@@ -284,8 +284,12 @@ def _parse_axes(r: _Reader, raw, parts: tuple, scene: Scene, skin_joints, *, kno
                        "mesh's skin; weighted PSD gives it weight 0 on every vertex", *p, "joint")
             if a.get("swing") is not None:
                 swing = r.as_string(a["swing"], *p, "swing", choices=SWING_COMPONENTS)
+                if a.get("twist_axis") is None and first_child_direction(scene, joint, fallback=None) is None:
+                    r.warn("RIG_TWIST_AXIS_ASSUMED", f"swing axis {name!r} gives no twist_axis and joint {joint} has "
+                           "no child away from it to point along: +Y assumed (give twist_axis: an eye's is its "
+                           "forward direction)", *p, "twist_axis")
                 twist_axis = _direction(r, a.get("twist_axis"), name, (*p, "twist_axis"),
-                                        default=_first_child_direction(scene, joint))
+                                        default=first_child_direction(scene, joint))
                 if "rotation_axis" in a:
                     r.warn("RIG_UNUSED_FIELD", f"swing axis {name!r} has a rotation_axis; ignored (its twist axis "
                            "is twist_axis)", *p, "rotation_axis")
@@ -317,14 +321,14 @@ def _check_swings(r: _Reader, axes: list[Axis], parts: tuple) -> None:
                          "twist_axis")
 
 
-def _first_child_direction(scene: Scene, joint: int) -> tuple[float, float, float]:
-    """The local direction from ``joint`` to its first child (a bone's length), else +Y."""
+def first_child_direction(scene: Scene, joint: int, fallback=(0.0, 1.0, 0.0)):
+    """The local direction from ``joint`` to its first child away from it (a bone's length), else ``fallback``."""
     for child in scene.nodes[joint].children:
         t = np.asarray(scene.nodes[child].translation, np.float64)
         n = float(np.linalg.norm(t))
         if np.isfinite(n) and n > 1e-9:
             return tuple(float(x) for x in t / n)
-    return (0.0, 1.0, 0.0)
+    return fallback
 
 
 def _direction(r: _Reader, value, name: str, parts: tuple, default=(0.0, 0.0, 1.0)) -> tuple[float, float, float]:
