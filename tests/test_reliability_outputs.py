@@ -180,9 +180,14 @@ def test_a_block_device_and_a_socket_are_refused(tmp_path):
             atomic.check_outputs([sock])
     finally:
         server.close()
-    disks = [f"/dev/{n}" for n in os.listdir("/dev") if stat.S_ISBLK(os.stat(f"/dev/{n}").st_mode)] \
-        if os.path.isdir("/dev") else []
-    if disks:
+    disks = []
+    for entry in os.scandir("/dev") if os.path.isdir("/dev") else []:
+        try:
+            if stat.S_ISBLK(os.stat(entry.path).st_mode):
+                disks.append(entry.path)
+        except OSError:  # a dangling link among the devices
+            continue
+    if disks:  # (a container may have none)
         with pytest.raises(PsdError, match="block device"):
             atomic.check_outputs([disks[0]])
 
