@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 
 #: The rigs that ship with the package, by the names the commands accept in place of a path.
-BUNDLED_RIGS = ("arm", "face")
+BUNDLED_RIGS = ("arm", "face", "robot")
 
 _PACKAGE = Path(__file__).resolve().parent
 
