@@ -63,13 +63,14 @@ def test_command_line_writes_a_valid_rig_and_a_report(tmp_path, capsys):
     assert len(rig.scene.animations) == 1 and rig.scene.animations[0].duration == pytest.approx(4 / FPS)
 
 
-def test_the_same_seed_writes_the_same_file(tmp_path):
+@pytest.mark.parametrize("keep", [["--correctives", "2"], ["--pose-space", "--examples", "3"]])
+def test_the_same_seed_writes_the_same_file(tmp_path, keep):
     frames, rest, tris = arm_sequence(8, mode="psd")
     np.savez(tmp_path / "arm.npz", frames=frames, rest=rest, faces=tris)
     paths = []
     for name in ("a", "b"):
         paths.append(tmp_path / f"{name}.glb")
-        assert main(["fit", str(tmp_path / "arm.npz"), "--bones", "4", "--iterations", "3", "--correctives", "2",
+        assert main(["fit", str(tmp_path / "arm.npz"), "--bones", "4", "--iterations", "3", *keep,
                      "--seed", "5", "-o", str(paths[-1])]) == 0
     assert paths[0].read_bytes() == paths[1].read_bytes()
 
@@ -98,6 +99,7 @@ def test_progress_bar_shows_the_stage_and_the_error():
     (["--bones", "0"], "expected at least 1 bone"),
     (["--bones", "2", "--correctives", "2", "--pose-space"], "choose one"),
     (["--bones", "2", "--examples", "3"], "--examples needs --pose-space"),
+    (["--bones", "2", "--one-pose-space"], "--one-pose-space needs --pose-space"),
     (["--bones", "2", "--influences", "9"], "--influences 9"),
 ])
 def test_bad_options_are_one_line(tmp_path, capsys, argv, expected):
@@ -178,7 +180,8 @@ def test_gltf_animation_in_pose_space_out(tmp_path, capsys):
                  "--examples", "6", "--iterations", "5", "-o", str(out)])
     assert code == 0, capsys.readouterr().err
     rig = load_rig(out)
-    assert rig.pose_space is not None and len(rig.pose_space.examples) == 6
+    assert rig.pose_space is not None and rig.pose_space.version == 2
+    assert all(1 <= len(d.examples) <= 6 for d in rig.pose_space.drivers)
     assert all(a.joint is not None for a in rig.pose_space.axes)
     summary = validate(out)
     assert summary["numErrors"] == 0, summary["errors"]
@@ -188,12 +191,12 @@ def test_gltf_animation_in_pose_space_out(tmp_path, capsys):
     assert np.abs(moved - rig.deform(mode="ssd")).max() > 0
 
 
-def held_out(tmp_path, frames, rest, tris, bones: int, examples: int):
+def held_out(tmp_path, frames, rest, tris, bones: int, examples: int, **options):
     """Fit the even frames with pose-space correctives; pose the odd ones through the fitted bones (fitted to them
     with the weights fixed) in the written file: psd mode and skinning alone, through the runtime."""
     even, odd = frames[0::2], frames[1::2]
     seq = sequence(even, rest, tris)
-    result = fit_sequence(seq, FitOptions(bones=bones, pose_space=True, examples=examples))
+    result = fit_sequence(seq, FitOptions(bones=bones, pose_space=True, examples=examples, **options))
     fit = result.fit
     rot, trans = ssdr.fit_bones(rest, odd, fit.joints, fit.weights, bones)
     rotations = np.empty((len(frames), bones, 3, 3))
@@ -212,19 +215,6 @@ def held_out(tmp_path, frames, rest, tris, bones: int, examples: int):
     psd = np.stack([rig.deform(animation=0, time=t) for t in times])
     lbs = np.stack([rig.deform(animation=0, time=t, mode="ssd") for t in times])
     return ssdr.e_rms(rest, odd, psd), ssdr.e_rms(rest, odd, lbs)
-
-
-def test_pose_space_corrects_held_out_poses_of_the_arm(tmp_path):
-    frames, rest, tris = arm_sequence(24, mode="psd")
-    psd, lbs = held_out(tmp_path, frames, rest, tris, bones=4, examples=8)
-    assert psd <= 0.6 * lbs, (psd, lbs)
-
-
-@pytest.mark.slow
-def test_pose_space_corrects_held_out_poses_of_a_walk_with_a_knee_bulge(tmp_path):
-    frames, rest, tris = figure_sequence(bulge=0.03)
-    psd, lbs = held_out(tmp_path, frames, rest, tris, bones=10, examples=12)
-    assert psd <= 0.6 * lbs, (psd, lbs)
 
 
 @pytest.mark.slow

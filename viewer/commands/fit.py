@@ -47,10 +47,14 @@ def register(sub) -> None:
                    help="keep the residual as C truncated-SVD shapes in the rest frame (morph targets with a "
                         "weight animation)")
     p.add_argument("--pose-space", action="store_true",
-                   help="keep the residual as pose-space correctives on the fitted bones (extras.psd)")
+                   help="keep the residual as pose-space correctives on the fitted bones: a driver per bone, its "
+                        "swing and twist (extras.psd version 2)")
     p.add_argument("--examples", type=int, default=None, metavar="N",
-                   help=f"with --pose-space: at most N example frames, farthest-point over the pose space "
-                        f"(default {DEFAULT_EXAMPLES})")
+                   help=f"with --pose-space: at most N example frames per driver, farthest-point over its pose "
+                        f"space (default {DEFAULT_EXAMPLES})")
+    p.add_argument("--one-pose-space", action="store_true",
+                   help="with --pose-space: one pose space over every bone's rotation (version 1: three twist axes "
+                        "per bone, one set of examples) instead of a driver per bone")
     p.add_argument("--rest", metavar="REST.obj", help="the rest mesh (default: the first frame)")
     p.add_argument("--animation", metavar="NAME|INDEX", help="the clip of a glTF/GLB sequence")
     p.add_argument("--fps", type=float, default=24.0, metavar="F",
@@ -74,6 +78,7 @@ class FitOptions:
     correctives: int = 0
     pose_space: bool = False
     examples: int | None = None
+    one_pose_space: bool = False
     fps: float = 24.0
     smoothness: float | None = None
     seed: int = 0
@@ -97,6 +102,8 @@ class FitOptions:
                            "replay the sequence; the pose space corrects other poses too)")
         if self.examples is not None and not self.pose_space:
             raise PsdError("--examples needs --pose-space")
+        if self.one_pose_space and not self.pose_space:
+            raise PsdError("--one-pose-space needs --pose-space")
         if self.examples is not None and self.examples < 1:
             raise PsdError(f"--examples {self.examples}: expected at least 1")
         if not (math.isfinite(self.fps) and self.fps > 0):
@@ -190,16 +197,33 @@ def fit_sequence(sequence, options: FitOptions, *, progress: Callable | None = N
         else:
             count = options.examples or DEFAULT_EXAMPLES
             local = fc.local_rotations(fit.rotations, parents)
-            space = fc.fit_pose_space(residuals.deltas, local, parents, examples=count)
-            pose_space = space.pose_space
+            if options.one_pose_space:
+                space = fc.fit_pose_space(residuals.deltas, local, parents, examples=count)
+            else:
+                space = fc.fit_drivers(residuals.deltas, local, parents, fit, fc.bone_directions(rest, fit),
+                                       examples=count)
             targets, target_weights = space.shapes, space.activations
-            names = tuple(e.name for e in pose_space.examples)
+            names = tuple(e.name for e in space.pose_space.examples)
             reconstruction = fc.skinned_with(rest, fit, np.einsum("fn,nvi->fvi", target_weights, targets))
-            label = (f"pose space ({len(pose_space.axes)} axes, {len(names)} examples, "
-                     f"sigma {pose_space.solver.sigma:.3g})")
-            if len(names) < count:
+            drivers = space.pose_space.drivers
+            if not names:
+                warnings.append("no fitted bone turns by 1 degree or more over the sequence: the rig has no "
+                                "pose-space correctives")
+                label = "pose space (no turning bone)"
+            else:
+                pose_space = space.pose_space
+                sigmas = [d.solver.sigma for d in drivers]
+                label = (f"pose space ({len(pose_space.axes)} axes, {len(names)} examples, sigma "
+                         f"{pose_space.solver.sigma:.3g})" if options.one_pose_space else
+                         f"drivers ({len(drivers)} bones, {len(pose_space.axes)} axes, {len(names)} examples, sigma "
+                         f"{min(sigmas):.3g}-{max(sigmas):.3g})")
+            short = [len(d.examples) for d in drivers if len(d.examples) < count] if names else []
+            if short and options.one_pose_space:
                 warnings.append(f"--examples {count}: the sequence has {len(names)} distinct poses, all of them "
                                 "examples")
+            elif short:
+                warnings.append(f"--examples {count}: {len(short)} of the {len(drivers)} drivers have fewer distinct "
+                                f"poses (as few as {min(short)}), all of them examples")
         stages.append(Stage(label, time.perf_counter() - start, ssdr.fit_error(rest, frames, reconstruction)))
     description = (f"psd fit of {os.path.basename(sequence.source.rstrip('/')) or sequence.source}: "
                    f"{options.bones} bones, {fit.frame_count} frames")
@@ -271,7 +295,8 @@ def run(args) -> int:
 
     options = FitOptions(bones=args.bones, influences=args.influences, iterations=args.iterations,
                          correctives=args.correctives, pose_space=args.pose_space, examples=args.examples,
-                         fps=args.fps, smoothness=args.smoothness, seed=args.seed).validate()
+                         one_pose_space=args.one_pose_space, fps=args.fps, smoothness=args.smoothness,
+                         seed=args.seed).validate()
     if not str(args.out).lower().endswith(".glb"):
         raise PsdError(f"-o {args.out}: psd fit writes a glTF binary, expected a .glb name")
     start = time.perf_counter()
@@ -293,8 +318,11 @@ def run(args) -> int:
                         ssdr.fit_error(sequence.rest, sequence.frames, replayed)))
     labels = sequence.labels
     print(table(stages, labels))
+    space = result.rig.pose_space
     kept = (f", {len(result.rig.targets)} correctives" if options.correctives else
-            f", pose space of {len(result.rig.target_names)} examples" if options.pose_space else "")
+            "" if not options.pose_space or space is None else
+            f", pose space of {len(space.examples)} examples" if options.one_pose_space else
+            f", {len(space.drivers)} drivers of {len(space.examples)} examples")
     print(f"wrote {args.out}: {sequence.vertex_count} vertices, {options.bones} bones, "
           f"{min(options.influences, options.bones)} influences{kept}, {sequence.frame_count} frames at "
           f"{options.fps:g} fps")

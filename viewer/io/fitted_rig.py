@@ -9,9 +9,11 @@ The file any glTF viewer replays:
   tree; each joint sits at its bone's weighted centroid, its inverse bind matrix the translation back;
 - one animation, ``fit``, a key per frame at ``k / fps`` seconds: each joint's translation (LINEAR) and rotation
   (LINEAR, i.e. slerp; quaternions sign-continuous), and the morph weights of node 0 (LINEAR);
-- for the pose-space mode, the root ``extras.psd`` (docs/rig-format.md version 1): one joint axis per turning local
-  axis of each child bone, the examples naming their morph targets, the solver. The animated morph weights are then
-  the examples' cardinal weights at each frame's pose, so a plain viewer shows what ``psd`` computes.
+- for the pose-space mode, the root ``extras.psd`` (docs/rig-format.md): version 2, one driver per turning child
+  bone (``bone_J``: its swing axes ``bone_J.x``, ``bone_J.y`` and twist axis ``bone_J.twist`` about the bone's
+  direction, its examples naming their morph targets, its solver), or version 1 for one pose space over every bone
+  (a joint axis per turning local axis of each child bone). The animated morph weights are the examples' cardinal
+  weights at each frame's pose, so a plain viewer shows what ``psd`` computes.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from viewer.core.ssdr import SkinningFit
 from viewer.io.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, GltfBuilder
 
 MESH_NODE = 0
+MESH_NAME = "fitted_mesh"
 ROOT_NODE = 1
 FIRST_BONE_NODE = 2
 INFLUENCES_PER_SET = 4
@@ -134,14 +137,14 @@ def build(rig: FittedRig) -> GltfBuilder:
     if c:
         primitive["targets"] = [{"POSITION": builder.add_accessor(np.asarray(t, np.float32), target=ARRAY_BUFFER)}
                                 for t in rig.targets]
-    mesh: dict = {"name": "fitted_mesh", "primitives": [primitive]}
+    mesh: dict = {"name": MESH_NAME, "primitives": [primitive]}
     if c:
         mesh["weights"] = [0.0] * c
         mesh["extras"] = {"targetNames": list(rig.target_names)}
 
     centres = np.asarray(rig.centres, np.float64)
     parents = np.asarray(rig.parents, np.int64)
-    nodes: list[dict] = [{"name": "fitted_mesh", "mesh": 0, "skin": 0},
+    nodes: list[dict] = [{"name": MESH_NAME, "mesh": 0, "skin": 0},
                          {"name": "root", "children": [bone_node(j) for j in np.flatnonzero(parents < 0)]}]
     for j in range(b):
         rest_t = centres[j] - (centres[parents[j]] if parents[j] >= 0 else 0.0)
@@ -184,19 +187,47 @@ def build(rig: FittedRig) -> GltfBuilder:
     return builder
 
 
+def solver_json(solver) -> dict:
+    """A driver's ``solver`` object."""
+    return {"method": solver.method, "kernel": solver.kernel, "sigma": solver.sigma, "smoothing": solver.smoothing,
+            "polynomial": solver.polynomial, "weighted": solver.weighted}
+
+
+def axis_json(axis) -> dict:
+    """A version-2 axis on a bone (its ``joint`` a bone index, written as the bone's node and name)."""
+    out = {"name": axis.name, "min": axis.min, "max": axis.max, "default": axis.default,
+           "joint": bone_node(axis.joint), "joint_name": f"bone_{axis.joint}"}
+    if axis.swing is not None:
+        out.update(swing=axis.swing, twist_axis=list(axis.twist_axis))
+    else:
+        out["rotation_axis"] = list(axis.rotation_axis)
+    return out
+
+
 def pose_space_json(space: PoseSpace, description: str = "") -> dict:
-    """``extras.psd`` version 1 of a fitted pose space (the axes' ``joint`` bone indices become node indices)."""
-    s = space.solver
-    out = {
-        "version": 1,
-        "generator": GENERATOR,
-        "mesh_node": MESH_NODE,
-        "axes": [{"name": a.name, "min": a.min, "max": a.max, "default": a.default, "joint": bone_node(a.joint),
-                  "rotation_axis": list(a.rotation_axis)} for a in space.axes],
-        "examples": [{"name": e.name, "target": e.target, "pose": dict(e.pose)} for e in space.examples],
-        "solver": {"method": s.method, "kernel": s.kernel, "sigma": s.sigma, "smoothing": s.smoothing,
-                   "polynomial": s.polynomial, "weighted": s.weighted},
-    }
+    """``extras.psd`` of a fitted pose space (the axes' ``joint`` bone indices become node indices): version 2, a
+    driver per bone, for a pose space of drivers (``space.version`` 2); version 1 for one pose space."""
+    if space.version < 2:
+        out = {
+            "version": 1,
+            "generator": GENERATOR,
+            "mesh_node": MESH_NODE,
+            "axes": [{"name": a.name, "min": a.min, "max": a.max, "default": a.default, "joint": bone_node(a.joint),
+                      "rotation_axis": list(a.rotation_axis)} for a in space.axes],
+            "examples": [{"name": e.name, "target": e.target, "pose": dict(e.pose)} for e in space.examples],
+            "solver": solver_json(space.solver),
+        }
+    else:
+        out = {
+            "version": 2,
+            "generator": GENERATOR,
+            "meshes": [{"node": MESH_NODE, "name": MESH_NAME}],
+            "drivers": [{"name": d.name, "axes": [axis_json(a) for a in d.axes],
+                         "examples": [{"name": e.name, "pose": dict(e.pose),
+                                       "targets": [{"mesh": 0, "target": int(t)} for t in e.targets]}
+                                      for e in d.examples],
+                         "solver": solver_json(d.solver)} for d in space.drivers],
+        }
     if description:
         out["description"] = description
     return out
