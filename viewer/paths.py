@@ -38,7 +38,7 @@ def rig_display_name(path) -> str:
 
 
 def bundled_rig(name: str) -> Path:
-    """Path of a bundled rig: ``"arm"`` or ``"face"``."""
+    """Path of a bundled rig: one of :data:`BUNDLED_RIGS`."""
     return assets_dir() / "rigs" / f"{name}.glb"
 
 
@@ -48,7 +48,7 @@ def is_bundled_name(arg: str) -> bool:
 
 
 def resolve_rig(arg: str | None) -> str:
-    """The file a command's ``RIG`` argument means: a path as given, a bundled rig's name (``arm``, ``face``) as its
+    """The file a command's ``RIG`` argument means: a path as given, a bundled rig's name (:data:`BUNDLED_RIGS`) as its
     file, None as the bundled arm."""
     if arg is None:
         return str(bundled_rig("arm"))

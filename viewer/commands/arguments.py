@@ -21,7 +21,7 @@ from viewer.errors import EXIT_BAD_INPUT, PsdError
 
 #: Image sizes (``psd render --size``): limits keep a typo from allocating gigabytes.
 IMAGE_SIZE_RANGE = ((16, 16), (8192, 8192))
-RIG_HELP = "a .glb/.gltf file, or arm / face for the bundled rigs"
+RIG_HELP = "a .glb/.gltf file, or arm / face / robot for the bundled rigs"
 #: How the command line spells the fields core errors are keyed by (``PsdError.field[0]``).
 OPTION_OF_FIELD = {"pose": "--pose", "example": "--example", "joints": "--joint", "animation": "--animation",
                    "time": "--time", "weights": "--weights", "mode": "--mode", "size": "--size"}

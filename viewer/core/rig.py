@@ -401,7 +401,8 @@ class Rig:
         return out
 
     def joint_index(self, name: str) -> int:
-        """The node index of the joint (or any node) called ``name``."""
+        """The node index of the joint (or any node) called ``name``, or given as its index (``"57"``) where no node
+        has that name."""
         skins = [self.scene.skins[self.skin_index]] if self.skin_index is not None else self.scene.skins
         joints = sorted({j for skin in skins for j in skin.joints})
         for j in joints:
@@ -410,6 +411,8 @@ class Rig:
         for i, node in enumerate(self.scene.nodes):
             if node.name == name:
                 return i
+        if name.strip().isdigit() and int(name) < len(self.scene.nodes):
+            return int(name)
         listed = ", ".join(self.scene.nodes[j].name or f"node {j}" for j in joints[:40]) or "none"
         raise PsdError(f"no joint named {name!r}; the joints are {listed}" + (" ..." if len(joints) > 40 else ""),
                        file=self.source)
