@@ -423,14 +423,93 @@ def test_mirror_reports_unmatched_vertices(tmp_path, capsys):
         "--space", "rest")
     out, err = run_err(capsys, "mirror", rig)
     v = len(info["positions"])
-    assert f"psd: warning: 2 of {v} vertices have no mirror vertex" in err
+    assert (f"psd: warning: 2 of {v} vertices have no mirror vertex within 0.0001 of the bounding-box diagonal; "
+            "they read the deltas at their mirror position on the other side's surface") in err
     assert "mirrored knee_R_90" in out
     left = example_target(rig, "knee_L_90")
     right = example_target(rig, "knee_R_90")
-    assert np.abs(left[moved]).max() > 1e-3  # the moved vertex has a delta, but no mirror to take it
-    assert np.abs(right[[moved, partner]]).max() == 0.0
+    assert np.abs(left[moved]).max() > 1e-3
+    # the partner of the moved vertex reads the left surface near it: the bump there (smooth along y, constant
+    # around the ring) is the moved vertex's own delta, interpolated
+    assert np.abs(right[partner] - left[moved] * FLIP_X).max() <= 0.02 * np.abs(left[moved]).max()
+    assert np.abs(right[moved]).max() == 0.0  # it reads the right leg, which has no delta
     ok = np.setdiff1d(np.arange(v), [moved, partner])
     assert np.abs(right[info["mirror"][ok]] - left[ok] * FLIP_X).max() <= 1e-7
+
+
+def test_a_vertex_with_no_mirror_vertex_reads_the_mirror_surface_exactly_for_a_linear_field():
+    """A flat mesh, its right half re-sampled (jittered in the plane, another triangulation): barycentric reading
+    of a linear delta field at a point of the surface is exact, so each right vertex gets the mirror of the field at
+    its mirror position; a vertex lifted off the plane by more than the surface tolerance gets nothing."""
+    from scipy.spatial import Delaunay
+
+    from viewer.core import symmetry
+
+    rng = np.random.default_rng(4)
+    left = np.stack(np.meshgrid(np.linspace(-1.0, -0.05, 12), np.linspace(0.0, 1.0, 12)), -1).reshape(-1, 2)
+    right = rng.uniform([0.1, 0.05], [0.9, 0.95], (60, 2))  # inside the reflected left square
+    flat = np.concatenate([left, right])
+    points = np.c_[flat, np.zeros(len(flat))]
+    points[-1, 2] = 0.2  # lifted: ~14% of the diagonal off the plane
+    tris = Delaunay(left).simplices  # the left half's own triangulation
+    a, b = np.array([[0.3, -0.2, 0.1], [0.05, 0.4, -0.3], [0.2, 0.1, 0.5]]), np.array([0.01, -0.02, 0.03])
+    field = np.zeros_like(points)
+    field[:len(left)] = points[:len(left)] @ a.T + b
+    diagonal = symmetry.bbox_diagonal(points)
+    found = symmetry.mirror_weights(points[len(left):], points[:len(left)], tris, "x",
+                                    symmetry.MATCH_TOLERANCE * diagonal, symmetry.SURFACE_TOLERANCE * diagonal)
+    assert (found.exact, found.surface, found.unmatched) == (0, 59, 1)
+    weights = found.matrix.toarray()
+    assert np.allclose(weights[:-1].sum(axis=1), 1.0) and (weights >= -1e-12).all() and not weights[-1].any()
+    got = symmetry.reflect(found.matrix @ field[:len(left)], "x")
+    expected = symmetry.reflect(symmetry.reflect(points[len(left):], "x") @ a.T + b, "x")
+    assert np.abs(got[:-1] - expected[:-1]).max() <= 1e-12
+    # a vertex-exact mirror stays a single weight of one
+    exact = symmetry.mirror_weights(symmetry.reflect(points[:5], "x"), points[:len(left)], tris, "x", 1e-9, 1e-2)
+    assert exact.exact == 5 and np.array_equal(exact.matrix.toarray()[:, :5], np.eye(5))
+
+
+def test_mirrored_deltas_through_rest_frames_are_reflected_in_the_space_the_frames_map_to():
+    """Meshes stored in frames that are not mirror images: vertex ``i`` gets ``F_i⁻¹ reflect(F_m d_m)``: the world
+    displacement of its mirror, reflected, carried back into its own frame (a collapsed frame reads zero)."""
+    from viewer.core import symmetry
+
+    rng = np.random.default_rng(7)
+    frames = Rotation.random(6, random_state=3).as_matrix() * rng.uniform(0.01, 100.0, (6, 1, 1))
+    frames[5] = 0.0
+    deltas = rng.normal(size=(6, 3))
+    mapping = np.array([3, 4, -1, 0, 1, 2])
+    out = symmetry.mirror_deltas(deltas, mapping, "x", frames=frames)
+    for i, m in enumerate(mapping):
+        want = np.zeros(3) if m < 0 or i == 5 else symmetry.reflect(frames[m] @ deltas[m], "x")
+        assert np.allclose(frames[i] @ out[i], want, rtol=1e-12, atol=1e-12) and (i != 5 or not out[i].any())
+
+
+def test_mirror_maps_each_mesh_onto_its_mirror_named_mesh_only():
+    """RobotExpressive stores every part near its own origin: Shoulder.L and Shoulder.R are the same shape in the
+    same stored place, each symmetric by itself. The map takes each mesh to its partner by name (Shoulder.L onto
+    Shoulder.R), an unsided one (Torso) onto itself, never across meshes; a delta on Shoulder.L mirrors onto
+    Shoulder.R whole, none of it back onto Shoulder.L."""
+    from viewer.authoring.mirroring import VertexMirror
+    from viewer.core import symmetry
+    from viewer.io.rigs import load_rig
+
+    rig = load_rig(paths.bundled_rig("robot"))
+    vm = VertexMirror(rig, "x", symmetry.mirror_name)
+    names = [rig.scene.nodes[n].name for n in rig.pose_space.meshes]
+    owner = np.zeros(rig.vertex_count, np.int64)
+    for k, piece in enumerate(vm.pieces):
+        owner[piece] = k
+    coo = vm.matrix.tocoo()
+    for row, col in zip(coo.row, coo.col):
+        assert names[owner[col]] == symmetry.mirror_name(names[owner[row]]), (names[owner[row]], names[owner[col]])
+    left, right = vm.pieces[names.index("Shoulder.L")], vm.pieces[names.index("Shoulder.R")]
+    delta = np.zeros((rig.vertex_count, 3))
+    delta[left] = rig.geometry.positions[left] * 0.1 + [0.001, 0.002, 0.0]
+    mirrored = vm.deltas(delta)
+    assert not mirrored[left].any() and np.abs(mirrored).max() > 0
+    moved = np.flatnonzero(np.abs(mirrored).max(axis=1) > 0)
+    assert moved.min() >= right.start and moved.max() < right.stop
 
 
 def test_mirror_on_a_mesh_with_seam_duplicates(tmp_path, capsys):

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from viewer.authoring.document import RigEdit, Warn, add_target, node_index, pose_text
-from viewer.authoring.examples import mesh_pieces, derived_normals
+from viewer.authoring.examples import derived_normals, mesh_names, mesh_pieces
 from viewer.errors import PsdError
 
 MIRRORED = "_mirrored"  # the suffix of a mirrored example whose name says no side
@@ -170,6 +170,118 @@ class _Plane:
         return self.world[parents[0]][:3, :3] if parents else np.eye(3)
 
 
+class VertexMirror:
+    """The vertex symmetry map of a rig's deformed meshes: each mesh onto its mirror-named partner (``Arm.L`` onto
+    ``Arm.R``) or, with no side in its name, onto itself — never across unrelated meshes, whose stored frames may
+    overlap (RobotExpressive keeps every part near its own origin).
+
+    A vertex reads the delta of the vertex at its mirror position; where none lies within
+    :data:`~viewer.core.symmetry.MATCH_TOLERANCE` (a mesh that is not vertex-exact symmetric), the deltas
+    interpolated at the closest point of the partner's surface within
+    :data:`~viewer.core.symmetry.SURFACE_TOLERANCE` of the diagonal; else zero, and the notes say how many.
+
+    A mesh pair is matched in its stored (pre-skinning) frames first: a rig whose sided meshes are stored as mirror
+    images maps there even where its rest pose is not symmetric. Where the rest-skinned positions match more (meshes
+    stored in frames that are not mirror images, rigid parts placed by their nodes), the pair is matched at rest in
+    world space and its deltas go through each vertex's rest frame (:func:`viewer.core.symmetry.mirror_deltas`
+    with ``frames``). A one-mesh rig whose stored frame is symmetric maps as before.
+    """
+
+    def __init__(self, rig, plane: str, mirror_name):
+        import scipy.sparse
+
+        self.plane, self._rig = plane, rig
+        self.pieces = mesh_pieces(rig)
+        self.names = mesh_names(rig) if len(self.pieces) > 1 else [""]
+        self._frames = self._rest = None
+        positions = np.asarray(rig.geometry.positions, np.float64)
+        triangles = np.asarray(rig.geometry.indices, np.int64).reshape(-1, 3)
+        rows, self.world_pieces, self.matches = [], [], []
+        for k, piece in enumerate(self.pieces):
+            partner = self.names.index(mirror_name(self.names[k])) if mirror_name(self.names[k]) in self.names else k
+            other = self.pieces[partner]
+            own = triangles[(triangles >= other.start).all(1) & (triangles < other.stop).all(1)] - other.start
+            found = self._match(positions, piece, other, own)
+            if found.unmatched or found.surface:
+                if len(self.pieces) > 1 or self._frame_is_not_identity():
+                    world = self._match(self._rest_positions(), piece, other, own)
+                    if (world.exact, world.exact + world.surface) > (found.exact, found.exact + found.surface):
+                        found = world
+                        self.world_pieces.append(k)
+            block = found.matrix.tocoo()
+            rows.append((block.row + piece.start, block.col + other.start, block.data))
+            self.matches.append(found)
+        r, c, v = (np.concatenate(x) for x in zip(*rows))
+        self.matrix = scipy.sparse.csr_matrix((v, (r, c)), shape=(len(positions), len(positions)))
+
+    def _match(self, points: np.ndarray, piece: slice, other: slice, triangles: np.ndarray):
+        from viewer.core import symmetry
+
+        diagonal = symmetry.bbox_diagonal(np.concatenate([points[piece], points[other]])) or 1.0
+        found = symmetry.mirror_weights(points[piece], points[other], triangles, self.plane,
+                                        symmetry.MATCH_TOLERANCE * diagonal, symmetry.SURFACE_TOLERANCE * diagonal)
+        found.farthest /= diagonal  # reported as a fraction of the diagonal
+        return found
+
+    def _skin(self) -> np.ndarray:
+        """Each vertex's rest skinning matrix ``(V, 4, 4)`` (the rig at its rest pose, correctives off)."""
+        from viewer.core import skinning
+
+        if self._frames is None:
+            rig = self._rig
+            frame = rig.frame_inputs()
+            if frame.bone_texels is None:
+                self._frames = np.broadcast_to(np.asarray(frame.model_matrix, np.float64),
+                                               (rig.vertex_count, 4, 4))
+            else:
+                static = rig.static_inputs(normals=False)
+                self._frames = skinning.blend_skin_matrix(static.joints, static.weights,
+                                                          frame.bone_texels).astype(np.float64)
+        return self._frames
+
+    def _rest_positions(self) -> np.ndarray:
+        if self._rest is None:
+            m = self._skin()
+            p = np.asarray(self._rig.geometry.positions, np.float64)
+            self._rest = np.einsum("vij,vj->vi", m[:, :3, :3], p) + m[:, :3, 3]
+        return self._rest
+
+    def _frame_is_not_identity(self) -> bool:
+        return not np.allclose(self._skin(), np.eye(4), atol=1e-6)
+
+    def deltas(self, deltas: np.ndarray) -> np.ndarray:
+        """The mirror of ``deltas`` ``(V, 3)``: each vertex reads its mirror's delta through the plane (in the frame
+        its pair was matched in); zero where it has no mirror."""
+        from viewer.core import symmetry
+
+        out = symmetry.mirror_deltas(deltas, self.matrix, self.plane)
+        if self.world_pieces:
+            through = symmetry.mirror_deltas(deltas, self.matrix, self.plane, frames=self._skin()[:, :3, :3])
+            for k in self.world_pieces:
+                out[self.pieces[k]] = through[self.pieces[k]]
+        return out
+
+    def notes(self) -> list[str]:
+        """What the map could not match exactly: vertices read off the mirror side's surface, and vertices with no
+        mirror (their mirrored deltas are zero)."""
+        from viewer.core import symmetry
+
+        out = []
+        exact = f"within {symmetry.MATCH_TOLERANCE:g} of the bounding-box diagonal"
+        for name, found, piece in zip(self.names, self.matches, self.pieces):
+            total = piece.stop - piece.start
+            where = f"{name}: " if name else ""
+            if found.surface:
+                out.append(f"{where}{found.surface} of {total} vertices have no mirror vertex {exact}; they read the "
+                           f"deltas at their mirror position on the other side's surface (at most "
+                           f"{100 * found.farthest:.2g}% of the diagonal from it)")
+            if found.unmatched:
+                out.append(f"{where}{found.unmatched} of {total} vertices have no mirror within "
+                           f"{symmetry.SURFACE_TOLERANCE:g} of the bounding-box diagonal; their mirrored deltas are "
+                           "zero")
+        return out
+
+
 def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=None, warn: Warn | None = None) -> str:
     """``psd mirror``: for each example on one side, its mirror on the other (names through the map, joint axes
     through the plane, correctives through the vertex symmetry map), in the mirror of its driver."""
@@ -182,11 +294,10 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
     if rig.pose_space is None or not rig.pose_space.examples:
         raise PsdError("this rig has no examples to mirror", file=str(path), pointer="/extras/psd")
     say = warn or (lambda text: None)
-    mapping, unmatched = symmetry.symmetry_map(rig.geometry.positions, plane)
-    if unmatched:
-        say(f"{unmatched} of {rig.vertex_count} vertices have no mirror vertex within "
-            f"{symmetry.MATCH_TOLERANCE:g} of the bounding-box diagonal; their mirrored deltas are zero")
     m = _Plane(rig, plane, tuple(maps) + symmetry.DEFAULT_MAP)
+    vertices = VertexMirror(rig, plane, m.name)
+    for line in vertices.notes():
+        say(line)
     ps = rig.pose_space
     pieces = mesh_pieces(rig)
     added, skipped, own = [], [], []
@@ -223,8 +334,7 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
                     if json.version == 2:
                         json.name_joint(entry)
                     target_driver["axes"].append(entry)
-            delta = symmetry.mirror_deltas(rig.geometry.targets[list(e.targets)].sum(axis=0), mapping,
-                                           plane).astype(np.float32)
+            delta = vertices.deltas(rig.geometry.targets[list(e.targets)].sum(axis=0)).astype(np.float32)
             normals = derived_normals(rig, delta)
             moved = [k for k, piece in enumerate(pieces) if np.any(delta[piece] != 0)] or [0]
             targets = [(k, add_target(edit.doc, json.mesh_of(k), new_name, delta[pieces[k]], normals[pieces[k]]))
