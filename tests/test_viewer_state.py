@@ -167,6 +167,30 @@ def test_view_without_display_renders_a_sheet(tmp_path, monkeypatch, capsys):
     assert "--size" in capsys.readouterr().err
 
 
+def test_view_of_a_clip_without_display_renders_its_frame(tmp_path, monkeypatch, capsys):
+    """``psd view robot --animation Walking --time 0.5`` with no display draws the frame ``psd render --label``
+    draws there (named after the clip by default); a clip the file lacks, or a time with no clip, is refused."""
+    from viewer.commands.main import main
+    from viewer.io.images import load_png
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    assert main(["view", "robot", "--animation", "Walking", "--time", "0.5"]) == 0
+    assert "rendered robot in Walking at 0.5 s to out/robot_Walking.png" in capsys.readouterr().out
+    assert main(["render", "robot", "--animation", "10", "--time", "0.5", "--label", "--out", "render.png"]) == 0
+    view, render = load_png(tmp_path / "out" / "robot_Walking.png"), load_png(tmp_path / "render.png")
+    assert np.array_equal(view, render)
+    assert main(["view", "robot", "--animation", "Walking", "--time", "0"]) == 0  # another time, another frame
+    assert not np.array_equal(load_png(tmp_path / "out" / "robot_Walking.png"), render)
+    capsys.readouterr()
+    assert main(["view", "robot", "--animation", "Moonwalk"]) == 2
+    assert "unknown animation 'Moonwalk'; the file has 0:Dance, 1:Death" in capsys.readouterr().err
+    assert main(["view", "robot", "--time", "1"]) == 2
+    assert "--time 1 needs --animation NAME|INDEX" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------------------------------ framing
 FIT_TOLERANCE = 1e-9  # the fit is closed-form in float64; the projection below is the same arithmetic reordered
 CENTRING_TOLERANCE = 0.01  # in NDC: three centring steps leave the projected midpoint this close to the centre

@@ -1,10 +1,12 @@
 """Regenerate the viewer screenshots of the README and docs/viewer.md (needs a display: run under Xvfb).
 
-    xvfb-run -a -s "-screen 0 1920x1080x24" python tools/make_screenshots.py [--arm]
+    xvfb-run -a -s "-screen 0 1920x1080x24" python tools/make_screenshots.py [--arm] [--robot]
 
 Each image is a 1280x800 (the sculpt one 1280x1000) ``psd view`` window driven through the same state methods the widgets call:
 - docs/images/viewer_arm.png: the arm at elbow 110°, split view SSD | PSD, activation bars and sweep, the camera fitted to that pose;
 - docs/images/viewer_face.png: the face between joy and surprise on the valence x arousal pad;
+- docs/images/viewer_robot.png (``--robot``): the robot paused in its Walking clip at 0.32 s, split SSD | PSD (what
+  ``psd view robot --animation Walking --time 0.32 --split`` opens on);
 - docs/images/viewer_sculpt.png (``--sculpt``): the README workflow's RiggedFigure rig (tools/rigger_workflow.sh,
   run into a temporary folder) at knee 100°, split SSD | PSD, the Skeleton section turning the right arm and the
   Sculpt section open.
@@ -61,6 +63,13 @@ def _face(state: ViewerState) -> None:
     state.set_axis("arousal", 0.6)
 
 
+def _robot(state: ViewerState) -> None:
+    state.set_split(True)
+    state.set_animation(state.animation_names().index("Walking"))
+    state.set_time(0.32)
+    state.play(False)
+
+
 def _sculpt(state: ViewerState) -> None:
     state.open_sections = {"Skeleton", "Sculpt"}
     state.closed_sections = {"Examples", "Compare", "Tune solver", "Animation", "View"}
@@ -86,6 +95,8 @@ def main(argv: list[str]) -> int:
         return 0
     if "--arm" in argv:
         shoot("arm", images / "viewer_arm.png", _arm)
+    if "--robot" in argv:
+        shoot("robot", images / "viewer_robot.png", _robot)
     shoot("face", images / "viewer_face.png", _face)
     return 0
 

@@ -27,6 +27,10 @@ def register(sub) -> None:
     p.add_argument("--screenshot", metavar="OUT.png", help="save the window after the last frame")
     p.add_argument("--size", default=None, metavar="WxH",
                    help="window size (default: the last one used, at first 1280x800)")
+    p.add_argument("--animation", metavar="NAME|INDEX",
+                   help="start playing this glTF animation (the rig's clips: psd info lists them)")
+    p.add_argument("--time", type=float, metavar="SECONDS",
+                   help="with --animation: start paused at this time of the clip")
     p.add_argument("--fallback", metavar="PICTURE.png", default=None,
                    help="where there is no display, render a picture here instead (default out/<rig>_sheet.png)")
     arguments.add_storage_options(p)
@@ -62,18 +66,24 @@ def run(args) -> int:
             image_format(path)  # a name Pillow cannot write is refused before the window opens
         check_outputs([(option, path)])  # one at a time: only one of them is written
     rig = arguments.with_overrides(load_rig(rig_path, whole_scene=True), args)
+    clip = start_clip(rig, args.animation, args.time)
 
     from viewer.app.launch import display_problem, open_window
 
     problem = display_problem()
     if problem is not None:
         print(f"psd view: {problem}; cannot open a window", flush=True)
-        return fallback_picture(rig, args)
+        return fallback_picture(rig, args, clip)
     from viewer.app.state import ViewerState
 
     state = ViewerState(rig, rig_path)
     if args.split:
         state.set_split(True)
+    if clip is not None:
+        state.set_animation(clip[0])
+        if clip[1] is not None:
+            state.set_time(clip[1])
+            state.play(False)
     code, summary = open_window(state, size=size, frames=args.frames, screenshot=args.screenshot, sweep=args.sweep,
                                 settings=settings if args.frames is None else None)
     if summary:
@@ -81,9 +91,21 @@ def run(args) -> int:
     return code
 
 
-def fallback_picture(rig, args) -> int:
-    """Where there is no window: the contact sheet of the rig's examples, or one frame of a file without any, at
-    ``--fallback`` (or the requested ``--screenshot``: the caller asked for a file there)."""
+def start_clip(rig, animation, time) -> tuple[int, float | None] | None:
+    """``--animation``/``--time``: the clip's index and the paused start time (None: play from 0), checked the way
+    ``psd render`` checks them (an unknown clip lists the file's; a time outside the clip is a warning)."""
+    from viewer.commands.report import warn
+    from viewer.commands.requests import resolve
+
+    if animation is None and time is None:
+        return None
+    return resolve(rig, animation=animation, time=time, warn=warn)["animation"], time
+
+
+def fallback_picture(rig, args, clip: tuple[int, float | None] | None = None) -> int:
+    """Where there is no window: the contact sheet of the rig's examples, or one frame of a file without any (or of
+    the ``--animation`` clip at ``--time``, default 0), at ``--fallback`` (or the requested ``--screenshot``: the
+    caller asked for a file there)."""
     from viewer.commands.framing import deformed_points, fit_view
     from viewer.commands.pictures import FRAME_SIZE, frame_image, render_sheet
     from viewer.commands.report import warn
@@ -92,8 +114,19 @@ def fallback_picture(rig, args) -> int:
     from viewer.io.images import save_image
     from viewer.paths import rig_display_name
 
-    out = args.fallback or args.screenshot or os.path.join("out", f"{rig_display_name(rig.source)}_sheet.png")
+    what = "sheet" if clip is None else "".join(c if c.isalnum() or c in "-_" else "_" for c in
+                                               rig.scene.animations[clip[0]].name or f"animation{clip[0]}")
+    out = args.fallback or args.screenshot or os.path.join("out", f"{rig_display_name(rig.source)}_{what}.png")
     check_outputs([out])  # the default name too, before anything is drawn
+    if clip is not None:  # the frame psd render --animation --time --label draws
+        from viewer.commands.render import render_frames
+
+        request = {"pose": None, "mode": rig.default_mode, "animation": clip[0], "time": clip[1] or 0.0}
+        render_frames(rig, request, out=out, warn=warn, label=True)
+        name = rig.scene.animations[clip[0]].name or f"animation {clip[0]}"
+        print(f"psd view: rendered {rig_display_name(rig.source)} in {name} at {clip[1] or 0.0:g} s to {out} instead "
+              "of the window", flush=True)
+        return EXIT_OK
     if rig.pose_space is not None and rig.pose_space.examples:
         save_image(out, render_sheet(rig, warn=warn))
         print(f"psd view: rendered a contact sheet to {out} instead of the window", flush=True)
