@@ -191,10 +191,20 @@ def test_committed_robot_is_what_the_generator_writes(tmp_path):
 
 
 def test_validator_reports_nothing_the_sample_does_not():
+    """The sample's 752 non-normalised hand weights are stored renormalised (make_robot step 0): the rig has no
+    errors, and no warning the sample lacks."""
     robot, sample = validate_many([ROBOT, SAMPLE])
-    assert issue_set(robot) == issue_set(sample)  # the sample's 752 non-normalised hand weights, nothing else
-    assert issue_set(robot, "warnings") == issue_set(sample, "warnings")
-    assert robot["numErrors"] == sample["numErrors"] == 752
+    assert sample["numErrors"] == 752 and {code for code, _p, _m in issue_set(sample)} == {
+        "ACCESSOR_WEIGHTS_NON_NORMALIZED"}
+    assert robot["numErrors"] == 0 and issue_set(robot) == set()
+    assert issue_set(robot, "warnings") <= issue_set(sample, "warnings")
+
+
+def test_the_bundled_robot_loads_without_warnings(capsys):
+    from viewer.commands.main import main
+
+    assert main(["info", "robot"]) == 0
+    assert "warning" not in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------------------------ examples

@@ -11,6 +11,8 @@ the conversion by Don McCurdy): 14 mesh nodes on two skins and 14 animations, al
 
 The rig is made the way a rigger makes one with ``psd`` (docs/authoring.md), through ``viewer.authoring`` only:
 
+0. The hands' skin weights (summing to up to 1.76 in the source) are stored renormalised, as every loader uses
+   them: no WEIGHTS_RENORMALISED warning each time the rig is opened.
 1. ``axis_add``: six drivers, each its own pose space, named after its axes: ``knee_L`` / ``knee_R`` and
    ``elbow_L`` / ``elbow_R`` (twist axes about the joints' local +X, the hinge every animation bends them about;
    + flexes) and ``shoulder_L`` / ``shoulder_R`` (the two swing components of the upper-arm ball joints, the twist
@@ -338,6 +340,34 @@ def sculpt(rig, name: str, pose) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------------ the rig
+def normalise_weights(path: Path) -> list[str]:
+    """Step 0: RobotExpressive's hands (meshes 12 and 13) store skin weights summing to up to 1.76; every loader
+    renormalises them (psd with a WEIGHTS_RENORMALISED warning on each load, three.js's GLTFLoader silently), so the
+    rig stores them renormalised: the same deformation, and no warning each time the bundled rig is opened."""
+    from viewer.io.gltf_document import GltfDocument
+
+    doc = GltfDocument(path)
+    said = []
+    for m, mesh in enumerate(doc.doc.get("meshes", [])):
+        for k, prim in enumerate(mesh.get("primitives", [])):
+            index = prim.get("attributes", {}).get("WEIGHTS_0")
+            if index is None:
+                continue
+            weights = doc.read_floats(index)
+            sums = weights.sum(axis=1, keepdims=True)
+            off = (sums[:, 0] > 0) & (np.abs(sums[:, 0] - 1.0) > 1e-3)
+            if not off.any():
+                continue
+            fixed = np.where(sums > 0, weights / np.where(sums > 0, sums, 1.0), weights).astype(np.float32)
+            if not doc.overwrite_accessor(index, fixed):
+                prim["attributes"]["WEIGHTS_0"] = doc.append_accessor(fixed)
+            said.append(f"mesh {m} primitive {k}: {int(off.sum())} vertices' weights renormalised (worst sum "
+                        f"{float(sums[off].max()):.4g})")
+    if said:
+        doc.save()
+    return said
+
+
 def add_axes(path: Path) -> list[str]:
     """Step 1: the six drivers, each named after its axes."""
     from viewer.io.gltf import load_scene
@@ -379,6 +409,7 @@ def build(out: Path = OUTPUT, *, source: Path = SOURCE, verbose: bool = True) ->
     with tempfile.TemporaryDirectory(prefix="make_robot_") as folder:
         work = Path(folder) / "robot.glb"
         shutil.copyfile(source, work)
+        said += normalise_weights(work)
         said += add_axes(work)
         for name, pose in EXAMPLES:
             path = Path(folder) / f"{name}.npy"
