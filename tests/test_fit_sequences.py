@@ -139,6 +139,29 @@ def test_glob_rest_and_polygons(tmp_path):
     assert with_rest.rest_source.endswith("quad.obj")
 
 
+def test_a_folder_with_rest_obj_and_frames_is_read_as_that_sequence(tmp_path):
+    """The layout of Dem Bones' and the deformation-transfer data (``rest.obj`` beside ``frames/``): the folder
+    given alone means those frames and that rest; a ``rest.obj`` among a folder's frames is the rest, not a frame;
+    ``--rest`` still wins."""
+    frames, rest, tris, _ = rigid_pieces(pieces=1, frames=4)
+    write_obj_frames(tmp_path / "seq" / "frames", frames, tris, [f"{f + 1:04d}.obj" for f in range(4)])
+    moved_rest = rest + [0.0, 0.5, 0.0]
+    write_obj(tmp_path / "seq" / "rest.obj", moved_rest, tris)
+    seq = read_sequence(tmp_path / "seq")
+    assert seq.frame_count == 4 and seq.labels[0] == "0001.obj"
+    assert seq.rest_source == str(tmp_path / "seq" / "rest.obj")
+    np.testing.assert_allclose(seq.rest, moved_rest, atol=1e-8)
+    np.testing.assert_allclose(seq.frames, frames, atol=1e-8)
+
+    write_obj_frames(tmp_path / "flat", frames, tris)
+    write_obj(tmp_path / "flat" / "rest.obj", moved_rest, tris)
+    flat = read_sequence(tmp_path / "flat")
+    assert flat.frame_count == 4 and "rest.obj" not in flat.labels
+    np.testing.assert_allclose(flat.rest, moved_rest, atol=1e-8)
+    given = read_sequence(tmp_path / "flat", rest=tmp_path / "flat" / "frame2.obj")
+    np.testing.assert_allclose(given.rest, frames[2], atol=1e-8)
+
+
 def test_npz_and_npy(tmp_path):
     frames, rest, tris, _ = rigid_pieces(pieces=2, frames=4)
     np.savez(tmp_path / "s.npz", frames=frames, rest=rest, faces=tris)

@@ -4,7 +4,9 @@ One vertex order is the contract, as for sculpts (``viewer.io.sculpts``): frame 
 in the rest mesh's order, never welded or reordered. Every fault is one line naming the file and the frame:
 
 - an OBJ folder (or a quoted glob such as ``"frames/*.obj"``) is read in natural order (``frame2`` before
-  ``frame10``); every frame must have the first frame's vertex count and faces;
+  ``frame10``); every frame must have the first frame's vertex count and faces. A ``rest.obj`` in the folder is
+  the rest mesh, not a frame; a folder laid out as ``rest.obj`` beside a ``frames/`` folder of OBJs (Dem Bones'
+  and the deformation-transfer data's layout) is read as those frames with that rest;
 - an ``.npz`` holds ``frames`` ``(F, V, 3)`` and optionally ``rest`` ``(V, 3)`` and ``faces`` ``(T, 3)``; an ``.npy``
   is ``(F, V, 3)``;
 - a glTF/GLB with an animation is posed by the runtime (``viewer.io.rigs.load_rig``: skinning, morph weights, PSD)
@@ -136,11 +138,30 @@ def _parse_faces(face_lines: list[str], lines: list[str], vertex_count: int, pat
     return np.array(tris, dtype=np.int64).reshape(-1, 3)
 
 
+#: The rest mesh's name inside a sequence folder.
+REST_NAME = "rest.obj"
+
+
+def sequence_folder(source: str) -> tuple[str, str | None]:
+    """A folder holding ``rest.obj`` and a ``frames/`` folder (and no frame OBJs of its own) means those frames;
+    the folder's ``rest.obj`` (else None) is the rest mesh. Anything else is returned as given."""
+    path = Path(source)
+    if not path.is_dir():
+        return source, None
+    rest = path / REST_NAME
+    own = [p for p in path.iterdir() if p.suffix.lower() == ".obj" and p.is_file() and p.name.lower() != REST_NAME]
+    if not own and (path / "frames").is_dir():
+        return str(path / "frames"), str(rest) if rest.is_file() else None
+    return source, str(rest) if rest.is_file() else None
+
+
 def obj_files(source: str) -> list[Path]:
-    """The OBJ frames of a folder or a glob, in natural order; none is an error naming the source."""
+    """The OBJ frames of a folder (without its ``rest.obj``) or a glob, in natural order; none is an error naming
+    the source."""
     path = Path(source)
     if path.is_dir():
-        files = [p for p in path.iterdir() if p.suffix.lower() == ".obj" and p.is_file()]
+        files = [p for p in path.iterdir() if p.suffix.lower() == ".obj" and p.is_file()
+                 and p.name.lower() != REST_NAME]
         if not files:
             raise PsdError("the folder has no .obj files: expected one OBJ per frame", file=source)
     elif glob.has_magic(source):
@@ -287,8 +308,11 @@ def read_sequence(source: str | os.PathLike, *, rest: str | os.PathLike | None =
         frames, triangles, labels, times = _sample_gltf(source, animation, fps)
         array_rest = None
     else:
+        source, folder_rest = sequence_folder(source)
         frames, triangles, labels = _read_obj_frames(source)
         array_rest = None
+        if rest is None:
+            rest = folder_rest
     if animation is not None and times is None:
         raise PsdError("--animation applies to a glTF/GLB sequence only", file=source)
     if len(frames) < MIN_FRAMES:
