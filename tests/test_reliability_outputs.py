@@ -261,3 +261,14 @@ def test_traceback_a_manifest_name_the_file_system_cannot_hold_is_refused_with_i
     code, _, err = run(capsys, "check", manifest)
     line = one_error(code, err)
     assert f"/case/0/{key}" in line and "longer than the 255 bytes a file name may have" in line
+
+
+def test_stray_output_a_refused_edit_into_a_new_folder_leaves_no_folder(tmp_path):
+    """Found by the long fuzz campaign: `example add ... -o sub/out.glb` refused by its solve left the folder sub/
+    that its probe was written into."""
+    def refuse(probe):
+        raise PsdError("the solve would be meaningless")
+
+    with pytest.raises(PsdError, match="the solve would be meaningless; nothing was written"):
+        GltfDocument(ARM).save(tmp_path / "sub" / "deeper" / "out.glb", check=refuse)
+    assert listing(tmp_path) == []

@@ -85,14 +85,23 @@ def _limit(folder: Path, name: str, default: int) -> int:
         return default
 
 
-def _missing_folders(folder: Path) -> list[Path]:
-    """``folder`` and its parents that do not exist yet (what writing into it will make)."""
+def missing_folders(folder: str | os.PathLike) -> list[Path]:
+    """``folder`` and its parents that do not exist yet (what writing into it will make), deepest first: a
+    command that refuses after writing a temporary there removes them again (``remove_empty_folders``)."""
+    folder = Path(folder)
     out = []
     for p in (folder, *folder.parents):
         if os.path.lexists(p):
             break
         out.append(p)
     return out
+
+
+def remove_empty_folders(folders: Iterable[Path]) -> None:
+    """Remove each of ``folders`` (deepest first) that is empty: what a refused command made and left unused."""
+    for folder in folders:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def _existing_ancestor(path: Path) -> Path:
@@ -457,7 +466,7 @@ class StagedOutputs:
         self._targets = {os.fspath(item[1] if isinstance(item, tuple) else item): t for item, t in zip(items, targets)}
         self._staged: list[tuple[str, Path]] = []
         self._cleaned: set[Path] = set()
-        self._new_folders = sorted({p for t in targets for p in _missing_folders(t.parent)},
+        self._new_folders = sorted({p for t in targets for p in missing_folders(t.parent)},
                                    key=lambda p: len(p.parts), reverse=True)  # removed again when nothing lands
 
     def write(self, path: str | os.PathLike, data: bytes) -> None:
@@ -487,9 +496,7 @@ class StagedOutputs:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
         self._staged = []
-        for folder in self._new_folders:
-            with contextlib.suppress(OSError):
-                folder.rmdir()  # only an empty one goes
+        remove_empty_folders(self._new_folders)
         self._new_folders = []
 
     def commit(self) -> None:

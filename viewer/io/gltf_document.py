@@ -29,7 +29,15 @@ import numpy as np
 
 from viewer.core.geometry import column_extent
 from viewer.errors import PsdError
-from viewer.io.atomic import OutputError, check_outputs, folder_lock, sibling_name, write_bytes_atomic
+from viewer.io.atomic import (
+    OutputError,
+    check_outputs,
+    folder_lock,
+    missing_folders,
+    remove_empty_folders,
+    sibling_name,
+    write_bytes_atomic,
+)
 from viewer.io.glb import ARRAY_BUFFER, COMPONENT_TYPES, FLOAT, TYPES_BY_COMPONENTS, pack_glb
 from viewer.io.gltf_accessors import storable_float32
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
@@ -214,6 +222,7 @@ class GltfDocument:
         from viewer.io.gltf import load_scene
 
         copied: list[Path] = []
+        made = missing_folders(out.parent)  # removed again if the edit is refused
         try:
             if out.parent.resolve() != self.path.parent.resolve():
                 for uri in self.external_files():
@@ -257,6 +266,7 @@ class GltfDocument:
         except PsdError:
             for c in copied:
                 c.unlink(missing_ok=True)
+            remove_empty_folders(made)
             raise
         return out
 
