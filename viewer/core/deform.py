@@ -14,12 +14,10 @@ threads busy-wait after a product and would otherwise take the second core from 
 
 from __future__ import annotations
 
-import concurrent.futures
-import os
-
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from viewer.core import parallel
 from viewer.core.corrective import pose_space_displacement
 from viewer.core.frame import ACTIVATION_WEIGHTED
 from viewer.core.skinning import (
@@ -34,16 +32,7 @@ from viewer.core.skinning import (
 
 #: Meshes below this many vertices are deformed on one thread (the threads' overhead would dominate).
 PARALLEL_MIN_VERTICES = 32768
-_POOL: concurrent.futures.ThreadPoolExecutor | None = None
 _BLAS: ThreadpoolController | None = None
-
-
-def _pool() -> concurrent.futures.ThreadPoolExecutor:
-    global _POOL
-    if _POOL is None:
-        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
-                                                      thread_name_prefix="psd-deform")
-    return _POOL
 
 
 def _blas() -> ThreadpoolController:
@@ -140,12 +129,12 @@ def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
     v = static.vertex_count
     out_p = np.empty((v, 3), np.float32)
     out_n = np.empty((v, 3), np.float32)
-    workers = _pool()._max_workers if v >= PARALLEL_MIN_VERTICES else 1
+    workers = parallel.workers() if v >= PARALLEL_MIN_VERTICES else 1
     if workers == 1:
         _deform_range(static, frame, 0, v, out_p, out_n)
         return out_p, out_n
     bounds = np.linspace(0, v, workers + 1).astype(int)
     with _blas().limit(limits=1, user_api="blas"):
-        list(_pool().map(lambda ab: _deform_range(static, frame, int(ab[0]), int(ab[1]), out_p, out_n),
+        list(parallel.pool().map(lambda ab: _deform_range(static, frame, int(ab[0]), int(ab[1]), out_p, out_n),
                          zip(bounds[:-1], bounds[1:])))
     return out_p, out_n

@@ -41,7 +41,8 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse
 
-from viewer.core.deform import _blas, _pool  # the process's worker threads and BLAS controller, shared
+from viewer.core import parallel  # the process's worker threads, shared
+from viewer.core.deform import _blas  # and its BLAS controller
 from viewer.errors import PsdError
 
 #: The weight solve first optimises over this many candidate bones per vertex (the best single-bone fits and the
@@ -564,7 +565,7 @@ def _parallel(work: Callable[[int, int], None], count: int) -> None:
             work(lo, hi)
         return
     with _blas().limit(limits=1, user_api="blas"):
-        for future in [_pool().submit(work, lo, hi) for lo, hi in ranges]:
+        for future in [parallel.pool().submit(work, lo, hi) for lo, hi in ranges]:
             future.result()
 
 
