@@ -4,6 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from viewer.core import parallel
+
+#: Elements per step of :func:`value_range`: 256 KiB of float32, so that a step's max reads what its min brought
+#: into the core's cache (one pass over memory for both).
+RANGE_CHUNK = 65536
+#: Arrays of at least this many elements are reduced on every core (:mod:`viewer.core.parallel`).
+RANGE_PARALLEL_MIN = 1 << 21
+
 
 def vertex_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
     """Area-weighted vertex normals.
@@ -46,6 +54,41 @@ def column_extent(values: np.ndarray) -> np.ndarray:
         return np.zeros((2, v.shape[1]), v.dtype)
     return np.array([[v[:, k].min() for k in range(v.shape[1])], [v[:, k].max() for k in range(v.shape[1])]],
                     dtype=v.dtype)
+
+
+def value_range(values: np.ndarray) -> tuple[float, float]:
+    """The smallest and the largest element of an array of any shape and layout, ``(lo, hi)`` as floats
+    (``(0.0, 0.0)`` when empty), in one pass over memory: chunks of :data:`RANGE_CHUNK` elements, each reduced
+    twice while it is in cache, large arrays across the cores. No temporary the size of the array.
+
+    A NaN anywhere makes both NaN, so ``lo`` and ``hi`` are both finite exactly when every element is: one pass
+    answers "all finite?" and "largest magnitude?" (``max(-lo, hi)``) together, as a loader checking a 1.5 GB
+    file's morph targets needs."""
+    a = np.asarray(values)
+    if a.size == 0:
+        return 0.0, 0.0
+    if a.ndim == 0:
+        return float(a), float(a)
+    if a.flags.c_contiguous:
+        a = a.reshape(-1)  # a view
+        step = RANGE_CHUNK
+    else:  # chunks of rows: a strided row block reduces without a copy
+        step = max(1, RANGE_CHUNK // max(1, a.size // len(a)))
+    starts = range(0, len(a), step)
+    lows = np.empty(len(starts), np.float64)
+    highs = np.empty(len(starts), np.float64)
+
+    def reduce(first: int, last: int) -> None:
+        for c in range(first, last):
+            block = a[starts[c]:starts[c] + step]
+            lows[c] = np.minimum.reduce(block, axis=None)
+            highs[c] = np.maximum.reduce(block, axis=None)
+
+    if a.size >= RANGE_PARALLEL_MIN and parallel.workers() > 1:
+        list(parallel.pool().map(lambda r: reduce(*r), parallel.split(len(starts), parallel.workers())))
+    else:
+        reduce(0, len(starts))
+    return float(np.minimum.reduce(lows)), float(np.maximum.reduce(highs))
 
 
 def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -34,11 +34,11 @@ import re
 
 import numpy as np
 
-from viewer.core.geometry import column_extent
+from viewer.core.geometry import column_extent, value_range
 from viewer.core.model import Animation, Channel, Mesh, MorphTarget, Node, Primitive, Scene, Skin
 from viewer.core.transforms import decompose_matrix
 from viewer.errors import InternalError, PsdError, PsdWarning, json_pointer
-from viewer.io.gltf_accessors import FLOAT, INDEX_COMPONENTS, AccessorReader, Json
+from viewer.io.gltf_accessors import FLOAT, INDEX_COMPONENTS, AccessorReader, Json, dequantize
 from viewer.io.gltf_images import TextureReader
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
 
@@ -65,6 +65,8 @@ SCALE_RATIO_LIMIT = 1e4
 DELTA_LIMIT = 1e3
 # Vertices this many times the size of the bulk of a mesh outside it are reported (POSITION_OUTLIERS).
 OUTLIER_FACTOR = 1e3
+#: Vertices per step of the skin-weight checks and renormalisation (2 MiB of float64 weights).
+SKIN_CHUNK = 65536
 
 MODE_POINTS, MODE_LINES, MODE_LINE_LOOP, MODE_LINE_STRIP, MODE_TRIANGLES, MODE_STRIP, MODE_FAN = range(7)
 _TARGET_PATHS = {"translation": 3, "rotation": 4, "scale": 3}
@@ -241,8 +243,8 @@ class _Loader:
             if c != v:
                 raise self.error(f"attribute {key} has {c} elements but POSITION has {v}", *ap, key)
         positions = self._vec3(pos_i, json_pointer(*ap, "POSITION"))
-        self._check_magnitude(positions, f"POSITION accessor {pos_i}",
-                              json_pointer(*ap, "POSITION"))
+        self._check_magnitude(positions, f"POSITION accessor {pos_i}", json_pointer(*ap, "POSITION"),
+                              extent=self.acc.value_range(pos_i))
         self._check_outliers(positions, pos_i, json_pointer(*ap, "POSITION"))
         normals = None
         if "NORMAL" in attrs:
@@ -310,13 +312,18 @@ class _Loader:
         return self.acc.floats32(i, used_by)
 
     def _check_magnitude(self, values: np.ndarray, what: str, pointer: str, limit: float = MAGNITUDE_LIMIT,
-                         unit: str = "scene units", expected: str = "a model's size") -> None:
+                         unit: str = "scene units", expected: str = "a model's size", *,
+                         extent: tuple[float, float] | None = None) -> None:
         """Refuse values beyond ``limit`` (:data:`MAGNITUDE_LIMIT`), naming the largest and its element (row).
-        Vertex data is scanned with one min and one max pass (no temporary); only a failure looks further."""
+        Vertex data is scanned in one pass (``geometry.value_range``; no temporary), or not at all when ``extent``
+        (its smallest and largest value, ``AccessorReader.value_range``) is known; only a failure looks further."""
         values = np.asarray(values)
-        rows = values.reshape(len(values), -1) if values.ndim > 1 else values.reshape(-1, 1)
-        if not rows.size or float(np.abs(column_extent(rows)).max()) <= limit:
+        if not values.size:
             return
+        lo, hi = extent if extent is not None else value_range(values)
+        if lo >= -limit and hi <= limit:  # (NaN fails both and is looked at below)
+            return
+        rows = values.reshape(len(values), -1) if values.ndim > 1 else values.reshape(-1, 1)
         flat = np.abs(rows.astype(np.float64)).reshape(-1)
         k = int(np.argmax(flat))
         element = f" (element {k // rows.shape[1]})" if len(rows) > 1 else ""
@@ -366,40 +373,75 @@ class _Loader:
                                  *ap, jname)
             if wt != "VEC4" or not (wc == FLOAT or (wnorm and wc in (5121, 5123))):
                 raise self.error(f"{wname} must be VEC4 of floats or normalized unsigned bytes/shorts", *ap, wname)
-            sets.append((self.acc.raw(ji, json_pointer(*ap, jname)).astype(np.int64),
-                         self.acc.floats(wi, json_pointer(*ap, wname))))
+            sets.append((self.acc.raw(ji, json_pointer(*ap, jname)),
+                         self.acc.raw(wi, json_pointer(*ap, wname)), wc if wnorm else FLOAT))
             n += 1
         if not sets:
             return None, None
-        joints = np.concatenate([s[0] for s in sets], axis=1)
-        weights = np.concatenate([s[1] for s in sets], axis=1)
         wp = json_pointer(*ap, "WEIGHTS_0")
-        neg = np.argwhere(weights < 0)
-        if len(neg):
-            vtx, slot = (int(x) for x in neg[0])
-            raise PsdError(f"weight {weights[vtx, slot]} of vertex {vtx} (influence {slot}) is negative; "
-                           f"{len(np.unique(neg[:, 0]))} vertices have negative weights", file=self.file, pointer=wp)
-        if weights.shape[1] > 4:
+        if len(sets) == 1:  # as the file has them: decoded to float64 a chunk at a time (_normalise_weights)
+            joints, raw, component = sets[0]
+
+            def rows(a: int, b: int) -> np.ndarray:
+                return _weights_float64(raw[a:b], component)
+        else:
+            joints = np.concatenate([s[0].astype(np.int64) for s in sets], axis=1)
+            weights = np.concatenate([_weights_float64(s[1], s[2]) for s in sets], axis=1)
+            self._refuse_negative_weights(weights, wp)
             order = np.argsort(-weights, axis=1, kind="stable")
             lost = np.take_along_axis(weights, order[:, 4:], axis=1).sum(1)
             joints = np.take_along_axis(joints, order[:, :4], axis=1)
             weights = np.take_along_axis(weights, order[:, :4], axis=1)
             self.warn("INFLUENCES_REDUCED", f"{len(sets) * 4} influences per vertex reduced to the 4 largest; "
                       f"{int((lost > 0).sum())} vertices lost weight and were renormalised", wp)
-        sums = weights.sum(axis=1)
-        zero = sums <= 0
-        off = ~zero & (np.abs(sums - 1.0) > WEIGHT_SUM_TOLERANCE)
-        if off.any():
-            worst = int(np.argmax(np.abs(sums - 1.0) * off))
-            self.warn("WEIGHTS_RENORMALISED", f"weights of {int(off.sum())} vertices did not sum to 1 "
-                      f"(worst: vertex {worst} sums to {sums[worst]:.6g}); renormalised", wp)
-        weights = np.where(zero[:, None], 0.0, weights / np.where(zero, 1.0, sums)[:, None])
-        if zero.any():
-            weights[zero, 0] = 1.0
-            joints[zero] = 0
-            self.warn("WEIGHTS_ZERO", f"weights of {int(zero.sum())} vertices sum to 0; bound to skin joint 0 "
+
+            def rows(a: int, b: int) -> np.ndarray:
+                return weights[a:b]
+        return self._normalise_weights(joints, rows, wp)
+
+    def _refuse_negative_weights(self, weights: np.ndarray, wp: str) -> None:
+        neg = np.argwhere(weights < 0)
+        if len(neg):
+            vtx, slot = (int(x) for x in neg[0])
+            raise PsdError(f"weight {weights[vtx, slot]} of vertex {vtx} (influence {slot}) is negative; "
+                           f"{len(np.unique(neg[:, 0]))} vertices have negative weights", file=self.file, pointer=wp)
+
+    def _normalise_weights(self, joints: np.ndarray, rows, wp: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(V, 4)`` uint16 joints and float32 weights, each row divided by its sum in float64 (rows off by more
+        than :data:`WEIGHT_SUM_TOLERANCE` counted in a ``WEIGHTS_RENORMALISED`` warning; rows summing to 0 bound to
+        joint 0, ``WEIGHTS_ZERO``). ``rows(a, b)``: float64 weights of vertices ``a .. b - 1``. Chunks of
+        :data:`SKIN_CHUNK` vertices keep the float64 temporaries in cache (a 1M-vertex mesh allocated 200 MB of
+        them at once, and paid for every fresh page)."""
+        v = len(joints)
+        out_j = np.array(joints, dtype=np.uint16)
+        out_w = np.empty(joints.shape, np.float32)
+        off_count = zero_count = 0
+        worst, worst_error, worst_sum = -1, 0.0, 0.0
+        for a in range(0, v, SKIN_CHUNK):
+            w = rows(a, a + SKIN_CHUNK)
+            if (w < 0).any():
+                self._refuse_negative_weights(rows(0, v), wp)
+            sums = w.sum(axis=1)
+            zero = sums <= 0
+            error = np.abs(sums - 1.0)
+            off = ~zero & (error > WEIGHT_SUM_TOLERANCE)
+            if off.any():
+                k = int(np.argmax(error * off))
+                if error[k] > worst_error:  # (strictly: the first vertex of the largest error, as one argmax)
+                    worst, worst_error, worst_sum = a + k, float(error[k]), float(sums[k])
+                off_count += int(off.sum())
+            out_w[a:a + SKIN_CHUNK] = np.where(zero[:, None], 0.0, w / np.where(zero, 1.0, sums)[:, None])
+            if zero.any():
+                out_w[a:a + SKIN_CHUNK][zero, 0] = 1.0
+                out_j[a:a + SKIN_CHUNK][zero] = 0
+                zero_count += int(zero.sum())
+        if off_count:
+            self.warn("WEIGHTS_RENORMALISED", f"weights of {off_count} vertices did not sum to 1 "
+                      f"(worst: vertex {worst} sums to {worst_sum:.6g}); renormalised", wp)
+        if zero_count:
+            self.warn("WEIGHTS_ZERO", f"weights of {zero_count} vertices sum to 0; bound to skin joint 0 "
                       "with weight 1", wp)
-        return joints.astype(np.uint16), weights.astype(np.float32)
+        return out_j, out_w
 
     def _indices(self, prim: dict, v: int, mode: int, p: tuple) -> np.ndarray:
         js = self.js
@@ -474,7 +516,7 @@ class _Loader:
                     self._check_magnitude(deltas[key], f"morph target {t} POSITION deltas",
                                           json_pointer(*tp, key), limit=limit,
                                           unit=f"scene units ({DELTA_LIMIT:g} x the primitive's size)"
-                                          if diagonal > 0 else "scene units")
+                                          if diagonal > 0 else "scene units", extent=self.acc.value_range(ti))
             position = deltas.get("POSITION", np.zeros((v, 3), dtype=np.float32))
             out.append(MorphTarget(position=position, normal=deltas.get("NORMAL")))
         return out
@@ -784,6 +826,11 @@ class _Loader:
 
 
 # ---------------------------------------------------------------------- helpers
+def _weights_float64(raw: np.ndarray, component: int) -> np.ndarray:
+    """Skin weights as float64: a FLOAT accessor's values, or normalized integers by the glTF formulas."""
+    return raw.astype(np.float64) if component == FLOAT else dequantize(raw, component)
+
+
 def _name(obj: dict, default: str) -> str:
     name = obj.get("name")
     return name if isinstance(name, str) else default

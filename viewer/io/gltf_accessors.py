@@ -17,6 +17,7 @@ import os
 
 import numpy as np
 
+from viewer.core.geometry import value_range
 from viewer.errors import PsdError
 from viewer.io.glb import (
     ARRAY_BUFFER,
@@ -199,6 +200,7 @@ class AccessorReader:
         self.views: list[_View] = []
         self.accessors: list[_Accessor] = []
         self._cache: dict[int, np.ndarray] = {}
+        self._ranges: dict[int, tuple[float, float]] = {}  # (lo, hi) of decoded FLOAT accessors
 
     # ---------------------------------------------------------------- structure
     def validate_all(self) -> None:
@@ -353,15 +355,24 @@ class AccessorReader:
                 out = out.copy()
         if a.sparse is not None:
             self._apply_sparse(i, a, out, used_by)
-        if a.component == FLOAT and not _all_finite(out):
-            bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
-            e = int(bad[0])
-            raise self.js.error(f"accessor {i} element {e} is {out[e].tolist()}, expected finite numbers "
-                                f"({len(bad)} elements are not finite){_used(used_by)}", "accessors", i)
+        if a.component == FLOAT:
+            # One pass over the data answers "all finite?" and keeps the range the loader's magnitude checks read.
+            lo, hi = value_range(out)
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
+                e = int(bad[0])
+                raise self.js.error(f"accessor {i} element {e} is {out[e].tolist()}, expected finite numbers "
+                                    f"({len(bad)} elements are not finite){_used(used_by)}", "accessors", i)
+            self._ranges[i] = (lo, hi)
         if out.flags.writeable:
             out.flags.writeable = False
         self._cache[i] = out
         return out
+
+    def value_range(self, i: int) -> tuple[float, float] | None:
+        """``(lo, hi)`` over every component of FLOAT accessor ``i`` once decoded (found by its finiteness check,
+        so a magnitude check needs no second pass over the data); None for other accessors or before decoding."""
+        return self._ranges.get(i)
 
     def floats(self, i: int, used_by: str = "") -> np.ndarray:
         """Accessor ``i`` as float64 ``(count, ncomp)``, normalized integers mapped by the glTF formulas."""

@@ -12,6 +12,7 @@ import base64
 import binascii
 import dataclasses
 import json
+import mmap
 import os
 import urllib.parse
 
@@ -87,7 +88,7 @@ class ContainerReader:
         if is_glb:
             json_bytes, bin_chunk = unpack_glb(data, file=self.file, warnings=self.warnings)
         else:
-            json_bytes, bin_chunk = data, None
+            json_bytes, bin_chunk = bytes(data), None  # (a mapped .gltf: its text)
         doc = self._parse_json(json_bytes)
         self.js = Json(doc, self.file)
         return doc, bin_chunk, is_glb
@@ -109,8 +110,7 @@ class ContainerReader:
             raise PsdError(f"file is {st.st_size} bytes, over the limit of {self.limits.max_file_bytes}",
                            file=self.file)
         try:
-            with open(self.file, "rb") as fh:
-                return fh.read(self.limits.max_file_bytes + 1)
+            return read_file_bytes(self.file, self.limits.max_file_bytes)
         except OSError as exc:
             raise PsdError(f"cannot read: {exc.strerror or exc}", file=self.file) from None
 
@@ -218,10 +218,42 @@ class ContainerReader:
             if size > self.limits.max_file_bytes:
                 raise self.error(f"buffer file {uri!r} is {size} bytes, over the limit of "
                                  f"{self.limits.max_file_bytes}", *p, "uri")
-            with open(path, "rb") as fh:
-                return fh.read(self.limits.max_file_bytes + 1)
+            return read_file_bytes(path, self.limits.max_file_bytes)
         except OSError as exc:
             raise self.error(f"cannot read buffer file {uri!r}: {exc.strerror or exc}", *p, "uri") from None
+
+
+#: Files from this size up are mapped rather than read (:func:`read_file_bytes`).
+MAP_MIN_BYTES = 16 * 2**20
+
+
+def read_file_bytes(path: str, max_bytes: int) -> bytes | memoryview:
+    """The bytes of the file at ``path`` (at most ``max_bytes + 1`` of them: the caller compares the length).
+
+    A file of :data:`MAP_MIN_BYTES` or more is mapped read-only instead of read (a memoryview of the map, its pages
+    mapped in one go where the system can): a 1.6 GB rig is then the page cache's copy, not a second one, and
+    reading it costs no allocation. The arrays decoded from it are views of the map (read-only, as they were of
+    the bytes) and keep it alive. The editing commands and the viewer's live link replace a file by renaming a new
+    one over it (``viewer.io.atomic``), which leaves a map of the old file whole; a program that truncated the
+    file in place while it is mapped would make reading the lost pages fail (SIGBUS), as it does for any mapped
+    file. Where mapping is refused (some file systems, special files), the file is read.
+    """
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        if MAP_MIN_BYTES <= size <= max_bytes:
+            try:
+                return memoryview(_map_read_only(fh.fileno()))
+            except (OSError, ValueError):
+                pass
+        return fh.read(max_bytes + 1)
+
+
+def _map_read_only(fd: int) -> mmap.mmap:
+    """The whole file as a read-only shared map, populated up front where the system offers that (one call maps
+    every page instead of a fault per 4 KiB page on first touch: 0.07 s rather than 0.2 s for 1.6 GB here)."""
+    if hasattr(mmap, "MAP_POPULATE"):
+        return mmap.mmap(fd, 0, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE, prot=mmap.PROT_READ)
+    return mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
 
 
 #: Leading bytes of files people hand to a glTF reader by mistake, and what to say about them.
