@@ -11,7 +11,7 @@ from viewer import paths
 from viewer.commands.main import main
 from viewer.core.camera import TIGHT_FRAMING_MARGIN, frame_points
 from viewer.io.rigs import load_rig
-from viewer.commands import framing, pictures, render as render_command
+from viewer.commands import framing, pictures
 from viewer.commands.compose import LABEL_HEIGHT, PANEL_GAP
 from viewer.io.images import load_png
 
@@ -163,7 +163,7 @@ def test_an_explicit_sheet_size_is_the_panel_size_even_when_it_is_the_frame_defa
         cells.append(cell)
         return np.zeros((16, 16, 4), np.uint8)
 
-    monkeypatch.setattr(render_command, "render_sheet", fake_sheet)
+    monkeypatch.setattr(pictures, "render_sheet", fake_sheet)  # where psd render takes it from when it runs
     assert render(capsys, tmp_path, "arm", "--sheet", "--size", "960x720")[0] == 0
     assert render(capsys, tmp_path, "arm", "--sheet")[0] == 0
     assert cells == [(960, 720), pictures.SHEET_CELL]

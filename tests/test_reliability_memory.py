@@ -47,10 +47,10 @@ def test_memory_an_animated_file_over_the_pixel_limit_is_refused_before_any_fram
 
 @pytest.mark.gl
 def test_memory_numbered_frames_are_streamed_and_a_failure_half_way_leaves_none(tmp_path, capsys, monkeypatch):
-    from viewer.commands import render
+    from viewer.commands import pictures  # where render_frames takes frame_image from when it runs
 
     held = []
-    real = render.frame_image
+    real = pictures.frame_image
 
     def frame(*args, **kwargs):
         held.append(1)
@@ -58,12 +58,12 @@ def test_memory_numbered_frames_are_streamed_and_a_failure_half_way_leaves_none(
             raise PsdError("the GPU went away")  # half-way through the clip
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(render, "frame_image", frame)
+    monkeypatch.setattr(pictures, "frame_image", frame)
     out = tmp_path / "frames" / "f_%03d.png"
     code, _, err = run(capsys, "render", ROBOT, "--animation", "1", "--fps", "6", "--size", "32x32", "--out", out)
     assert "the GPU went away" in one_error(code, err)
     assert listing(tmp_path) == []  # no frame, no temporary, not even the folder made for them
-    monkeypatch.setattr(render, "frame_image", real)
+    monkeypatch.setattr(pictures, "frame_image", real)
     code, printed, err = run(capsys, "render", ROBOT, "--animation", "1", "--fps", "6", "--size", "32x32", "--out", out)
     assert code == 0, err
     assert listing(tmp_path / "frames") == [f"f_{k:03d}.png" for k in range(6)] and "wrote 6 frames" in printed

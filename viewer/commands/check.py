@@ -19,7 +19,6 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -240,6 +239,9 @@ def compare_case(case: Case, image: np.ndarray, vertices: np.ndarray | None, *, 
 
 def junit_xml(outcomes: Sequence[Outcome], suite: str, seconds: float) -> str:
     """One ``<testcase>`` per case; a ``<failure>`` with the numbers for a failing or missing one."""
+    # (imported here: every psd command imports this module for its parser)
+    from xml.sax.saxutils import quoteattr
+
     failures = sum(o.status in ("fail", "missing") for o in outcomes)
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<testsuites tests="{len(outcomes)}" failures="{failures}" time="{seconds:.3f}">',

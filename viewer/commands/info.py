@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from viewer.commands import arguments
+from typing import TYPE_CHECKING
 
-from viewer.core.kernels import KERNELS
-from viewer.core.model import Scene
-from viewer.core.rig import Rig
-from viewer.core.solve import IMPLICIT_DEFAULT_NAME, leave_one_out_error
+from viewer.commands import arguments
 from viewer.errors import EXIT_OK
+
+if TYPE_CHECKING:  # (the rig and the solver are imported where they are used: every psd command imports this one)
+    from viewer.core.model import Scene
+    from viewer.core.rig import Rig
 
 
 def register(sub) -> None:
@@ -128,6 +129,9 @@ def _axis_text(rig: Rig, a) -> str:
 
 def _driver_lines(rig: Rig, driver, solve, settings) -> list[str]:
     """The axes, examples, solver and diagnostics of one driver."""
+    from viewer.core.kernels import KERNELS
+    from viewer.core.solve import IMPLICIT_DEFAULT_NAME, leave_one_out_error
+
     out = []
     for a in driver.axes:
         out.append(f"  axis {a.name}: [{a.min:g}, {a.max:g}], default {a.default:g}, {_axis_text(rig, a)}")

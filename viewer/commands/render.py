@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,22 +23,14 @@ from viewer.commands.framing import (
     framing_requests,
     sheet_poses,
 )
-from viewer.core.camera import framing_sample
-from viewer.commands.pictures import FRAME_SIZE, SHEET_CELL, frame_image, render_sheet
 from viewer.commands.report import warn
+from viewer.core.camera import framing_sample
 from viewer.errors import EXIT_OK, PsdError
-from viewer.gpu.renderer import DrawStyle
-from viewer.gpu.session import RenderSession
-from viewer.io.atomic import StagedOutputs, check_outputs
-from viewer.io.images import (
-    encode_image,
-    image_format,
-    is_animation_file,
-    save_animation,
-    save_image,
-    sequence_path,
-    sequence_pattern,
-)
+
+# The renderer, the pictures and the image files (moderngl, Pillow, the shader sources) are imported by the functions
+# that use them: every psd command imports this module for its parser, and psd pose should not pay for them.
+if TYPE_CHECKING:
+    from viewer.gpu.renderer import DrawStyle
 
 #: An animated GIF / APNG is built in memory (Pillow holds every frame, and so do we): at most this many pixels in
 #: all (512 MiB of RGBA a copy). Numbered frames have no such bound: each is written as it is rendered.
@@ -81,6 +74,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from viewer.commands.pictures import SHEET_CELL, render_sheet
+    from viewer.gpu.renderer import DrawStyle
+    from viewer.io.atomic import check_outputs
+    from viewer.io.images import image_format, is_animation_file, save_image
+
     if args.fps is None or is_animation_file(args.out):  # numbered frames are checked once their count is known
         check_outputs([("--out", args.out)])
     image_format(args.out)  # before any work: a name we cannot write is refused first
@@ -131,6 +129,18 @@ def render_frames(rig, request: Mapping, *, out, size: tuple[int, int] | None = 
     target : (3,) point the camera looks at (``--target``), or None
     warn : callable(str), optional: where the result reports go (``Rig.result_warnings``)
     """
+    from viewer.commands.pictures import FRAME_SIZE, frame_image
+    from viewer.gpu.session import RenderSession
+    from viewer.io.atomic import StagedOutputs
+    from viewer.io.images import (
+        encode_image,
+        image_format,
+        is_animation_file,
+        save_animation,
+        save_image,
+        sequence_path,
+    )
+
     size = size or FRAME_SIZE
     if fps is None:
         frames = [frame_requests(rig, request, compare)]
@@ -174,6 +184,8 @@ def check_clip(rig, animation: int, fps: float, size: tuple[int, int], out, max_
     over ``max_frames`` (``--max-frames``), or, for an animated ``.gif`` / ``.apng`` (built in memory), when its
     pixels are over :data:`ANIMATION_MAX_PIXELS`; and ``out`` checked for a clip (a numbered name or an animated
     file)."""
+    from viewer.io.images import is_animation_file, sequence_pattern
+
     name = str(out)
     count = check_clip_length(rig, animation, fps, max_frames)
     if is_animation_file(name):
@@ -215,8 +227,12 @@ def render_reference(rig, request: Mapping, reference, *, out, size=None, orbit=
     ramp from 0 to the largest distance), the legend in world units."""
     from viewer.commands.compose import overlay_legend
     from viewer.commands.framing import deform_keywords, fit_view
+    from viewer.commands.pictures import FRAME_SIZE, frame_image
     from viewer.core.shading import heat_ramp
     from viewer.core.ssdr import vertex_distances
+    from viewer.gpu.renderer import DrawStyle
+    from viewer.gpu.session import RenderSession
+    from viewer.io.images import save_image
     from viewer.io.sculpts import read_sculpt
 
     if refused:

@@ -26,7 +26,6 @@ from dataclasses import field
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 
 from viewer.core.kernels import KERNELS
 from viewer.core.posespace import EXAMPLE_LIMIT, SolverSettings
@@ -300,6 +299,9 @@ def choose_sigma(centers: np.ndarray, gram: np.ndarray, m: int, *, kernel: str, 
         return None, np.inf
     best = int(np.argmin(costs))
     lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, len(grid) - 1)]
+    # (imported here: only sigma="auto" needs it, and it costs 0.1 s to import)
+    import scipy.optimize
+
     result = scipy.optimize.minimize_scalar(cost, bounds=(lo, hi), method="bounded",
                                             options={"xatol": 1e-3})
     if np.isfinite(result.fun) and result.fun <= costs[best]:

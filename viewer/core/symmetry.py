@@ -6,9 +6,9 @@ from __future__ import annotations
 import re
 
 import numpy as np
-import scipy.sparse
-from scipy.spatial import cKDTree
 
+# scipy.sparse and scipy.spatial are imported where they are used: importing scipy.spatial costs 0.2 s, and psd's
+# parser reads PLANES for every command.
 PLANES = {"x": 0, "y": 1, "z": 2}
 #: A vertex's mirror must lie within this fraction of the bounding-box diagonal of its reflected position.
 MATCH_TOLERANCE = 1e-4
@@ -50,6 +50,8 @@ def bbox_diagonal(points: np.ndarray) -> float:
 def mirror_partners(source: np.ndarray, target: np.ndarray, plane: str, limit: float) -> np.ndarray:
     """For each ``source`` point, the index of the ``target`` point nearest its mirror position, or ``−1`` where
     none lies within ``limit`` (one mesh onto its mirror-named partner: a left sleeve onto the right one)."""
+    from scipy.spatial import cKDTree
+
     s, t = np.asarray(source, np.float64), np.asarray(target, np.float64)
     if not len(s) or not len(t):
         return np.full(len(s), -1, np.int64)
@@ -63,7 +65,7 @@ class MirrorWeights:
     for none. ``exact``/``surface``/``unmatched`` count the rows of each kind; ``farthest`` is the largest distance
     of a surface match (the units of the points)."""
 
-    def __init__(self, matrix: scipy.sparse.csr_matrix, exact: int, surface: int, farthest: float):
+    def __init__(self, matrix, exact: int, surface: int, farthest: float):
         self.matrix, self.exact, self.surface, self.farthest = matrix, exact, surface, farthest
         self.unmatched = matrix.shape[0] - exact - surface
 
@@ -73,6 +75,9 @@ def mirror_weights(source: np.ndarray, target: np.ndarray, triangles: np.ndarray
     """The mirror of each ``source`` point on the ``target`` mesh: its nearest target vertex where that lies within
     ``limit`` of the reflected point, else the closest point of the triangles around its ``neighbours`` nearest
     target vertices (``triangles`` ``(F, 3)`` index ``target``) where that lies within ``surface_limit``."""
+    import scipy.sparse
+    from scipy.spatial import cKDTree
+
     s, t = np.asarray(source, np.float64), np.asarray(target, np.float64)
     n_s, n_t = len(s), len(t)
     exact = mirror_partners(s, t, plane, limit)
@@ -157,6 +162,8 @@ def mirror_deltas(deltas: np.ndarray, mapping, plane: str, frames: np.ndarray | 
     meshes whose stored frames are not mirror images of each other: vertex ``i`` then reads
     ``F_i⁻¹ · reflect(Σ_m s_im F_m · d_m)``, the reflection taken in the space the frames map to.
     """
+    import scipy.sparse
+
     d = np.asarray(deltas, np.float64)
     if frames is not None:
         f = np.asarray(frames, np.float64)

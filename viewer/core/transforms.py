@@ -10,7 +10,6 @@ matrices ``(..., 3, 3)`` or ``(..., 4, 4)``; leading dimensions broadcast. Resul
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 # Below this |q|, a quaternion is treated as zero (normalising it would amplify rounding noise to a random rotation).
 QUAT_ZERO_NORM = 1e-12
@@ -115,6 +114,9 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     -------
     (..., 4) float64, unit, xyzw, ``w >= 0``
     """
+    # (imported here: importing scipy.spatial costs 0.2-0.4 s, which every psd command paid at start-up)
+    from scipy.spatial.transform import Rotation
+
     m = _as_float(m)[..., :3, :3]
     shape = m.shape[:-2]
     q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat().reshape(shape + (4,))

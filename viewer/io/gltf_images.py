@@ -13,7 +13,6 @@ import io
 import os
 
 import numpy as np
-from PIL import Image
 
 from viewer.core.model import Texture
 from viewer.errors import PsdError, PsdWarning, json_pointer
@@ -81,6 +80,9 @@ class TextureReader:
         return len(self.textures) - 1
 
     def _decode(self, index: int, image: dict) -> np.ndarray:
+        # (imported here: a file without textures, as psd pose reads it, need not import Pillow)
+        from PIL import Image
+
         data = self._bytes(index, image)
         try:
             with Image.open(io.BytesIO(data)) as im:
