@@ -99,6 +99,43 @@ def test_the_streamed_form_writes_the_same_file_the_packed_form_does(tmp_path):
     assert bytes(read_back(path)[1][0]) == data
 
 
+def test_sparse_accessors_store_only_the_rows_that_move_and_read_back_exactly(tmp_path):
+    """``add_sparse_accessor``: a morph target moving 40 of 999 vertices is stored as those rows (uint16 indices),
+    reads back exactly through our reader, with min/max over every row (zeros included) as glTF requires; an
+    all-zero target stores nothing; a target moving most rows is stored dense; the Khronos validator accepts all."""
+    rng = np.random.default_rng(3)
+    v = 999  # a triangle list (no indices: every 3 vertices a triangle)
+    region = np.zeros((v, 3), np.float32)
+    moved = np.sort(rng.choice(v, 40, replace=False))
+    region[moved] = rng.normal(size=(40, 3)).astype(np.float32)
+    most = rng.normal(size=(v, 3)).astype(np.float32)
+    most[:10] = 0.0
+    b = GltfBuilder()
+    positions = rng.normal(size=(v, 3)).astype(np.float32)
+    targets = [region, np.zeros((v, 3), np.float32), most]
+    prim = {"attributes": {"POSITION": b.add_accessor(positions, target=ARRAY_BUFFER)},
+            "targets": [{"POSITION": b.add_sparse_accessor(t)} for t in targets]}
+    b.json.update(meshes=[{"primitives": [prim], "weights": [0.0] * 3}], nodes=[{"mesh": 0}], scenes=[{"nodes": [0]}],
+                  scene=0)
+    path = tmp_path / "sparse.glb"
+    b.write(path)
+    accessors = b.json["accessors"]
+    a_region, a_zero, a_most = (accessors[t["POSITION"]] for t in prim["targets"])
+    assert a_region["sparse"]["count"] == 40 and "bufferView" not in a_region
+    assert a_region["sparse"]["indices"]["componentType"] == 5123  # UNSIGNED_SHORT
+    assert a_region["min"] == [float(x) for x in np.minimum(region.min(axis=0), 0)]
+    assert "sparse" not in a_zero and "bufferView" not in a_zero and a_zero["min"] == [0.0] * 3
+    assert "sparse" not in a_most and "bufferView" in a_most
+    bytes_dense = v * 12
+    assert b.json["bufferViews"][a_region["sparse"]["values"]["bufferView"]]["byteLength"] + \
+        b.json["bufferViews"][a_region["sparse"]["indices"]["bufferView"]]["byteLength"] == 40 * 14 < bytes_dense / 20
+    scene = load_scene(str(path))
+    for got, want in zip(scene.meshes[0].primitives[0].targets, targets):
+        np.testing.assert_array_equal(got.position, want)
+    (summary,) = validate_many([path])
+    assert summary["numErrors"] == 0 and summary["numWarnings"] == 0, summary
+
+
 # ------------------------------------------------------------------------------------------------ faults
 JSON_CHUNK = b'{"asset":{"version":"2.0"}}' + b" "  # 28 bytes
 

@@ -135,8 +135,10 @@ def build(rig: FittedRig) -> GltfBuilder:
         attributes[f"WEIGHTS_{s}"] = builder.add_accessor(weights[:, cols], target=ARRAY_BUFFER)
     c = len(rig.targets)
     if c:
-        primitive["targets"] = [{"POSITION": builder.add_accessor(np.asarray(t, np.float32), target=ARRAY_BUFFER)}
-                                for t in rig.targets]
+        # sparse where a target moves only part of the mesh (a driver's correctives stay near its joint)
+        primitive["targets"] = [{"POSITION": builder.add_sparse_accessor(np.asarray(t, np.float32),
+                                                                         name=f"target {k}")}
+                                for k, t in enumerate(rig.targets)]
     mesh: dict = {"name": MESH_NAME, "primitives": [primitive]}
     if c:
         mesh["weights"] = [0.0] * c

@@ -68,6 +68,35 @@ class GltfBuilder:
         self.json["accessors"].append(acc)
         return len(self.json["accessors"]) - 1
 
+    def add_sparse_accessor(self, array: np.ndarray, *, name: str | None = None) -> int:
+        """Append a float32 ``(count, n)`` array mostly of zero rows (a morph target that moves a region) as a sparse
+        accessor when that is smaller — no bufferView, the nonzero rows' indices and values only — else as
+        :meth:`add_accessor` does. ``min``/``max`` are over every row, zeros included, as glTF requires.
+
+        Sparse storage costs 4 bytes of index per stored row (2 below 65536 rows) beside its values, so it is used
+        while fewer than that fraction of rows move; a target touching 5 % of a mesh takes about 7 % of the bytes.
+        """
+        a = storable_float32(np.asarray(array), f"accessor {len(self.json['accessors'])}" +
+                             (f" ({name!r})" if name else ""), keep_nonfinite=True)
+        a = np.ascontiguousarray(a.reshape(len(a), -1))
+        rows = np.flatnonzero(np.any(a != 0, axis=1))
+        index_type = np.uint16 if len(a) <= np.iinfo(np.uint16).max else np.uint32
+        row_bytes = a.shape[1] * 4
+        if len(rows) * (row_bytes + np.dtype(index_type).itemsize) >= len(a) * row_bytes:
+            return self.add_accessor(a, target=ARRAY_BUFFER, name=name)
+        acc = {"componentType": COMPONENT_TYPES[np.dtype(np.float32)], "count": int(len(a)),
+               "type": TYPES_BY_COMPONENTS[a.shape[1]]}
+        if len(rows):
+            acc["sparse"] = {"count": int(len(rows)),
+                             "indices": {"bufferView": self._add_view(rows.astype(index_type).tobytes(), target=None),
+                                         "componentType": COMPONENT_TYPES[np.dtype(index_type)]},
+                             "values": {"bufferView": self._add_view(a[rows].tobytes(), target=None)}}
+        if len(a):
+            lo, hi = column_extent(a)
+            acc["min"], acc["max"] = [float(x) for x in lo], [float(x) for x in hi]
+        self.json["accessors"].append(acc)
+        return len(self.json["accessors"]) - 1
+
     def _add_view(self, data: bytes, *, target: int | None) -> int:
         while len(self._blob) % 4:
             self._blob.append(0)
