@@ -52,3 +52,21 @@ if command -v npm >/dev/null 2>&1; then
 else
   echo "setup: npm not found; skipping the glTF validator (tests that need it are skipped without node)" >&2
 fi
+
+# three.js for the live runtime (runtimes/three: PoseSpaceDeformer, pinned in its package-lock.json), for its node
+# and browser tests (tests/test_three_*.py) and the demo page. Optional like the validator: without npm the tests
+# that need node are skipped; with npm but a failed install they fail, saying to run this script.
+runtime=runtimes/three
+if command -v npm >/dev/null 2>&1; then
+  rstamp=$runtime/node_modules/.installed-$(sha1sum "$runtime/package-lock.json" | cut -c1-12)
+  if [ ! -e "$rstamp" ]; then
+    echo "setup: installing three.js into $runtime/node_modules"
+    if npm ci --no-audit --no-fund --prefix "$runtime" >/dev/null 2>&1; then
+      touch "$rstamp"
+    else
+      echo "setup: warning: npm ci in $runtime failed; the three.js runtime tests will fail until it installs" >&2
+    fi
+  fi
+else
+  echo "setup: npm not found; skipping three.js (the runtime tests that need node are skipped)" >&2
+fi

@@ -28,38 +28,55 @@ FLOAT32_SLACK = 4e-6
 TOLERANCE = 1e-4  # the default, as a fraction of the rest mesh's bounding-box diagonal
 
 
+class Exports:
+    """Each rig exported once, when a test first asks: ``exports[key]`` is (source, exported file)."""
+
+    def __init__(self, folder: Path):
+        self.folder, self.done = folder, {}
+
+    def __getitem__(self, key: str) -> tuple[Path, Path]:
+        if key not in self.done:
+            if key.startswith("figure"):
+                if "figure_rig" not in self.done:
+                    self.done["figure_rig"] = add_bend_clip(authored_figure(self.folder / "figure"),
+                                                            self.folder / "figure_bend.glb")
+                source = self.done["figure_rig"]
+            else:
+                source = paths.bundled_rig(key)
+            options = ("--animation", BEND_CLIP) if key == "figure_gltf" else ()
+            target = self.folder / (f"{key}.gltf" if key.endswith("gltf") else f"{key}_baked.glb")
+            psd("export", source, "-o", target, *options)
+            self.done[key] = (Path(source), target)
+        return self.done[key]
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """Each rig exported once: (source, exported file, clip name)."""
-    folder = tmp_path_factory.mktemp("export_gltf")
-    figure = add_bend_clip(authored_figure(folder / "figure"), folder / "figure_bend.glb")
-    out = {}
-    for key, source, options in (("arm", paths.bundled_rig("arm"), ()), ("face", paths.bundled_rig("face"), ()),
-                                 ("figure", figure, ()), ("figure_gltf", figure, ("--animation", BEND_CLIP))):
-        target = folder / (f"{key}.gltf" if key.endswith("gltf") else f"{key}_baked.glb")
-        psd("export", source, "-o", target, *options)
-        out[key] = (Path(source), target)
-    return out
+    return Exports(tmp_path_factory.mktemp("export_gltf"))
+
+
+#: The exports the quick tests look at, and the face (a 24k-vertex rig of three drivers: seconds to bake) for the
+#: slow lane.
+KEYS = ["arm", "figure", "figure_gltf", pytest.param("face", marks=pytest.mark.slow)]
 
 
 def rest_diagonal(rig_path) -> float:
     return diagonal(load_rig(str(rig_path)).deform(mode="ssd" if load_rig(str(rig_path)).is_skinned else None))
 
 
-def test_the_validator_reports_no_error_and_nothing_new(exported):
-    sources = sorted({str(s) for s, _ in exported.values()})
-    reports = validate_many(sources + [str(t) for _, t in exported.values()])
-    before = dict(zip(sources, reports[:len(sources)]))
-    for (source, target), report in zip(exported.values(), reports[len(sources):]):
-        assert report["numErrors"] == 0, (target.name, report["errors"][:5])
-        new = {code for code, _, _ in issue_set(report, "warnings")} - {
-            code for code, _, _ in issue_set(before[str(source)], "warnings")}
-        assert not new, (target.name, new)
+@pytest.mark.parametrize("key", KEYS)
+def test_the_validator_reports_no_error_and_nothing_new(exported, key):
+    source, target = exported[key]
+    before, report = validate_many([source, target])
+    assert report["numErrors"] == 0, (target.name, report["errors"][:5])
+    new = {code for code, _, _ in issue_set(report, "warnings")} - {code for code, _, _ in issue_set(before, "warnings")}
+    assert not new, (target.name, new)
 
 
-def test_the_pose_space_is_kept(exported, capsys):
+@pytest.mark.parametrize("key", KEYS)
+def test_the_pose_space_is_kept(exported, key, capsys):
     """extras.psd byte for byte, and psd info's pose-space section line for line."""
-    for source, target in exported.values():
+    for source, target in [exported[key]]:
         assert GltfDocument(target).doc["extras"]["psd"] == GltfDocument(source).doc["extras"]["psd"]
         sections = []
         for f in (source, target):
@@ -86,8 +103,8 @@ def baked_clip_errors(source, target, clip: str, folder: Path, *, times=None, co
     if times is None:
         rng = np.random.default_rng(seed)
         times = np.concatenate([keys, rng.uniform(keys[0], keys[-1], count)])
-    played, _ = three_deform({"rig": target, "meshes": [rig.mesh_node], "clip": clip, "times": times.tolist()},
-                             folder)
+    played, _ = three_deform({"rig": target, "meshes": list(rig.pose_space.meshes), "clip": clip,
+                              "times": times.tolist()}, folder)
     worst = 0.0
     for k, t in enumerate(times):
         if clip == SWEEP_NAME:
@@ -140,7 +157,7 @@ def test_the_sweep_is_the_pose_it_names(exported, tmp_path):
 @pytest.mark.slow
 def test_a_smaller_tolerance_inserts_more_keys_and_holds(exported, tmp_path):
     source, _ = exported["figure"]
-    figure = exported["figure_gltf"][0]
+    figure = source
     counts = {}
     for tolerance in (1e-3, 1e-5):
         target = tmp_path / f"tol_{tolerance:g}.glb"
@@ -174,34 +191,40 @@ def test_exporting_again_changes_no_weight(exported, tmp_path):
         assert np.array_equal(a.deform(animation=a.index, time=t), b.deform(animation=b.index, time=t))
 
 
-def test_the_files_own_blend_shapes_stay_animated(tmp_path):
+@pytest.mark.parametrize("rig,shape", [("arm", "twist_pos90"), pytest.param("face", "joy", marks=pytest.mark.slow)])
+def test_the_files_own_blend_shapes_stay_animated(rig, shape, tmp_path):
     """A blend shape no example uses keeps the weights the file's own animation gives it, merged into the one
     weights channel with the correctives (three.js plays both)."""
-    face = tmp_path / "face.glb"
-    doc = GltfDocument(paths.bundled_rig("face"))
-    examples = doc.doc["extras"]["psd"]["examples"]
-    joy = next(e["target"] for e in examples if e["name"] == "joy")
-    examples[:] = [e for e in examples if e["name"] != "joy"]  # its morph target stays: a blend shape of the file's
-    doc.save(face)
-    rig = load_rig(str(face))
-    doc = GltfDocument(face)
+    rig_file = tmp_path / f"{rig}.glb"
+    doc = GltfDocument(paths.bundled_rig(rig))
+    psd_json = doc.doc["extras"]["psd"]
+    for examples in ([psd_json["examples"]] if "examples" in psd_json
+                     else [d["examples"] for d in psd_json["drivers"]]):  # version 1, or version 2's drivers
+        for e in [e for e in examples if e["name"] == shape]:
+            joy = e["target"] if "target" in e else e["targets"][0]["target"]  # a target of the first mesh
+            examples.remove(e)  # its morph target stays: a blend shape of the file's own now
+    doc.save(rig_file)
+    loaded = load_rig(str(rig_file))
+    node = loaded.pose_space.meshes[0]
+    doc = GltfDocument(rig_file)
     times = np.array([0.0, 1.0, 2.0], np.float32)
-    weights = np.zeros((3, rig.geometry.target_count), np.float32)
+    weights = np.zeros((3, len(loaded.scene.meshes[loaded.scene.nodes[node].mesh].primitives[0].targets)), np.float32)
     weights[:, joy] = [0.0, 1.0, 0.25]
     source = doc.append_accessor(times.reshape(-1, 1), target=None, name="smile times")
     output = doc.append_accessor(weights.reshape(-1, 1), target=None, name="smile weights")
-    axis_keys = doc.append_accessor(np.zeros((3, 3), np.float32), target=None, name="still")
+    still = np.tile(np.asarray(doc.doc["nodes"][node].get("translation", [0, 0, 0]), np.float32), (3, 1))
+    axis_keys = doc.append_accessor(still, target=None, name="still")  # a channel that moves nothing
     doc.doc["animations"] = [{"name": "smile", "samplers": [
         {"input": source, "output": output, "interpolation": "LINEAR"},
         {"input": source, "output": axis_keys, "interpolation": "LINEAR"}],
-        "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}},
-                     {"sampler": 1, "target": {"node": 0, "path": "translation"}}]}]
-    doc.save(face)
-    target = tmp_path / "face_baked.glb"
-    psd("export", face, "-o", target)
-    error, _ = baked_clip_errors(face, target, "smile", tmp_path / "three", count=30)
+        "channels": [{"sampler": 0, "target": {"node": node, "path": "weights"}},
+                     {"sampler": 1, "target": {"node": node, "path": "translation"}}]}]
+    doc.save(rig_file)
+    target = tmp_path / f"{rig}_baked.glb"
+    psd("export", rig_file, "-o", target)
+    error, _ = baked_clip_errors(rig_file, target, "smile", tmp_path / "three", count=30)
     assert error <= TOLERANCE + FLOAT32_SLACK
-    played, info = three_deform({"rig": target, "meshes": [0], "clip": "smile", "times": [1.0]}, tmp_path / "w")
+    played, info = three_deform({"rig": target, "meshes": [node], "clip": "smile", "times": [1.0]}, tmp_path / "w")
     assert info["weights"][0][0][joy] == pytest.approx(1.0)
     assert validate_many([target])[0]["numErrors"] == 0
 

@@ -27,6 +27,8 @@ ALLOWED = {
     "viewer.paths": set(),
     "viewer.core": {"numpy", "scipy", "threadpoolctl", "viewer.core", "viewer.errors"},
     "viewer.io": {"numpy", "PIL", "viewer.core", "viewer.errors", "viewer.paths", "viewer.io"},
+    # psd export to USD: Pixar's usd-core (the optional extra psd-viewer[usd]), imported only where the stage is made
+    "viewer.io.usd_export": {"numpy", "PIL", "pxr", "viewer.core", "viewer.errors", "viewer.paths", "viewer.io"},
     "viewer.authoring": {"numpy", "scipy", "viewer.core", "viewer.io", "viewer.errors", "viewer.paths",
                          "viewer.authoring"},
     "viewer.gpu": {"numpy", "moderngl", "viewer.core", "viewer.io", "viewer.errors", "viewer.paths", "viewer.gpu"},

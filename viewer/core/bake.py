@@ -8,8 +8,9 @@ of that interpolation. This module chooses the keys:
 
 - the clip's own key times (the union of its channels' keys; :func:`animation_key_times`), and
 - keys inserted wherever the player's interpolation would leave true PSD (``Rig.deform``) by more than the
-  tolerance, measured on the deformed vertices (:func:`refine_keys`, a Douglas–Peucker simplification of a dense
-  grid of true frames, checked again between the grid's points).
+  tolerance, measured on the deformed vertices (:func:`refine_keys`: chosen from a dense grid of true frames by
+  splitting each interval at its worst probe, then every grid point and every midpoint between grid points
+  checked).
 
 What the player interpolates is the format's business: glTF keeps the file's animation channels as they are and
 interpolates only the baked weights; UsdSkel resamples every joint too. So :func:`refine_keys` takes the state to
@@ -27,9 +28,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from viewer.core.corrective import ALL_VERTICES, pose_space_displacement
 from viewer.core.geometry import bbox_diagonal
-from viewer.core.skinning import blend_skin_matrix, influence_matrix
+from viewer.core.skinning import bone_matrix
 from viewer.core.model import Scene
 from viewer.errors import PsdError
 
@@ -37,13 +37,15 @@ from viewer.errors import PsdError
 #: 1 m character, far below a pixel at any framing that shows the whole mesh.
 DEFAULT_TOLERANCE = 1e-4
 #: The dense grid the keys are chosen from has at least this many points per second (finer than any display rate).
-GRID_RATE = 120.0
+GRID_RATE = 60.0
 #: ... and at least this many intervals between two of the clip's own keys (however close those are).
 GRID_MIN_SPLIT = 4
 #: After the keys fit every grid point, the midpoints between grid points are checked too; where one fails, the grid
 #: is refined there and the keys chosen again, at most this many times (a STEP channel's jump never fits: its
 #: error stays, reported).
 REFINE_ROUNDS = 6
+#: How many grid points of an interval are probed to choose where to split it (all of them are checked after).
+PROBES = 3
 #: Key times closer than this (seconds) are one key: float32 seconds resolve about 1e-7 s over a minute's clip.
 KEY_MERGE = 1e-6
 #: The generated sweep of an unanimated rig: seconds per full axis range.
@@ -51,9 +53,11 @@ SWEEP_SECONDS_PER_RANGE = 1.0
 #: The largest turn of a joint between two keys of the sweep, degrees: a player slerps between keys along the
 #: shorter arc, which is the sweep's own only below 180 degrees.
 SWEEP_MAX_STEP_DEG = 90.0
-#: The true frames a bake keeps to compare against (bytes of per-vertex skin matrices): every time is compared several
-#: times while its interval is split.
+#: The true frames a bake keeps to compare against (bytes of deformed vertices, where it keeps those): every time is
+#: compared several times while its interval is split.
 FRAME_CACHE_BYTES = 256e6
+#: ... and how many frames of weights and bone matrices (small) it keeps.
+FRAME_CACHE_ENTRIES = 20000
 #: The name of the generated sweep clip.
 SWEEP_NAME = "psd_sweep"
 
@@ -107,6 +111,9 @@ class Refined:
     source_keys : how many of the keys are the clip's own (the rest were inserted)
     max_error : the largest vertex error found between the keys (scene units), at ``worst_time``
     checked : how many times between the keys were checked
+    floor : the largest error at the clip's own keys (scene units): what the format's storage precision leaves
+        where nothing is interpolated (float32 keys, half-precision scales); keys are inserted where interpolation
+        adds more than the tolerance to it
     """
 
     times: np.ndarray
@@ -115,6 +122,7 @@ class Refined:
     max_error: float
     worst_time: float
     checked: int
+    floor: float = 0.0
 
     @property
     def inserted(self) -> int:
@@ -144,10 +152,12 @@ class WeightBake:
         """One line for the user: keys, inserted keys, the error measured and where."""
         r = self.refined
         rel = r.max_error / self.diagonal if self.diagonal > 0 else 0.0
+        d = self.diagonal if self.diagonal > 0 else 1.0
         text = (f"clip {self.clip.name!r}: {len(self.times)} keys ({r.source_keys} of the clip, {r.inserted} "
                 f"inserted), largest error {rel:.2g} of the bounding-box diagonal ({r.max_error:.3g} scene units, "
-                f"tolerance {self.tolerance / self.diagonal if self.diagonal > 0 else 0:.2g}) over {r.checked} "
-                "times between the keys")
+                f"tolerance {self.tolerance / d:.2g}) over {r.checked} times between the keys")
+        if r.floor > 1e-3 * self.tolerance:
+            text += f" ({r.floor / d:.2g} of it at the keys themselves: the stored precision)"
         return text
 
 
@@ -231,7 +241,7 @@ def lerp_states(s0: np.ndarray, s1: np.ndarray, alpha: float) -> np.ndarray:
 def refine_keys(key_times: np.ndarray, *, state: Callable[[float], np.ndarray],
                 error: Callable[[np.ndarray, float], float], tolerance: float,
                 interpolate: Callable[[np.ndarray, np.ndarray, float], np.ndarray] = lerp_states,
-                rate: float = GRID_RATE) -> Refined:
+                rate: float = GRID_RATE, key_error: Callable[[np.ndarray, float], float] | None = None) -> Refined:
     """Keys at ``key_times`` plus those needed for the player's interpolation to stay within ``tolerance``.
 
     Parameters
@@ -243,12 +253,15 @@ def refine_keys(key_times: np.ndarray, *, state: Callable[[float], np.ndarray],
     tolerance : scene units
     interpolate : ``(s0, s1, alpha) -> s``, the player's interpolation (:func:`lerp_states`; a format that slerps
         rotations passes its own)
+    key_error : like ``error``, for the floor at the clip's own keys (default ``error``): a format whose ``error``
+        leaves out what its storage precision costs (an estimate between keys) measures it fully here
 
     Returns
     -------
     Refined
         The largest error over every grid point and every midpoint between grid points of the final keys; above
-        ``tolerance`` only where refining :data:`REFINE_ROUNDS` times did not help (a discontinuity).
+        ``tolerance`` plus the floor (the error at the clip's own keys, where nothing is interpolated) only where
+        refining :data:`REFINE_ROUNDS` times did not help (a discontinuity).
     """
     keys = merge_times(key_times)
     grid = dense_grid(keys, rate=rate)
@@ -256,6 +269,8 @@ def refine_keys(key_times: np.ndarray, *, state: Callable[[float], np.ndarray],
     states = [state(float(t)) for t in grid]
     worst = (0.0, float(keys[0]))
     checked = 0
+    floor = max((key_error or error)(states[i], float(grid[i])) for i in np.flatnonzero(is_key))
+    tolerance = tolerance + floor
 
     def interval_errors(i0: int, i1: int, times) -> np.ndarray:
         out = np.empty(len(times))
@@ -264,27 +279,45 @@ def refine_keys(key_times: np.ndarray, *, state: Callable[[float], np.ndarray],
             out[j] = error(interpolate(states[i0], states[i1], alpha), float(t))
         return out
 
+    verified: dict[tuple[float, float], tuple] = {}  # (t_a, t_b) → the check of that interval, while it is one
     for _round in range(REFINE_ROUNDS + 1):
-        # Douglas-Peucker over the grid: split each interval at its worst point until every grid point fits.
-        todo = [(a, b) for a, b in zip(np.flatnonzero(is_key)[:-1], np.flatnonzero(is_key)[1:]) if b - a > 1]
+        # Split each interval at the worst of a few probes while that exceeds the tolerance (bisection-like: few
+        # evaluations per key) ...
+        key_index = np.flatnonzero(is_key)
+        todo = [(a, b) for a, b in zip(key_index[:-1], key_index[1:]) if b - a > 1
+                and (grid[a], grid[b]) not in verified]
         while todo:
             a, b = todo.pop()
-            errs = interval_errors(a, b, grid[a + 1:b])
+            inner = np.arange(a + 1, b)
+            probes = inner if len(inner) <= PROBES else inner[np.round(np.linspace(0, len(inner) - 1, PROBES))
+                                                              .astype(int)]
+            errs = interval_errors(a, b, grid[probes])
             k = int(np.argmax(errs))
             if errs[k] > tolerance:
-                is_key[a + 1 + k] = True
-                todo += [(x, y) for x, y in ((a, a + 1 + k), (a + 1 + k, b)) if y - x > 1]
-        # Then every grid point and every midpoint between two grid points, against the final keys.
+                is_key[probes[k]] = True
+                todo += [(x, y) for x, y in ((a, probes[k]), (probes[k], b)) if y - x > 1]
+        # ... then check every grid point and every midpoint between two grid points against the final keys.
         key_index = np.flatnonzero(is_key)
-        worst, checked, failing = (0.0, float(keys[0])), 0, []
+        worst, checked, failing, split = (0.0, float(keys[0])), 0, [], False
         for a, b in zip(key_index[:-1], key_index[1:]):
-            times = np.concatenate([grid[a + 1:b], 0.5 * (grid[a:b] + grid[a + 1:b + 1])])
-            errs = interval_errors(a, b, times)
+            span = (grid[a], grid[b])
+            if span not in verified:
+                times = np.concatenate([grid[a + 1:b], 0.5 * (grid[a:b] + grid[a + 1:b + 1])])
+                errs = interval_errors(a, b, times)
+                verified[span] = (times, errs, b - a - 1)
+            times, errs, inner = verified[span]
             checked += len(times)
-            k = int(np.argmax(errs))
-            if errs[k] > worst[0]:
+            k = int(np.argmax(errs)) if len(errs) else 0
+            if len(errs) and errs[k] > worst[0]:
                 worst = (float(errs[k]), float(times[k]))
-            failing += [t for t, e in zip(times[b - a - 1:], errs[b - a - 1:]) if e > tolerance]
+            if inner and errs[:inner].max() > tolerance:  # a grid point between the keys fails: key it
+                is_key[a + 1 + int(np.argmax(errs[:inner]))] = True
+                del verified[span]
+                split = True
+            else:
+                failing += [t for t, e in zip(times[inner:], errs[inner:]) if e > tolerance]
+        if split:
+            continue
         if not failing or _round == REFINE_ROUNDS:
             break
         # Refine the grid at the failing midpoints (their states sampled too) and choose the keys again.
@@ -294,9 +327,10 @@ def refine_keys(key_times: np.ndarray, *, state: Callable[[float], np.ndarray],
         keys_all = np.concatenate([is_key, np.zeros(len(new), bool)])
         order = np.argsort(times_all, kind="stable")
         grid, is_key, states = times_all[order], keys_all[order], [states_all[i] for i in order]
+        verified = {span: v for span, v in verified.items() if not np.any((new > span[0]) & (new < span[1]))}
     key_index = np.flatnonzero(is_key)
     return Refined(grid[key_index], np.array([states[i] for i in key_index]), len(keys), worst[0], worst[1],
-                   checked)
+                   checked, floor)
 
 
 # ------------------------------------------------------------------------------------------------------ glTF's bake
@@ -370,20 +404,28 @@ def bake_weights(rig, clip: Clip, *, tolerance: float, mode: str = "psd", turned
 
 
 def frame_from_nodes(rig, node_pose, activations: np.ndarray):
-    """The frame a player shows with the local transforms ``node_pose`` and the morph weights ``activations``:
-    the bone texels (or the model matrix) from ``node_pose``, as :meth:`Rig.frame_inputs` makes them from a pose."""
+    """The frame a player shows with the local transforms ``node_pose`` and the morph weights ``activations``
+    (:func:`frame_from_world` of their world matrices)."""
+    from viewer.core import skeleton
+
+    return frame_from_world(rig, skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose)),
+                            activations)
+
+
+def frame_from_world(rig, world: np.ndarray, activations: np.ndarray):
+    """The frame a player shows with the nodes' world matrices ``world`` ``(n_nodes, 4, 4)`` and the morph weights
+    ``activations``: the bone texels (or the model matrix), as :meth:`Rig.frame_inputs` makes them from a pose."""
     from viewer.core import skeleton
     from viewer.core.frame import ACTIVATION_UNIFORM, FrameInputs
     from viewer.core.skinning import bone_texture_data
 
-    world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
     texels, model = None, np.eye(4, dtype=np.float32)
     if rig.palette is not None:
         texels = bone_texture_data(rig.palette.matrices(world))
     elif rig.is_skinned:
         texels = bone_texture_data(skeleton.skin_joint_matrices(rig.scene, rig.skin_index, world))
     else:
-        model = world[rig.mesh_node].astype(np.float32)
+        model = np.asarray(world[rig.mesh_node], np.float32)
     return FrameInputs(activations=np.asarray(activations, np.float32), activation_mode=ACTIVATION_UNIFORM,
                        bone_texels=texels, model_matrix=model)
 
@@ -442,8 +484,8 @@ class _WeightResponse:
     """How far the deformed vertices move when a frame's morph weights change, exactly: the vertices skin their
     rest-space corrective ``Σ_k a_k D_k`` through the blended skin matrix (an unskinned mesh through its node's
     matrix), so weights ``w`` instead of the true ``a`` move vertex v by ``L_v(t) Σ_k (w_k − a_k) D_kv``, with
-    ``L_v(t)`` the upper 3×3 of its blended skin matrix at the frame. Only the vertices some target moves count.
-    The frames' true weights and ``L`` are kept (bounded by :data:`FRAME_CACHE_BYTES`)."""
+    ``L_v(t) = Σ_i s_vi B_i(t)`` the upper 3×3 of its blended skin matrix at the frame (``s`` its skin weights,
+    ``B_i`` its bones'). Only the vertices some target moves count. The frames' true weights and bones are kept."""
 
     def __init__(self, rig, mode: str):
         self.rig, self.mode = rig, mode
@@ -451,27 +493,38 @@ class _WeightResponse:
         vertices = (np.arange(static.vertex_count) if static.slots is None
                     else np.flatnonzero(np.asarray(static.slots) >= 0))
         rows = vertices if static.slots is None else np.asarray(static.slots)[vertices]
-        self.coefficients = np.asarray(static.coefficients)[rows]
-        self.joints = None if static.joints is None else np.asarray(static.joints)[vertices]
-        self.weights = None if static.weights is None else np.asarray(static.weights)[vertices]
-        self.influences = None
+        # target-major (T, 3n): a change of the weights moves the rows by one matrix-vector product
+        self.by_target = np.ascontiguousarray(np.asarray(static.coefficients)[rows].astype(np.float32)
+                                              .transpose(1, 0, 2).reshape(static.coefficients.shape[1], -1))
+        # the influences that weigh anything, per influence slot: its vertex rows sorted by bone, their weights, and
+        # each bone's run of them (a rigid part is one run: one 3x3 product, no per-vertex matrices)
+        self.influences = []
+        if static.joints is not None:
+            joints, weights = np.asarray(static.joints)[vertices], np.asarray(static.weights)[vertices]
+            for k in range(joints.shape[1]):
+                used = np.flatnonzero(weights[:, k] != 0)
+                if not len(used):
+                    continue
+                order = np.argsort(joints[used, k], kind="stable")
+                used, bones = used[order], joints[used[order], k].astype(np.int64)
+                starts = np.flatnonzero(np.r_[True, bones[1:] != bones[:-1]])
+                runs = [(int(b), int(a), int(e)) for b, a, e in zip(bones[starts], starts, np.r_[starts[1:], len(used)])]
+                self.influences.append((used, weights[used, k].astype(np.float32)[:, None], runs))
+        self.whole = (len(self.influences) == 1 and len(self.influences[0][0]) == len(vertices))
         self.frames: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self.budget = max(16, int(FRAME_CACHE_BYTES // max(1, 36 * len(vertices))))
 
     def frame(self, request: dict, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """The true weights ``(T,) float64`` at the frame and the linear parts, ``(n, 3, 3) float32`` per vertex (one
+        """The true weights ``(T,) float64`` at the frame and the bones' linear parts ``(J, 3, 3) float32`` (one
         ``(3, 3)`` for an unskinned mesh)."""
         if t not in self.frames:
-            if len(self.frames) >= self.budget:
+            if len(self.frames) >= FRAME_CACHE_ENTRIES:
                 self.frames.clear()
             f = self.rig.frame_inputs(mode=self.mode, **request)
-            if self.joints is not None and f.bone_texels is not None:
-                if self.influences is None:
-                    self.influences = influence_matrix(self.joints, self.weights, len(f.bone_texels) // 4)
-                linear = blend_skin_matrix(self.joints, self.weights, f.bone_texels, self.influences)[:, :3, :3]
+            if self.influences and f.bone_texels is not None:
+                linear = bone_matrix(np.arange(len(f.bone_texels) // 4), f.bone_texels)[:, :3, :3]
             else:
                 linear = np.asarray(f.model_matrix, np.float32)[:3, :3]
-            self.frames[t] = (np.asarray(f.activations, np.float64), linear)
+            self.frames[t] = (np.asarray(f.activations, np.float64), np.asarray(linear, np.float32))
         return self.frames[t]
 
     interpolate = staticmethod(lerp_states)
@@ -482,12 +535,23 @@ class _WeightResponse:
     def error(self, weights: np.ndarray, request: dict, t: float) -> float:
         """The largest vertex distance (scene units) between the frame with ``weights`` and the true one."""
         truth, linear = self.frame(request, t)
-        if not len(self.coefficients):
+        if not self.by_target.size:
             return 0.0
-        delta, _ = pose_space_displacement(ALL_VERTICES, (np.asarray(weights) - truth).astype(np.float32),
-                                           self.coefficients)
         # float32 throughout: the error is compared with tolerances of 1e-4 of the mesh, 1e3 times float32's step
-        moved = delta @ linear.T if linear.ndim == 2 else np.einsum("vij,vj->vi", linear, delta)
+        delta = ((np.asarray(weights) - truth).astype(np.float32) @ self.by_target).reshape(-1, 3)
+        if linear.ndim == 2:
+            moved = delta @ linear.T
+        else:
+            moved = None if self.whole else np.zeros_like(delta)
+            for rows, w, runs in self.influences:
+                part = delta[rows]
+                for bone, a, e in runs:
+                    part[a:e] = part[a:e] @ linear[bone].T
+                part *= w
+                if moved is None:
+                    moved = part  # one slot over every row: the rows' order does not change the largest distance
+                else:
+                    moved[rows] += part
         return float(np.sqrt(np.max(np.einsum("vi,vi->v", moved, moved), initial=0.0)))
 
 
