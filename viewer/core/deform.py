@@ -15,7 +15,6 @@ threads busy-wait after a product and would otherwise take the second core from 
 from __future__ import annotations
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
 
 from viewer.core import parallel
 from viewer.core.corrective import pose_space_displacement
@@ -32,15 +31,6 @@ from viewer.core.skinning import (
 
 #: Meshes below this many vertices are deformed on one thread (the threads' overhead would dominate).
 PARALLEL_MIN_VERTICES = 32768
-_BLAS: ThreadpoolController | None = None
-
-
-def _blas() -> ThreadpoolController:
-    global _BLAS
-    if _BLAS is None:
-        _BLAS = ThreadpoolController()
-    return _BLAS
-
 
 def _rows(static, vertices):
     """The rows of ``vertices`` (a vertex range or an index array) and the vertices that have one."""
@@ -134,7 +124,7 @@ def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
         _deform_range(static, frame, 0, v, out_p, out_n)
         return out_p, out_n
     bounds = np.linspace(0, v, workers + 1).astype(int)
-    with _blas().limit(limits=1, user_api="blas"):
+    with parallel.one_blas_thread():
         list(parallel.pool().map(lambda ab: _deform_range(static, frame, int(ab[0]), int(ab[1]), out_p, out_n),
                          zip(bounds[:-1], bounds[1:])))
     return out_p, out_n

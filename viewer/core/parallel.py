@@ -8,12 +8,18 @@ the process: two modules with a pool each would put twice as many threads on two
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
+import itertools
 import os
+from collections.abc import Iterator
+
+from threadpoolctl import ThreadpoolController
 
 #: The most threads the pool runs (the machines this is built on have 2 cores; more threads than cores only
 #: add switching).
 MAX_WORKERS = 4
 _POOL: concurrent.futures.ThreadPoolExecutor | None = None
+_BLAS: ThreadpoolController | None = None
 
 
 def workers() -> int:
@@ -34,4 +40,19 @@ def split(n: int, parts: int) -> list[tuple[int, int]]:
     smaller than ``parts``; none when ``n`` is 0)."""
     parts = max(1, min(parts, n))
     bounds = [n * k // parts for k in range(parts + 1)]
-    return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    return [(a, b) for a, b in itertools.pairwise(bounds) if b > a]
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """BLAS (numpy's and scipy's OpenBLAS) held to one thread inside the block.
+
+    For work already split over :func:`pool` (each range's products would otherwise start BLAS threads of their
+    own on the same cores), and for small dense algebra: OpenBLAS's threads busy-wait after a product, and on two
+    cores shared with other work they made the 129 x 129 solve of a 128-example pose space take 0.1-0.5 s instead
+    of 0.02 s. The controller is made on first use, when the BLAS libraries it controls are loaded."""
+    global _BLAS
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    with _BLAS.limit(limits=1, user_api="blas"):
+        yield

@@ -27,6 +27,7 @@ from dataclasses import field
 import numpy as np
 import scipy.linalg
 
+from viewer.core import parallel
 from viewer.core.kernels import KERNELS
 from viewer.core.posespace import EXAMPLE_LIMIT, SolverSettings
 from viewer.errors import PsdError
@@ -432,6 +433,12 @@ def factor_rbf(centers, *, kernel: str = "gaussian", sigma: float | str = 1.0, s
         meaningless: condition above :data:`CONDITION_REFUSE`, or amplification above
         :data:`AMPLIFICATION_REFUSE` (with the nearest pair, and the advice: smoothing, σ).
     """
+    with parallel.one_blas_thread():  # (N + P)-sized algebra: BLAS threads only wait for each other
+        return _factor_rbf(centers, kernel=kernel, sigma=sigma, smoothing=smoothing, polynomial=polynomial,
+                           names=names, gram=gram, m=m, box=box)
+
+
+def _factor_rbf(centers, *, kernel, sigma, smoothing, polynomial, names, gram, m, box) -> RbfSystem:
     centers, names, nearest, warnings = validate_pose_space(centers, names=names, kernel=kernel, sigma=sigma,
                                                             smoothing=smoothing, polynomial=polynomial)
     n = len(centers)

@@ -41,8 +41,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse
 
-from viewer.core import parallel  # the process's worker threads, shared
-from viewer.core.deform import _blas  # and its BLAS controller
+from viewer.core import parallel  # the process's worker threads and BLAS limit, shared
 from viewer.errors import PsdError
 
 #: The weight solve first optimises over this many candidate bones per vertex (the best single-bone fits and the
@@ -564,7 +563,7 @@ def _parallel(work: Callable[[int, int], None], count: int) -> None:
         for lo, hi in ranges:
             work(lo, hi)
         return
-    with _blas().limit(limits=1, user_api="blas"):
+    with parallel.one_blas_thread():
         for future in [parallel.pool().submit(work, lo, hi) for lo, hi in ranges]:
             future.result()
 
