@@ -144,7 +144,7 @@ def test_chunked_skin_weights_give_the_arrays_and_warnings_of_one_chunk(tmp_path
     _weighted_triangles(weights, joints).write(path)
     results = []
     for chunk in (10**6, 16):
-        monkeypatch.setattr(gltf, "SKIN_CHUNK", chunk)
+        monkeypatch.setattr(gltf, "VERTEX_CHUNK", chunk)
         scene = load_scene(path)
         p = scene.meshes[0].primitives[0]
         results.append((p.joints, p.weights, [str(w) for w in scene.warnings]))
@@ -163,7 +163,39 @@ def test_a_negative_weight_in_a_later_chunk_is_refused_naming_it(tmp_path, monke
     weights[77, 1] = -0.25
     path = tmp_path / "w.glb"
     _weighted_triangles(weights, np.zeros((100, 4), np.uint8)).write(path)
-    monkeypatch.setattr(gltf, "SKIN_CHUNK", 16)
+    monkeypatch.setattr(gltf, "VERTEX_CHUNK", 16)
     with pytest.raises(PsdError, match=r"weight -0.25 of vertex 77 \(influence 1\) is negative; 1 vertices") as e:
         load_scene(path)
     assert "/meshes/0/primitives/0/attributes/WEIGHTS_0" in str(e.value)
+
+
+def test_the_loaders_largest_deltas_are_those_of_the_arrays(tmp_path):
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 2000, 5)
+    from viewer.io.rigs import load_rig
+
+    geometry = load_rig(path).geometry
+    known = geometry.largest_deltas.copy()
+    geometry.largest_deltas = None  # found again from the arrays
+    np.testing.assert_array_equal(geometry.largest_target_deltas(), known)
+    assert known.shape == (5,) and np.all(known > 0)
+
+
+@pytest.mark.parametrize("mode, storage", [("psd", "float"), ("psd", "half"), ("shepard", "float"),
+                                           ("wpsd", "float"), ("blend", "float")])
+def test_the_correctives_bound_is_never_below_what_they_move(tmp_path, mode, storage):
+    """Rig.check_result skips the second pass over the deltas where the bound says nothing can be absurd: the bound
+    must hold at every pose, in range and far outside it."""
+    from viewer.io.rigs import load_rig
+
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 2000, 6)
+    rig = load_rig(path).with_storage(precision=storage)
+    rng = np.random.default_rng(3)
+    for k in range(12):
+        pose = {"elbow": float(rng.uniform(-300, 450)), "axis_1": float(rng.uniform(-4, 4)),
+                "axis_2": float(rng.uniform(-1, 1))}
+        weights = rng.normal(scale=10.0 ** (k % 4), size=6) if mode == "blend" else None
+        d = rig.corrective(pose, mode=mode, weights=weights).astype(np.float64)
+        reach = float(np.sqrt(np.max(np.einsum("vi,vi->v", d, d))))
+        assert reach <= rig._corrective_bound(pose, mode=mode, weights=weights)

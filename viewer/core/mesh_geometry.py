@@ -67,6 +67,7 @@ class MeshGeometry:
     uv: np.ndarray | None = None  # (V, 2) float32 base-colour texture coordinates; None when nothing is textured
     texture_ids: np.ndarray | None = None  # (V,) int16 index into ``textures`` (-1: untextured vertex)
     textures: list = dataclasses.field(default_factory=list)  # viewer.core.model.Texture of the scene
+    largest_deltas: np.ndarray | None = None  # (n_targets,) float64, see largest_target_deltas; None: not known yet
 
     def __post_init__(self) -> None:
         self._derived_normals: np.ndarray | None = None
@@ -83,6 +84,15 @@ class MeshGeometry:
     @property
     def target_count(self) -> int:
         return int(len(self.targets))
+
+    def largest_target_deltas(self) -> np.ndarray:
+        """``(n_targets,) float64``: the largest magnitude of a component of each target's position deltas, so that
+        ``√3 · Σ_k |a_k| · largest_k`` bounds how far weights ``a`` move any vertex. The loader's (it checked every
+        target in one pass), else found once here, a pass over each target."""
+        if self.largest_deltas is None:
+            self.largest_deltas = np.array([max(-lo, hi) for lo, hi in map(geometry.value_range, self.targets)],
+                                           np.float64)
+        return self.largest_deltas
 
     def vertex_major_targets(self) -> np.ndarray:
         """``(V, T, 3) float32``, all targets of a vertex together (a copy, made by a fast transpose)."""
@@ -268,7 +278,7 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
         offsets.append(offset)
         pos.append(p.positions)
         nrm.append(p.normals if p.normals is not None else geometry.vertex_normals(p.positions, p.indices))
-        idx.append(p.indices.astype(np.uint32) + np.uint32(offset))
+        idx.append(p.indices + np.uint32(offset) if offset else p.indices)
         if skinned:
             if p.joints is None:
                 warnings.append(PsdWarning("PRIMITIVE_NOT_SKINNED", f"a primitive of mesh {node.mesh} has no "
@@ -288,29 +298,42 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
             if has_target_normals:
                 tnrm[k].append(t.normal)
         offset += v
-    positions = np.concatenate(pos).astype(np.float32)
-    normals = np.concatenate(nrm).astype(np.float32)
-    indices = np.concatenate(idx) if idx else np.zeros((0, 3), np.uint32)
+    positions = _joined(pos, np.float32)
+    normals = _joined(nrm, np.float32)
+    indices = _joined(idx, np.uint32) if idx else np.zeros((0, 3), np.uint32)
     if skinned:
         k_max = max(a.shape[1] for a in jnt)
-        jnt = [np.pad(a, ((0, 0), (0, k_max - a.shape[1]))) for a in jnt]
-        wgt = [np.pad(a, ((0, 0), (0, k_max - a.shape[1]))) for a in wgt]
+        jnt = [a if a.shape[1] == k_max else np.pad(a, ((0, 0), (0, k_max - a.shape[1]))) for a in jnt]
+        wgt = [a if a.shape[1] == k_max else np.pad(a, ((0, 0), (0, k_max - a.shape[1]))) for a in wgt]
     if len(mesh.primitives) == 1:  # as the file lays them out: maybe a view of its bytes
         targets = stack_targets([t[0] for t in tpos], v_total)
     else:
         targets = np.empty((n_targets, v_total, 3), np.float32)
         for k, pieces in enumerate(tpos):
             np.concatenate(pieces, out=targets[k])
+    known = [t.largest for p in mesh.primitives for t in p.targets]  # (every primitive has n_targets)
+    largest = np.array(known, np.float64).reshape(-1, n_targets).max(axis=0) if n_targets and None not in known \
+        else None
     target_normals = None  # derived lazily (MeshGeometry.normal_deltas)
     if n_targets and has_target_normals:
         target_normals = np.stack([np.concatenate(t) for t in tnrm]).astype(np.float32)
     geom = MeshGeometry(
         positions=positions, normals=normals, indices=indices,
-        joints=np.concatenate(jnt).astype(np.uint16) if skinned else None,
-        weights=np.concatenate(wgt).astype(np.float32) if skinned else None,
+        joints=_joined(jnt, np.uint16) if skinned else None,
+        weights=_joined(wgt, np.float32) if skinned else None,
         targets=targets, target_normals=target_normals, target_names=list(mesh.target_names),
-        base_color=np.concatenate(col), primitive_offsets=offsets, **texturing(uv, tex, scene))
+        base_color=np.concatenate(col), primitive_offsets=offsets, largest_deltas=largest,
+        **texturing(uv, tex, scene))
     return geom, warnings
+
+
+def _joined(pieces: list[np.ndarray], dtype) -> np.ndarray:
+    """The primitives' arrays one after another in ``dtype``: a new view of a single piece already of that dtype
+    (the geometry shares the scene's array, often a view of the file, instead of copying 12-48 MB of each kind
+    for a 1M-vertex mesh; the geometry makes its own view read-only, not the scene's), else one copy."""
+    if len(pieces) == 1 and pieces[0].dtype == dtype:
+        return pieces[0].view()
+    return np.concatenate(pieces).astype(dtype, copy=False)
 
 
 def vertex_colors(p) -> np.ndarray:

@@ -38,10 +38,13 @@ class Node:
 
 @dataclasses.dataclass
 class MorphTarget:
-    """Deltas of one morph target on one primitive, in the rest frame. ``normal`` may be None."""
+    """Deltas of one morph target on one primitive, in the rest frame. ``normal`` may be None. ``largest``: the
+    largest magnitude of a component of ``position`` where the loader knows it (its range check found it), None
+    otherwise; it bounds what the target moves a vertex without another pass over the deltas."""
 
     position: np.ndarray  # (V, 3) float32
     normal: np.ndarray | None = None  # (V, 3) float32
+    largest: float | None = None
 
 
 @dataclasses.dataclass

@@ -47,6 +47,9 @@ def storage_normals(geometry: MeshGeometry) -> np.ndarray:
 ABSURD_DISPLACEMENT = 10.0
 #: A deformed mesh spanning more than this many times its rest size is reported too (rigid skinning does not stretch).
 ABSURD_SPREAD = 100.0
+#: Relative widening of the corrective's bound (Rig._corrective_bound): float32 sums of up to thousands of terms and
+#: float16 storage (2^-11) stay far inside it.
+BOUND_MARGIN = 1e-2
 
 
 class Rig:
@@ -560,9 +563,10 @@ class Rig:
             # a delta of 1000 on a 1.4-unit mesh then spread it over 500 units with no warning)
             world = max(diagonal, bbox_diagonal(self.deform(mode="ssd")))
         mode = self.check_mode(mode)
-        if mode != "ssd":
-            d = self.corrective(pose, mode=mode, weights=weights, animation=animation, time=time, joints=joints)
-            d = d.astype(np.float64)  # squares of a huge float32 delta overflow
+        request = {"pose": pose, "mode": mode, "weights": weights, "animation": animation, "time": time,
+                   "joints": joints}
+        if mode != "ssd" and self._corrective_bound(**request) > ABSURD_DISPLACEMENT * diagonal:
+            d = self.corrective(**request).astype(np.float64)  # squares of a huge float32 delta overflow
             reach = float(np.sqrt(np.max(np.einsum("vi,vi->v", d, d), initial=0.0)))
             if reach > ABSURD_DISPLACEMENT * diagonal:
                 size = f"{reach / diagonal:.3g}x the mesh's size (bounding-box diagonal {diagonal:.3g})"
@@ -578,6 +582,23 @@ class Rig:
             out.append(f"the deformed mesh spans {spread:.3g} scene units, {spread / world:.3g}x its rest size: "
                        f"{cause}")
         return out
+
+    def _corrective_bound(self, pose=None, *, mode=None, weights=None, animation=None, time=0.0, joints=None
+                          ) -> float:
+        """An upper bound of the length of the corrective (:meth:`corrective`) at a request, found from its
+        activations alone where the rows are the morph targets (``√3 · Σ_k |a_k| · largest_k``,
+        ``MeshGeometry.largest_target_deltas``, widened by :data:`BOUND_MARGIN` for rounding and half storage);
+        infinite where they are not (weighted PSD's per-vertex coefficients). A result well inside
+        :data:`ABSURD_DISPLACEMENT` is then known without a second pass over 1.5 GB of deltas."""
+        rig, kind = self.for_mode(mode)
+        static = rig.static_inputs(kind, normals=False)
+        if static.weighted is not None or static.coefficients.shape[1] != self.geometry.target_count:
+            return np.inf
+        frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time, joints=joints)
+        largest = self.geometry.largest_target_deltas()
+        with np.errstate(all="ignore"):
+            bound = float(np.abs(np.asarray(frame.activations, np.float64)) @ largest) * np.sqrt(3.0)
+        return bound * (1.0 + BOUND_MARGIN) if np.isfinite(bound) else np.inf
 
     # ----------------------------------------------------------------- understanding the interpolant
     def example_activations(self, pose: Mapping[str, float] | None = None) -> dict[str, float]:

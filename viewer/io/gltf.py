@@ -65,8 +65,8 @@ SCALE_RATIO_LIMIT = 1e4
 DELTA_LIMIT = 1e3
 # Vertices this many times the size of the bulk of a mesh outside it are reported (POSITION_OUTLIERS).
 OUTLIER_FACTOR = 1e3
-#: Vertices per step of the skin-weight checks and renormalisation (2 MiB of float64 weights).
-SKIN_CHUNK = 65536
+#: Vertices per step of the per-vertex checks (normals, skin weights and their renormalisation: 2 MiB of float64).
+VERTEX_CHUNK = 65536
 
 MODE_POINTS, MODE_LINES, MODE_LINE_LOOP, MODE_LINE_STRIP, MODE_TRIANGLES, MODE_STRIP, MODE_FAN = range(7)
 _TARGET_PATHS = {"translation": 3, "rotation": 4, "scale": 3}
@@ -341,14 +341,19 @@ class _Loader:
         if size <= 0:
             return
         reach = OUTLIER_FACTOR * size
+        low, high = column_extent(positions)
+        if np.all(low >= lo - reach) and np.all(high <= hi + reach):  # (the common case, without a pass per vertex)
+            return
         far = np.count_nonzero(((positions < lo - reach) | (positions > hi + reach)).any(axis=1))
         if far:
             self.warn("POSITION_OUTLIERS", f"{far} of {len(positions)} vertices of accessor {index} lie more than "
                       f"{OUTLIER_FACTOR:g} x the mesh's size ({size:.3g}) outside it: corrupted data?", pointer)
 
     def _normals(self, n: np.ndarray, pointer: str) -> np.ndarray:
+        if not any(_off_unit(n[a:a + VERTEX_CHUNK]).any() for a in range(0, len(n), VERTEX_CHUNK)):
+            return n  # (unit normals, the common case: checked a chunk at a time, without a float64 copy of all)
         length = np.linalg.norm(n.astype(np.float64), axis=1)
-        off = np.abs(length - 1.0) > 1e-3
+        off = _off_unit(n, length)
         if off.any():
             fix = off & (length > 0)
             n = n.copy()
@@ -410,15 +415,15 @@ class _Loader:
         """``(V, 4)`` uint16 joints and float32 weights, each row divided by its sum in float64 (rows off by more
         than :data:`WEIGHT_SUM_TOLERANCE` counted in a ``WEIGHTS_RENORMALISED`` warning; rows summing to 0 bound to
         joint 0, ``WEIGHTS_ZERO``). ``rows(a, b)``: float64 weights of vertices ``a .. b - 1``. Chunks of
-        :data:`SKIN_CHUNK` vertices keep the float64 temporaries in cache (a 1M-vertex mesh allocated 200 MB of
+        :data:`VERTEX_CHUNK` vertices keep the float64 temporaries in cache (a 1M-vertex mesh allocated 200 MB of
         them at once, and paid for every fresh page)."""
         v = len(joints)
         out_j = np.array(joints, dtype=np.uint16)
         out_w = np.empty(joints.shape, np.float32)
         off_count = zero_count = 0
         worst, worst_error, worst_sum = -1, 0.0, 0.0
-        for a in range(0, v, SKIN_CHUNK):
-            w = rows(a, a + SKIN_CHUNK)
+        for a in range(0, v, VERTEX_CHUNK):
+            w = rows(a, a + VERTEX_CHUNK)
             if (w < 0).any():
                 self._refuse_negative_weights(rows(0, v), wp)
             sums = w.sum(axis=1)
@@ -430,10 +435,10 @@ class _Loader:
                 if error[k] > worst_error:  # (strictly: the first vertex of the largest error, as one argmax)
                     worst, worst_error, worst_sum = a + k, float(error[k]), float(sums[k])
                 off_count += int(off.sum())
-            out_w[a:a + SKIN_CHUNK] = np.where(zero[:, None], 0.0, w / np.where(zero, 1.0, sums)[:, None])
+            out_w[a:a + VERTEX_CHUNK] = np.where(zero[:, None], 0.0, w / np.where(zero, 1.0, sums)[:, None])
             if zero.any():
-                out_w[a:a + SKIN_CHUNK][zero, 0] = 1.0
-                out_j[a:a + SKIN_CHUNK][zero] = 0
+                out_w[a:a + VERTEX_CHUNK][zero, 0] = 1.0
+                out_j[a:a + VERTEX_CHUNK][zero] = 0
                 zero_count += int(zero.sum())
         if off_count:
             self.warn("WEIGHTS_RENORMALISED", f"weights of {off_count} vertices did not sum to 1 "
@@ -454,18 +459,18 @@ class _Loader:
             if typ != "SCALAR" or comp not in INDEX_COMPONENTS:
                 raise PsdError(f"index accessor {ii} must be SCALAR of unsigned byte/short/int, got {typ} "
                                f"componentType {comp}", file=self.file, pointer=ip)
-            raw = self.acc.raw(ii, ip)[:, 0]
-            idx = raw.astype(np.int64)
-            bad = np.flatnonzero(idx >= v)
-            if len(bad):
+            idx = self.acc.raw(ii, ip)[:, 0]  # as the file has them (no int64 copy: 48 MB for 2M triangles)
+            restart = int(np.iinfo(idx.dtype).max)
+            top = int(idx.max())  # one pass decides both checks
+            if top >= v:
+                bad = np.flatnonzero(idx.astype(np.int64) >= v)
                 k = int(bad[0])
-                restart = int(np.iinfo(raw.dtype).max)
-                why = " (the primitive-restart value, which glTF forbids)" if idx[k] == restart else ""
+                why = " (the primitive-restart value, which glTF forbids)" if int(idx[k]) == restart else ""
                 raise PsdError(f"index {k} is {int(idx[k])}{why}, expected < vertex count {v}; "
                                f"{len(bad)} indices are out of range", file=self.file, pointer=ip)
-            if np.any(idx == np.iinfo(raw.dtype).max):
-                raise PsdError(f"index buffer holds the primitive-restart value {np.iinfo(raw.dtype).max}, which "
-                               "glTF forbids", file=self.file, pointer=ip)
+            if top == restart:
+                raise PsdError(f"index buffer holds the primitive-restart value {restart}, which glTF forbids",
+                               file=self.file, pointer=ip)
         if mode < MODE_TRIANGLES:
             return np.zeros((0, 3), dtype=np.uint32)
         n = len(idx)
@@ -518,7 +523,9 @@ class _Loader:
                                           unit=f"scene units ({DELTA_LIMIT:g} x the primitive's size)"
                                           if diagonal > 0 else "scene units", extent=self.acc.value_range(ti))
             position = deltas.get("POSITION", np.zeros((v, 3), dtype=np.float32))
-            out.append(MorphTarget(position=position, normal=deltas.get("NORMAL")))
+            extent = self.acc.value_range(int(target["POSITION"])) if "POSITION" in deltas else (0.0, 0.0)
+            out.append(MorphTarget(position=position, normal=deltas.get("NORMAL"),
+                                   largest=None if extent is None else max(-extent[0], extent[1])))
         return out
 
     def _base_color(self, m: int) -> tuple[float, float, float, float]:
@@ -826,6 +833,13 @@ class _Loader:
 
 
 # ---------------------------------------------------------------------- helpers
+def _off_unit(normals: np.ndarray, length: np.ndarray | None = None) -> np.ndarray:
+    """Which normals' lengths (computed in float64 unless given) are off 1 by more than 1e-3."""
+    if length is None:
+        length = np.linalg.norm(normals.astype(np.float64), axis=1)
+    return np.abs(length - 1.0) > 1e-3
+
+
 def _weights_float64(raw: np.ndarray, component: int) -> np.ndarray:
     """Skin weights as float64: a FLOAT accessor's values, or normalized integers by the glTF formulas."""
     return raw.astype(np.float64) if component == FLOAT else dequantize(raw, component)
