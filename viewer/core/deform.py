@@ -31,6 +31,10 @@ from viewer.core.skinning import (
 
 #: Meshes below this many vertices are deformed on one thread (the threads' overhead would dominate).
 PARALLEL_MIN_VERTICES = 32768
+#: Larger meshes are deformed in ranges of at most this many vertices, shared out over the threads: each range's
+#: temporaries (its blended skin matrices: 4 MiB) are reused from cache instead of 64 MiB of fresh pages per
+#: thread for a 1M-vertex mesh (0.25 s instead of 0.34 s for its first deformation on two loaded cores).
+RANGE_VERTICES = 65536
 
 def _rows(static, vertices):
     """The rows of ``vertices`` (a vertex range or an index array) and the vertices that have one."""
@@ -77,8 +81,9 @@ def _influences(static, frame):
     return cached
 
 
-def _deform_range(static, frame, a: int, b: int, out_p: np.ndarray, out_n: np.ndarray) -> None:
-    """``main`` of mesh.vert for vertices ``a .. b - 1``, written into ``out_p`` / ``out_n``."""
+def _deform_range(static, frame, a: int, b: int, out_p: np.ndarray, out_n: np.ndarray | None) -> None:
+    """``main`` of mesh.vert for vertices ``a .. b - 1``, written into ``out_p`` / ``out_n`` (no normals when
+    ``out_n`` is None)."""
     position = np.asarray(static.rest_positions[a:b], dtype=np.float32)
     normal = np.asarray(static.rest_normals[a:b], dtype=np.float32)
     if static.coefficients.shape[1] and len(static.coefficients):
@@ -97,34 +102,38 @@ def _deform_range(static, frame, a: int, b: int, out_p: np.ndarray, out_n: np.nd
         skin = blend_skin_matrix(static.joints[a:b], static.weights[a:b], frame.bone_texels,
                                  _influences(static, frame)[a:b])
         out_p[a:b] = skin_positions(position, skin)
-        out_n[a:b] = skin_normals(normal, skin)
+        if out_n is not None:
+            out_n[a:b] = skin_normals(normal, skin)
     else:
         out_p[a:b] = transform_points(frame.model_matrix, position)
-        out_n[a:b] = transform_normals(normal_matrix(frame.model_matrix), normal)
+        if out_n is not None:
+            out_n[a:b] = transform_normals(normal_matrix(frame.model_matrix), normal)
 
 
-def deform_cpu(static, frame) -> tuple[np.ndarray, np.ndarray]:
+def deform_cpu(static, frame, *, normals: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Deformed world positions and normals.  GLSL twin: ``main`` of ``shaders/mesh.vert``.
 
     Parameters
     ----------
     static : viewer.core.frame.StaticInputs
     frame : viewer.core.frame.FrameInputs
+    normals : False: positions only (``psd pose``), the normals None
 
     Returns
     -------
     positions : (V, 3) float32 world space
-    normals : (V, 3) float32 world space, unit
+    normals : (V, 3) float32 world space, unit (None with ``normals=False``)
     """
     v = static.vertex_count
     out_p = np.empty((v, 3), np.float32)
-    out_n = np.empty((v, 3), np.float32)
+    out_n = np.empty((v, 3), np.float32) if normals else None
     workers = parallel.workers() if v >= PARALLEL_MIN_VERTICES else 1
     if workers == 1:
         _deform_range(static, frame, 0, v, out_p, out_n)
         return out_p, out_n
-    bounds = np.linspace(0, v, workers + 1).astype(int)
+    ranges = parallel.split(v, max(workers, -(-v // RANGE_VERTICES)))
+    if static.joints is not None and frame.bone_texels is not None:
+        _influences(static, frame)  # made once, before the threads (each would make its own: 0.05-0.15 s at 1M)
     with parallel.one_blas_thread():
-        list(parallel.pool().map(lambda ab: _deform_range(static, frame, int(ab[0]), int(ab[1]), out_p, out_n),
-                         zip(bounds[:-1], bounds[1:])))
+        list(parallel.pool().map(lambda ab: _deform_range(static, frame, ab[0], ab[1], out_p, out_n), ranges))
     return out_p, out_n

@@ -491,8 +491,9 @@ class Rig:
                weights: Sequence[float] | None = None, animation: int | None = None,
                time: float = 0.0, joints: Mapping | None = None) -> np.ndarray:
         """World-space deformed positions ``(V, 3) float32`` (primitives concatenated in file order)."""
-        return self.deform_with_normals(pose, mode=mode, weights=weights, animation=animation, time=time,
-                                        joints=joints, normals=False)[0]
+        rig, kind = self.for_mode(mode)
+        frame = rig.frame_inputs(pose, mode=kind, weights=weights, animation=animation, time=time, joints=joints)
+        return deform.deform_cpu(rig.static_inputs(kind, normals=False), frame, normals=False)[0]
 
     def deform_with_normals(self, pose=None, *, mode=None, weights=None, animation=None, time=0.0, joints=None,
                             normals=True):
