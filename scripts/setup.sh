@@ -34,6 +34,10 @@ if [ ! -e "$stamp" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
   touch "$stamp"
 fi
+# The package's bytecode, as a non-editable install has it: where PYTHONDONTWRITEBYTECODE is set, every psd process
+# otherwise compiles its modules again (0.15 s of each start here). Hash-checked, so an edited module is never run
+# from a stale file (Python compares the source's hash; compiling them all takes 0.4 s).
+.venv/bin/python -m compileall -q --invalidation-mode checked-hash viewer >/dev/null
 
 # The Khronos glTF-Validator (npm gltf-validator, pinned in tools/gltf_validator/package-lock.json) for the tests
 # that check edited files (tests/gltf_validator.py). Optional: without npm, or when the install fails, setup goes
