@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from gltf_validator import issue_set, validate_many
-from three.harness import (BEND_CLIP, add_bend_clip, authored_figure, diagonal, largest_distance, psd, psd_pose,
-                           three_deform)
+from three.harness import (BEND_CLIP, FOOT, add_bend_clip, add_helper, authored_figure, diagonal, largest_distance,
+                           psd, psd_pose, three_deform)
 from viewer import paths
 from viewer.commands.main import main
 from viewer.io.gltf_document import GltfDocument
@@ -36,11 +36,13 @@ class Exports:
 
     def __getitem__(self, key: str) -> tuple[Path, Path]:
         if key not in self.done:
-            if key.startswith("figure"):
+            if key.startswith("figure") or key == "helper":
                 if "figure_rig" not in self.done:
                     self.done["figure_rig"] = add_bend_clip(authored_figure(self.folder / "figure"),
                                                             self.folder / "figure_bend.glb")
                 source = self.done["figure_rig"]
+                if key == "helper":
+                    source = add_helper(source, self.folder / "figure_helper.glb")
             else:
                 source = paths.bundled_rig(key)
             options = ("--animation", BEND_CLIP) if key == "figure_gltf" else ()
@@ -57,7 +59,7 @@ def exported(tmp_path_factory):
 
 #: The exports the quick tests look at, and the face (a 24k-vertex rig of three drivers: seconds to bake) for the
 #: slow lane.
-KEYS = ["arm", "figure", "figure_gltf", pytest.param("face", marks=pytest.mark.slow)]
+KEYS = ["arm", "figure", "figure_gltf", "helper", pytest.param("face", marks=pytest.mark.slow)]
 
 
 def rest_diagonal(rig_path) -> float:
@@ -90,7 +92,8 @@ def test_the_pose_space_is_kept(exported, key, capsys):
 
 def baked_clip_errors(source, target, clip: str, folder: Path, *, times=None, count: int = 100, seed: int = 0):
     """three.js playing ``clip`` of ``target`` against psd pose at every key and ``count`` random times; returns
-    (largest error / rest diagonal, keys). The truth is ``psd pose TARGET --animation CLIP --time T``, and for the
+    (largest error / rest diagonal, keys). The truth is ``psd pose SOURCE --animation CLIP --time T`` (the same as
+    of the exported file, but for helper joints, whose baked channels psd would offset again), and for the
     generated sweep ``psd pose SOURCE --pose ...`` at the sweep's axis values (an abstract axis has no channel a
     glTF animation could carry: psd shows it at its slider's value, the sweep's players at the baked weights)."""
     from viewer.core.bake import SWEEP_NAME, sweep
@@ -109,15 +112,15 @@ def baked_clip_errors(source, target, clip: str, folder: Path, *, times=None, co
     for k, t in enumerate(times):
         if clip == SWEEP_NAME:
             truth = original.deform(pose=sweep(original.pose_space).pose(float(t)))
-        else:
-            truth = rig.deform(animation=index, time=float(t))  # what psd pose --animation CLIP --time T writes
+        else:  # what psd pose --animation CLIP --time T writes
+            truth = original.deform(animation=[a.name for a in original.scene.animations].index(clip), time=float(t))
         worst = max(worst, largest_distance(played[k], truth))
     return worst / rest_diagonal(source), keys
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("key,clip", [("arm", "psd_sweep"), ("face", "psd_sweep"), ("figure", BEND_CLIP),
-                                      ("figure", "animation_0")])
+                                      ("figure", "animation_0"), ("helper", BEND_CLIP), ("helper", "animation_0")])
 def test_threejs_plays_the_baked_clip_as_psd_does(exported, key, clip, tmp_path):
     source, target = exported[key]
     error, keys = baked_clip_errors(source, target, clip, tmp_path)
@@ -179,16 +182,45 @@ def test_the_gltf_form_is_written_too(exported):
     assert not any(c.get("extras", {}).get("psd_baked") for c in others["channels"])  # only the clip asked for
 
 
-def test_exporting_again_changes_no_weight(exported, tmp_path):
-    _, target = exported["figure"]
+def test_helper_joints_bake_as_joint_channels(exported):
+    """The helper joint's rotation and translation at the keys (the clip's own, with its offsets) replace any
+    channel of the clip that drove it; its other channels, and the other clips' joints, are the file's."""
+    source, target = exported["helper"]
+    names = [a.name for a in load_rig(str(target)).scene.animations]  # RiggedFigure's own clip has no name
+    for clip in (BEND_CLIP, "animation_0"):
+        anim = GltfDocument(target).doc["animations"][names.index(clip)]
+        on_foot = sorted((c["target"]["path"], bool(c.get("extras", {}).get("psd_baked")))
+                         for c in anim["channels"] if c["target"].get("node") == FOOT)
+        own = {"animation_0": [("scale", False)], BEND_CLIP: []}[clip]  # RiggedFigure's clip keys every joint's TRS
+        assert on_foot == sorted([("rotation", True), ("translation", True)] + own)
+
+
+def baked_channels(path) -> dict:
+    """(animation, node, path) → the values of every channel an export wrote."""
+    doc = GltfDocument(path)
+    out = {}
+    for a, anim in enumerate(doc.doc.get("animations", [])):
+        for c in anim["channels"]:
+            if c.get("extras", {}).get("psd_baked"):
+                sampler = anim["samplers"][c["sampler"]]
+                out[(a, c["target"]["node"], c["target"]["path"])] = (doc.read_floats(sampler["input"]),
+                                                                      doc.read_floats(sampler["output"]))
+    return out
+
+
+@pytest.mark.parametrize("key", ["figure", "helper"])
+def test_exporting_again_changes_nothing(exported, key, tmp_path):
+    """An exported file exported again has the same channels, key for key: its baked weights are replaced by the
+    same (sampled at the float32 key times it stored: a few float32 steps apart), and its baked helper joints are
+    undone first (psd offsets a helper on top of its own channel: baked twice, the offset would count twice)."""
+    _, target = exported[key]
     again = tmp_path / "again.glb"
-    psd("export", target, "-o", again, "--animation", BEND_CLIP)
-    a, b = load_rig(str(target)), load_rig(str(again))
-    for rig in (a, b):
-        rig.index = [x.name for x in rig.scene.animations].index(BEND_CLIP)
-    assert len(a.scene.animations) == len(b.scene.animations)
-    for t in (0.1, 0.55, 1.3):
-        assert np.array_equal(a.deform(animation=a.index, time=t), b.deform(animation=b.index, time=t))
+    psd("export", target, "-o", again)
+    first, second = baked_channels(target), baked_channels(again)
+    assert first.keys() == second.keys() and first
+    for k in first:
+        assert np.array_equal(first[k][0], second[k][0]), k
+        assert np.allclose(first[k][1], second[k][1], rtol=0, atol=FLOAT32_SLACK), k
 
 
 @pytest.mark.parametrize("rig,shape", [("arm", "twist_pos90"), pytest.param("face", "joy", marks=pytest.mark.slow)])

@@ -16,7 +16,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from three.harness import BEND_CLIP, add_bend_clip, authored_figure, diagonal, largest_distance, psd, psd_pose
+from three.harness import (BEND_CLIP, add_bend_clip, add_helper, authored_figure, diagonal, largest_distance, psd,
+                           psd_pose)
 from viewer import paths
 from viewer.commands.main import main
 from viewer.core.bake import SWEEP_NAME, sweep
@@ -42,8 +43,12 @@ class Exports:
 
     def __getitem__(self, key: str):
         if key not in self.done:
-            source = (add_bend_clip(authored_figure(self.folder / "figure"), self.folder / "figure_bend.glb")
-                      if key == "figure" else paths.bundled_rig(key))
+            if key == "figure":
+                source = add_bend_clip(authored_figure(self.folder / "figure"), self.folder / "figure_bend.glb")
+            elif key == "helper":
+                source = add_helper(self["figure"][0], self.folder / "figure_helper.glb")
+            else:
+                source = paths.bundled_rig(key)
             target = self.folder / f"{key}.usda"
             psd("export", source, "-o", target)
             self.done[key] = (source, target)
@@ -110,7 +115,8 @@ def check_against_psd_pose(source, target, clip: str, folder, *, keys: bool = Tr
     return worst
 
 
-CLIPS = [("arm", SWEEP_NAME), ("face", SWEEP_NAME), ("figure", BEND_CLIP), ("figure", "animation_0")]
+CLIPS = [("arm", SWEEP_NAME), ("face", SWEEP_NAME), ("figure", BEND_CLIP), ("figure", "animation_0"),
+         ("helper", BEND_CLIP)]
 
 
 @pytest.mark.slow

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from three.harness import DEFORM, authored_figure, diagonal, largest_distance, node_binary, psd_pose, three_deform
+from three.harness import (DEFORM, add_helper, authored_figure, diagonal, largest_distance, node_binary, psd_pose,
+                           three_deform)
 from viewer import paths
 from viewer.io.gltf_document import GltfDocument
 from viewer.io.rigs import load_rig
@@ -88,6 +89,14 @@ def test_bundled_rigs_live_in_threejs_as_in_psd(name, tmp_path):
 def test_the_authored_knee_lives_in_threejs_as_in_psd(figure, tmp_path):
     error = check_rig(figure, tmp_path, seed=2)
     assert error <= BOUND, f"figure: three.js is {error:.3g} of the bbox from psd pose"
+
+
+@pytest.mark.slow
+def test_a_helper_joint_lives_in_threejs_as_in_psd(figure, tmp_path):
+    """Version 2 with a helper joint (the foot turns and lifts at knee_100): update() gives it its interpolated
+    offsets on top of its own transform, as psd pose does."""
+    error = check_rig(add_helper(figure, tmp_path / "helper.glb"), tmp_path, seed=3)
+    assert error <= BOUND, f"helper: three.js is {error:.3g} of the bbox from psd pose"
 
 
 def test_the_weights_are_the_cardinal_weights(tmp_path):

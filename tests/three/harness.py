@@ -128,3 +128,26 @@ def add_bend_clip(rig: Path, out: Path) -> Path:
     doc.doc.setdefault("animations", []).append(anim)
     doc.save(out)
     return out
+
+
+#: The helper joint of :func:`add_helper`: RiggedFigure's left foot, which the knee-bend clip does not move.
+FOOT = 10
+
+
+def add_helper(rig: Path, out: Path) -> Path:
+    """``rig`` (the authored figure) as version 2 of the rig format with a helper joint: at knee_100 the left foot
+    turns 25 degrees about its local Z and moves 1 cm up its local Y (docs/rig-format.md: the offsets interpolate
+    with the example's cardinal weight). Written as JSON, the contract, not through an authoring command."""
+    from viewer.io.gltf_document import GltfDocument
+
+    doc = GltfDocument(rig)
+    v1 = doc.doc["extras"]["psd"]
+    q = Rotation.from_rotvec(np.radians(25.0) * np.array([0.0, 0.0, 1.0])).as_quat()
+    doc.doc["extras"]["psd"] = {"version": 2, "meshes": [{"node": v1["mesh_node"]}], "drivers": [{
+        "name": "knee", "axes": v1["axes"], "solver": v1["solver"],
+        "examples": [{"name": e["name"], "pose": e["pose"], "targets": [{"mesh": 0, "target": e["target"]}],
+                      "helpers": [{"joint": FOOT, "joint_name": doc.doc["nodes"][FOOT]["name"],
+                                   "rotation": [float(x) for x in q], "translation": [0.0, 0.01, 0.0]}]}
+                     for e in v1["examples"]]}]}
+    doc.save(out)
+    return out

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 from viewer.commands import arguments
@@ -58,11 +59,9 @@ def choose_clips(rig, which: str) -> tuple[list, str | None]:
 
 
 def run(args) -> int:
-    from viewer.commands.report import warn
     from viewer.core import bake
     from viewer.io.atomic import check_output
-    from viewer.io.rigs import load_rig
-    from viewer.paths import resolve_rig, rig_display_name
+    from viewer.paths import resolve_rig
 
     out = Path(args.out)
     suffix = out.suffix.lower()
@@ -74,6 +73,36 @@ def run(args) -> int:
                        "e.g. 1e-4")
     check_output(out, option="-o")
     source = resolve_rig(args.rig)
+    with tempfile.TemporaryDirectory(prefix="psd-export-") as folder:
+        try:
+            return export(source, out, args.animation, tolerance, Path(folder))
+        except PsdError as e:  # a fault of the unbaked copy is the file's
+            if e.file is not None and Path(e.file).parent == Path(folder):
+                raise PsdError(e.message, file=source, pointer=e.pointer, field=e.field) from None
+            raise
+
+
+def unbaked(source: str, folder: Path) -> str:
+    """``source``, or where it had helper joints baked by an earlier export, a copy in ``folder`` without them (psd
+    offsets helper joints on top of the animation: baked in, they would be offset twice)."""
+    from viewer.io.export_gltf import has_baked_helpers, unbake_helpers
+    from viewer.io.gltf_document import GltfDocument
+
+    doc = GltfDocument(source)
+    if not has_baked_helpers(doc):
+        return source
+    unbake_helpers(doc)
+    return str(doc.save(folder / Path(source).name))
+
+
+def export(source: str, out: Path, which: str, tolerance: float, folder: Path) -> int:
+    from viewer.commands.report import warn
+    from viewer.core import bake
+    from viewer.io.rigs import load_rig
+    from viewer.paths import rig_display_name
+
+    suffix = out.suffix.lower()
+    source = unbaked(source, folder)
     rig = load_rig(source)
     for w in rig.warnings:
         warn(f"{rig_display_name(rig.source)}: {w}")
@@ -86,7 +115,7 @@ def run(args) -> int:
     except PsdError as e:
         raise e.located(file=rig.source, pointer="/extras/psd/" + "/".join(map(str, e.field or ()))) from None
     rig.solve()
-    clips, note = choose_clips(rig, args.animation)
+    clips, note = choose_clips(rig, which)
     if note:
         print(note)
     if suffix in GLTF_SUFFIXES:

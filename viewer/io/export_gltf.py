@@ -6,10 +6,13 @@ Each baked clip (``viewer.core.bake.WeightBake``) becomes, in its animation (a n
 examples' cardinal weights and the file's own blend shapes at theirs (glTF has one weights channel per node, so a
 weights channel the animation had is replaced by the merged one, which carries its values). Joints the clip turns
 that no channel drove (the sweep's) get rotation channels, helper joints rotation and translation channels (the
-animation's with their interpolated offsets; they replace the animation's own channels of those joints). Every channel written carries ``"extras": {"psd_baked":
-true}``. Everything else is kept, ``extras.psd`` included, so the file stays a rig ``psd`` edits and plays live;
-the edit goes through :class:`viewer.io.gltf_document.GltfDocument`, the lossless editor, and is read back as a rig
-before it replaces anything.
+animation's with their interpolated offsets; they replace the animation's own channels of those joints, whose
+samplers stay, named by the mark). Every channel written carries ``"extras": {"psd_baked": {"kind": K}}``, K
+``weights``, ``sweep`` or ``helper`` (then ``"original": S``, the sampler of the joint's own channel, when it had
+one): a later export undoes the helper channels first (:func:`unbake_helpers`), so exporting again changes nothing.
+Everything else is kept, ``extras.psd`` included, so the file stays a rig ``psd`` edits and plays live; the edit goes
+through :class:`viewer.io.gltf_document.GltfDocument`, the lossless editor, and is read back as a rig before it
+replaces anything.
 """
 
 from __future__ import annotations
@@ -51,17 +54,37 @@ def _float32_keys(times: np.ndarray) -> np.ndarray:
     return keep
 
 
-def _set_channel(doc: GltfDocument, anim: dict, node: int, path: str, sampler: dict) -> None:
-    """Make ``sampler`` the one channel of ``anim`` that drives ``node``'s ``path``: channels it replaces are dropped,
-    and so are samplers no channel uses any more (their accessors released: ours are dropped on writing)."""
+def _mark(channel) -> dict | None:
+    """The export's mark on a channel (``extras.psd_baked``), None for the file's own channels."""
+    mark = (channel.get("extras") or {}).get(BAKED_MARK) if isinstance(channel, dict) else None
+    return mark if isinstance(mark, dict) else ({"kind": "weights"} if mark else None)
+
+
+def _set_channel(doc: GltfDocument, anim: dict, node: int, path: str, sampler: dict, kind: str) -> None:
+    """Make ``sampler`` the one channel of ``anim`` that drives ``node``'s ``path``, marked ``{"kind": kind}``: the
+    channels it replaces are dropped, and so are samplers nothing uses any more (their accessors released: ours are
+    dropped on writing). A helper joint's own channel keeps its sampler, named by the mark's ``original`` (psd
+    offsets the helper on top of the animation, so that is what a later export or psd itself must play)."""
     channels = anim.setdefault("channels", [])
     samplers = anim.setdefault("samplers", [])
-    channels[:] = [c for c in channels if not (isinstance(c, dict) and isinstance(c.get("target"), dict)
-                                               and c["target"].get("node") == node and c["target"].get("path") == path)]
+
+    def drives(c) -> bool:
+        return (isinstance(c, dict) and isinstance(c.get("target"), dict) and c["target"].get("node") == node
+                and c["target"].get("path") == path)
+
+    mark: dict = {"kind": kind}
+    if kind == "helper":
+        for c in filter(drives, channels):
+            old = _mark(c)
+            original = c.get("sampler") if old is None else old.get("original")
+            if isinstance(original, int):
+                mark["original"] = original
+    channels[:] = [c for c in channels if not drives(c)]
     samplers.append(sampler)
     channels.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path},
-                     "extras": {BAKED_MARK: True}})
-    used = {c.get("sampler") for c in channels if isinstance(c, dict)}
+                     "extras": {BAKED_MARK: mark}})
+    originals = [m for m in map(_mark, channels) if m is not None and isinstance(m.get("original"), int)]
+    used = {c.get("sampler") for c in channels if isinstance(c, dict)} | {m["original"] for m in originals}
     renumber, kept = {}, []
     for i, s in enumerate(samplers):
         if i in used:
@@ -75,6 +98,30 @@ def _set_channel(doc: GltfDocument, anim: dict, node: int, path: str, sampler: d
     for c in channels:
         if isinstance(c, dict) and c.get("sampler") in renumber:
             c["sampler"] = renumber[c["sampler"]]
+    for m in originals:
+        m["original"] = renumber[m["original"]]
+
+
+def has_baked_helpers(doc: GltfDocument) -> bool:
+    """Whether an earlier export baked helper joints into the file's animations."""
+    return any((_mark(c) or {}).get("kind") == "helper" for a in doc.doc.get("animations", []) if isinstance(a, dict)
+               for c in a.get("channels", []))
+
+
+def unbake_helpers(doc: GltfDocument) -> None:
+    """Undo an earlier export's helper-joint channels in ``doc``: each helper joint plays its own channel again
+    (the mark's ``original``), or none where it had none, so that psd offsets it once (a second export, psd)."""
+    for anim in doc.doc.get("animations", []):
+        if not isinstance(anim, dict):
+            continue
+        kept = []
+        for c in anim.get("channels", []):
+            mark = _mark(c)
+            if mark is None or mark.get("kind") != "helper":
+                kept.append(c)
+            elif isinstance(mark.get("original"), int):
+                kept.append({k: v for k, v in c.items() if k != "extras"} | {"sampler": mark["original"]})
+        anim["channels"] = kept
 
 
 def _animation(doc: GltfDocument, bake) -> dict:
@@ -104,11 +151,14 @@ def add_bakes(doc: GltfDocument, rig, bakes: Sequence) -> None:
             if weights.shape[1] == 0:
                 continue
             out = doc.append_accessor(weights.reshape(-1, 1), target=None, name=f"{label} weights")
-            _set_channel(doc, anim, node, "weights", {"input": source, "output": out, "interpolation": "LINEAR"})
+            _set_channel(doc, anim, node, "weights", {"input": source, "output": out, "interpolation": "LINEAR"},
+                         "weights")
+        helpers = set(bake.translations)
         for path, tracks in (("rotation", bake.nodes), ("translation", bake.translations)):
             for node, values in tracks.items():
                 out = doc.append_accessor(np.asarray(values, np.float32)[keep], target=None, name=f"{label} {path}")
-                _set_channel(doc, anim, int(node), path, {"input": source, "output": out, "interpolation": "LINEAR"})
+                _set_channel(doc, anim, int(node), path, {"input": source, "output": out, "interpolation": "LINEAR"},
+                             "helper" if node in helpers else "sweep")
 
 
 def set_rest_weights(doc: GltfDocument, rig, activations: np.ndarray) -> bool:
@@ -143,6 +193,7 @@ def write_baked_gltf(source: str | os.PathLike, out: str | os.PathLike, rig, bak
     if out.suffix.lower() not in (".glb", ".gltf"):
         raise PsdError(f"{out.name}: expected a .glb or .gltf file name", file=str(out))
     doc = GltfDocument(source)
+    unbake_helpers(doc)
     if rest_activations is not None:
         set_rest_weights(doc, rig, rest_activations)
     add_bakes(doc, rig, bakes)
