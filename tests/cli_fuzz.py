@@ -629,7 +629,10 @@ def _written(case: dict, argv: list[str], path: Path) -> Path | None:
     """The file an edit that exited 0 wrote: its ``-o``, or the rig in place (None: a device, a FIFO)."""
     out = argv[argv.index("-o") + 1] if "-o" in argv else str(path)
     target = path.parent / out
-    return target if target.is_file() else None
+    try:
+        return target if target.is_file() else None
+    except (OSError, ValueError):  # a name no file can have: the edit wrote nothing there (tune found nothing)
+        return None
 
 
 def _post_checks(case: dict, argv: list[str], path: Path, work: Path, before: dict, code: int) -> dict:

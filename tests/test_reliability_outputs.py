@@ -272,3 +272,16 @@ def test_stray_output_a_refused_edit_into_a_new_folder_leaves_no_folder(tmp_path
     with pytest.raises(PsdError, match="the solve would be meaningless; nothing was written"):
         GltfDocument(ARM).save(tmp_path / "sub" / "deeper" / "out.glb", check=refuse)
     assert listing(tmp_path) == []
+
+
+@pytest.mark.parametrize("obj", ["pipe", "b" * 250 + ".obj"], ids=["a FIFO nobody reads", "texture names too long"])
+def test_stray_output_a_textured_obj_that_fails_leaves_neither_its_mtl_nor_its_textures(tmp_path, capsys, monkeypatch,
+                                                                                         obj):
+    """Found by the long fuzz campaign: `pose --obj FIFO` on a textured mesh wrote FIFO.mtl and FIFO_texture_0.png,
+    then the OBJ (nobody reading the FIFO) failed; a 250-byte OBJ name fits but its texture's name does not."""
+    os.mkfifo(tmp_path / "pipe")
+    monkeypatch.setattr(atomic, "FIFO_WAIT_SECONDS", 0.0)
+    textured = paths.assets_dir() / "samples" / "MorphPrimitivesTest" / "glTF-Binary" / "MorphPrimitivesTest.glb"
+    code, _, err = run(capsys, "pose", textured, "--obj", tmp_path / obj, "--vertices", tmp_path / "v.npy")
+    assert "cannot write" in one_error(code, err)
+    assert listing(tmp_path) == ["pipe"]

@@ -52,8 +52,9 @@ def run(args) -> int:
 
         return write_posed_obj(args.obj, rig, positions, request["mode"])
 
-    writes = [(path, write) for path, write in ((args.vertices, vertices), (args.obj, obj)) if path is not None]
-    # a FIFO or device first: its write can still fail after the check (nobody reads it), and then nothing is left
+    writes = [(path, write) for path, write in ((args.obj, obj), (args.vertices, vertices)) if path is not None]
+    # A FIFO or device first, then the OBJ: those can still fail after the check (a FIFO nobody reads; the OBJ's
+    # .mtl and texture names, known only now), and then nothing is left behind.
     for _, write in sorted(writes, key=lambda w: not writes_directly(w[0])):
         print(write())
     return EXIT_OK

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from viewer.errors import PsdError
-from viewer.io.atomic import write_bytes_atomic
+from viewer.io.atomic import StagedOutputs
 from viewer.io.gltf import MAGNITUDE_LIMIT
 
 SCULPT_FORMATS = (".obj", ".glb", ".gltf", ".npy")
@@ -294,7 +294,7 @@ def write_obj(path: str | os.PathLike, positions: np.ndarray, triangles: np.ndar
     (``viewer.core.model.Texture``), also ``NAME.mtl`` and each texture used as ``NAME_texture_K.png`` beside it.
     Returns the side files written."""
     path = Path(path)
-    side: list[str] = []
+    side: dict[str, bytes] = {}
     face_materials = names = mtllib = None
     if uv is not None and texture_ids is not None and textures:
         from viewer.io.images import encode_png
@@ -307,12 +307,15 @@ def write_obj(path: str | os.PathLike, positions: np.ndarray, triangles: np.ndar
         materials = []
         for t in used:
             image_name = f"{path.stem}_texture_{t}.png"
-            write_bytes_atomic(path.parent / image_name, encode_png(textures[t].image))
-            side.append(image_name)
+            side[image_name] = encode_png(textures[t].image)
             materials.append((names[t], image_name))
-        write_bytes_atomic(path.parent / mtllib, mtl_text(materials))
-        side.append(mtllib)
+        side[mtllib] = mtl_text(materials)
         face_materials = per_face
-    write_bytes_atomic(path, obj_text(positions, triangles, comment=comment, objects=objects, uv=uv,
-                                      face_materials=face_materials, materials=names, mtllib=mtllib))
-    return side
+    # One write of all of them (every name checked first; the OBJ first, as a FIFO it may still fail): a failure
+    # leaves neither the OBJ nor its .mtl and textures.
+    with StagedOutputs([path, *(path.parent / name for name in side)]) as staged:
+        staged.write(path, obj_text(positions, triangles, comment=comment, objects=objects, uv=uv,
+                                    face_materials=face_materials, materials=names, mtllib=mtllib))
+        for name, data in side.items():
+            staged.write(path.parent / name, data)
+    return list(side)
