@@ -22,8 +22,16 @@ import sys
 
 import numpy as np
 import pytest
+from three.harness import (
+    BEND_CLIP,
+    add_bend_clip,
+    authored_figure,
+    diagonal,
+    largest_distance,
+    psd,
+    psd_pose,
+)
 
-from three.harness import BEND_CLIP, add_bend_clip, authored_figure, diagonal, largest_distance, psd, psd_pose
 from viewer.commands.main import main
 from viewer.io.gltf_document import GltfDocument
 from viewer.io.rigs import load_rig

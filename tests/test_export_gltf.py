@@ -13,10 +13,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from gltf_validator import issue_set, validate_many
-from three.harness import (BEND_CLIP, FOOT, add_bend_clip, add_helper, authored_figure, diagonal, largest_distance,
-                           psd, psd_pose, three_deform)
+from three.harness import (
+    BEND_CLIP,
+    FOOT,
+    add_bend_clip,
+    add_helper,
+    authored_figure,
+    diagonal,
+    largest_distance,
+    psd,
+    psd_pose,
+    three_deform,
+)
+
 from viewer import paths
 from viewer.commands.main import main
 from viewer.io.gltf_document import GltfDocument
@@ -185,7 +195,7 @@ def test_the_gltf_form_is_written_too(exported):
 def test_helper_joints_bake_as_joint_channels(exported):
     """The helper joint's rotation and translation at the keys (the clip's own, with its offsets) replace any
     channel of the clip that drove it; its other channels, and the other clips' joints, are the file's."""
-    source, target = exported["helper"]
+    _, target = exported["helper"]
     names = [a.name for a in load_rig(str(target)).scene.animations]  # RiggedFigure's own clip has no name
     for clip in (BEND_CLIP, "animation_0"):
         anim = GltfDocument(target).doc["animations"][names.index(clip)]
@@ -256,7 +266,7 @@ def test_the_files_own_blend_shapes_stay_animated(rig, shape, tmp_path):
     psd("export", rig_file, "-o", target)
     error, _ = baked_clip_errors(rig_file, target, "smile", tmp_path / "three", count=30)
     assert error <= TOLERANCE + FLOAT32_SLACK
-    played, info = three_deform({"rig": target, "meshes": [node], "clip": "smile", "times": [1.0]}, tmp_path / "w")
+    _, info = three_deform({"rig": target, "meshes": [node], "clip": "smile", "times": [1.0]}, tmp_path / "w")
     assert info["weights"][0][0][joy] == pytest.approx(1.0)
     assert validate_many([target])[0]["numErrors"] == 0
 
@@ -288,3 +298,15 @@ def test_none_exports_the_rig_at_rest(tmp_path):
     psd("export", "arm", "-o", target, "--animation", "none")
     assert not GltfDocument(target).doc.get("animations")
     assert validate_many([target])[0]["numErrors"] == 0
+
+
+def test_the_sweep_is_added_to_a_file_with_animations(exported, tmp_path):
+    """--animation sweep bakes the generated clip beside the file's own, which stay as they were."""
+    source, _ = exported["figure"]
+    target = tmp_path / "swept.glb"
+    psd("export", source, "-o", target, "--animation", "sweep")
+    before, after = GltfDocument(source).doc["animations"], GltfDocument(target).doc["animations"]
+    assert after[:len(before)] == before and [a.get("name") for a in after[len(before):]] == ["psd_sweep"]
+    sweep_channels = {(c["target"]["node"], c["target"]["path"]) for c in after[-1]["channels"]}
+    knee = load_rig(str(source)).pose_space.axes[0].joint
+    assert sweep_channels == {(knee, "rotation"), (load_rig(str(source)).mesh_node, "weights")}

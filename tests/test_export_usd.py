@@ -15,9 +15,17 @@ import zipfile
 
 import numpy as np
 import pytest
+from three.harness import (
+    BEND_CLIP,
+    add_bend_clip,
+    add_helper,
+    authored_figure,
+    diagonal,
+    largest_distance,
+    psd,
+    psd_pose,
+)
 
-from three.harness import (BEND_CLIP, add_bend_clip, add_helper, authored_figure, diagonal, largest_distance, psd,
-                           psd_pose)
 from viewer import paths
 from viewer.commands.main import main
 from viewer.core.bake import SWEEP_NAME, sweep
@@ -25,7 +33,7 @@ from viewer.io.gltf_document import GltfDocument
 from viewer.io.rigs import load_rig
 
 pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'psd-viewer[usd]')")
-from pxr import Gf, Usd, UsdGeom, UsdShade, UsdSkel, UsdUtils  # noqa: E402
+from pxr import Gf, Usd, UsdGeom, UsdShade, UsdSkel, UsdUtils
 
 #: The issue's bound for BakeSkinning against psd pose, where nothing is interpolated (at the keys).
 BOUND = 1e-5

@@ -12,9 +12,9 @@ import urllib.parse
 import numpy as np
 import pytest
 from PIL import Image
-
 from three.browser import Browser, Server
 from three.harness import ROOT, THREE, psd_pose
+
 from viewer.commands.main import main
 
 #: The share of pixels whose silhouettes must agree (the issue's bound): the two rasterisers antialias the edges

@@ -16,9 +16,17 @@ import subprocess
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from three.harness import (
+    DEFORM,
+    add_helper,
+    authored_figure,
+    diagonal,
+    largest_distance,
+    node_binary,
+    psd_pose,
+    three_deform,
+)
 
-from three.harness import (DEFORM, add_helper, authored_figure, diagonal, largest_distance, node_binary, psd_pose,
-                           three_deform)
 from viewer import paths
 from viewer.io.gltf_document import GltfDocument
 from viewer.io.rigs import load_rig

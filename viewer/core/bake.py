@@ -29,8 +29,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from viewer.core.geometry import bbox_diagonal
-from viewer.core.skinning import bone_matrix
 from viewer.core.model import Scene
+from viewer.core.skinning import bone_matrix
 from viewer.errors import PsdError
 
 #: The default tolerance of a bake, as a fraction of the bounding-box diagonal of the mesh at rest: 0.1 mm on a

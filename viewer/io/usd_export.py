@@ -36,7 +36,6 @@ from types import SimpleNamespace
 import numpy as np
 
 from viewer.core import bake, skeleton, transforms
-from viewer.core.geometry import bbox_diagonal
 from viewer.errors import PsdError
 from viewer.io.atomic import check_output, write_bytes_atomic
 from viewer.io.export_gltf import mesh_target_slices
