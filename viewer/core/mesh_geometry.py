@@ -322,7 +322,7 @@ def collect_geometry(scene: Scene, mesh_node: int) -> tuple[MeshGeometry, list[P
         joints=_joined(jnt, np.uint16) if skinned else None,
         weights=_joined(wgt, np.float32) if skinned else None,
         targets=targets, target_normals=target_normals, target_names=list(mesh.target_names),
-        base_color=np.concatenate(col), primitive_offsets=offsets, largest_deltas=largest,
+        base_color=_joined(col, np.float32), primitive_offsets=offsets, largest_deltas=largest,
         **texturing(uv, tex, scene))
     return geom, warnings
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from viewer.core import deform, modes, posing, rbf, scene_mesh, skeleton, storage
 from viewer.core.frame import ACTIVATION_UNIFORM, ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
-from viewer.core.geometry import bbox_diagonal
+from viewer.core.geometry import bbox_diagonal, value_range
 from viewer.core.mesh_geometry import MeshGeometry, collect_geometry
 from viewer.core.model import Scene
 from viewer.core.posespace import PoseSpace, SolverSettings
@@ -547,8 +547,9 @@ class Rig:
         rest mesh (a skeleton that disagrees with its bind pose).
         """
         p = np.asarray(positions)
-        bad = ~np.isfinite(p).all(axis=1)
-        if bad.any():
+        lo, hi = value_range(p)  # finite exactly when both are: one pass, no temporary
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            bad = ~np.isfinite(p).all(axis=1)
             raise PsdError(f"the deformed mesh has {int(bad.sum())} of {len(p)} vertices that are not finite at this "
                            "pose: a pose value far outside its axis range (extrapolated; clamped poses stay in "
                            "range), or a transform or morph weight too large", file=self.source, field=("pose",))

@@ -74,11 +74,14 @@ def bone_matrix(joint, texels: np.ndarray) -> np.ndarray:
 
 def influence_matrix(joints, weights, joint_count: int) -> scipy.sparse.csr_matrix:
     """The skin weights as a sparse ``(V, J)`` matrix (row v holds vertex v's weights at its joints' columns), so
-    that the blended matrices of every vertex are one sparse product with the bone matrices."""
-    joints = np.asarray(joints, dtype=np.int64)
+    that the blended matrices of every vertex are one sparse product with the bone matrices. Indexed in int32 (what
+    scipy keeps for these sizes anyway): int64 copies were 40 MB of fresh pages at 1M vertices, 0.1-0.2 s here."""
+    joints = np.asarray(joints)
+    index = np.int32 if max(joint_count, joints.size) < np.iinfo(np.int32).max else np.int64
+    joints = joints.astype(index, copy=False)
     v, k = joints.shape
     return scipy.sparse.csr_matrix((np.asarray(weights, dtype=np.float32).ravel(), joints.ravel(),
-                                    np.arange(0, v * k + 1, k)), shape=(v, joint_count))
+                                    np.arange(0, v * k + 1, k, dtype=index)), shape=(v, joint_count))
 
 
 def blend_skin_matrix(joints, weights, texels: np.ndarray, influences: scipy.sparse.csr_matrix | None = None
