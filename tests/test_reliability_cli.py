@@ -391,3 +391,61 @@ def test_a_plain_gltf_opens_in_the_mode_its_pictures_are_captioned_with():
             assert pose_label(rig, None, rig.default_mode).startswith(MODES[state.mode].caption)
         finally:
             state.close()
+
+
+# ------------------------------------------------------------------ edits of a rig psd refuses (the long fuzz run)
+def _far_example(doc):
+    psd = doc["extras"]["psd"]
+    examples = psd["examples"] if "examples" in psd else psd["drivers"][0]["examples"]
+    examples[0]["pose"]["elbow"] = 1e300
+
+
+def _near_duplicate(doc):
+    psd = doc["extras"]["psd"]
+    examples = psd["examples"] if "examples" in psd else psd["drivers"][0]["examples"]
+    twin = json.loads(json.dumps(next(e for e in examples if e["name"] == "twist_pos90")))
+    twin["name"] = "twist_pos90_again"
+    twin["pose"]["twist"] += 1e-4
+    examples.append(twin)
+
+
+@pytest.mark.parametrize("broken", [_far_example, _near_duplicate], ids=["far pose", "near-duplicate example"])
+def test_an_edit_that_cannot_mend_a_refused_rig_refuses_it_with_its_error(tmp_path, capsys, broken):
+    """mirror copies examples and tune --write may store nothing: on a rig psd info refuses they exited 0 and left
+    it refused. Now they refuse with psd info's own message and pointer, and leave the file as it was; an edit that
+    mends it (removing the offending example) is allowed, and its result loads."""
+    rig = edited(tmp_path, "n.glb", broken)
+    info = one_error(*run(capsys, "info", rig)[:3:2])
+    before = rig.read_bytes()
+    reason = info.removeprefix("psd: error: ").split(" (file ")[0]
+    for argv in (("mirror", rig, "--plane", "y"), ("tune", rig, "--write")):
+        code, _out, err = run(capsys, *argv)
+        line = one_error(code, err)
+        assert reason in line and (str(rig) in line or rig.name in line), (argv, line)
+        assert rig.read_bytes() == before
+    offending = "elbow_70" if broken is _far_example else "twist_pos90_again"
+    code, _out, err = run(capsys, "example", "remove", rig, offending)
+    assert code == 0, err
+    assert run(capsys, "info", rig)[0] == 0
+
+
+def test_an_edit_finds_a_mesh_node_by_name_where_its_index_is_stale(tmp_path, capsys):
+    """The face (version 2) with meshes[0].node = 3.5e38: psd info finds the node by the name beside it, and so does
+    example add (it raised IndexError)."""
+    def stale(doc):
+        for psd in (doc["extras"]["psd"], doc["scenes"][0].get("extras", {}).get("psd")):
+            if psd is not None:
+                psd["meshes"][0]["node"] = 3.5e38
+
+    rig = edited(tmp_path, "f.glb", stale, source="face")
+    code, _out, err = run(capsys, "info", rig)
+    assert code == 0, err
+    sculpt = tmp_path / "s.npy"
+    assert run(capsys, "pose", rig, "--pose", "valence=0.09", "--pose", "arousal=-0.5", "--vertices", sculpt)[0] == 0
+    np.save(sculpt, np.load(sculpt) * 1.01)
+    code, out, err = run(capsys, "example", "add", rig, "e", "--pose", "valence=0.09", "--pose", "arousal=-0.5",
+                         "--sculpt", sculpt)
+    assert code == 0 and "wrote" in out, err
+    doc, _ = split_glb(rig.read_bytes())
+    assert isinstance(doc["extras"]["psd"]["meshes"][0]["node"], int)
+    assert run(capsys, "info", rig)[0] == 0

@@ -149,6 +149,31 @@ class PoseSpaceJson:
         self.psd["meshes"].append(self._node_entry(node))
         return len(self.psd["meshes"]) - 1
 
+    def resolve_nodes(self, pose_space) -> None:
+        """Write the node indices the loader found (``pose_space``, by the names beside stale indices: a file whose
+        nodes were renumbered, or an index that is no index at all) over the JSON's, so that edits index the
+        document's nodes as psd reads them. Version 2 only (version 1 has no names to find nodes by)."""
+        if self.version != 2 or pose_space is None:
+            return
+        entries = [m for m in self.psd.get("meshes", []) if isinstance(m, dict)]
+        if len(entries) == len(pose_space.meshes):
+            for entry, node in zip(entries, pose_space.meshes):
+                entry["node"] = int(node)
+        for d in self.drivers():
+            for a in d.get("axes", []):
+                if isinstance(a, dict) and "joint" in a or isinstance(a, dict) and "joint_name" in a:
+                    joint = pose_space.axis(a.get("name")).joint
+                    if joint is not None:
+                        a["joint"] = int(joint)
+            for e in d.get("examples", []):
+                if not isinstance(e, dict) or not isinstance(e.get("helpers"), list):
+                    continue
+                loaded = next((x for x in pose_space.examples if x.name == e.get("name")), None)
+                if loaded is not None and len(loaded.helpers) == len(e["helpers"]):
+                    for entry, helper in zip(e["helpers"], loaded.helpers):
+                        if isinstance(entry, dict):
+                            entry["joint"] = int(helper.joint)
+
     # ------------------------------------------------------------------ lookups
     def axis(self, name: str) -> tuple[dict, dict]:
         """``(driver, axis)`` of axis ``name``."""
@@ -287,10 +312,17 @@ class RigEdit:
             path = paths.bundled_rig(str(path))
         self.path = path
         self.out = out
+        # The document first: its save refuses a file that changed since it was read, so it must have read it no
+        # later than the scene the edit is computed from. A broken file still gets the loader's error, as psd
+        # info gives it.
+        try:
+            self.doc = open_document(path)
+        except PsdError:
+            read_scene(path)
+            raise
         self.scene = read_scene(path)
         self.rig = rig_from_scene(self.scene) if "psd" in self.scene.extras or self.scene.scene_extras.get("psd") \
             else None
-        self.doc = open_document(path)
         extras = self.doc.doc.setdefault("extras", {})
         if not isinstance(extras, dict):
             raise PsdError("the root 'extras' is not an object", file=str(path), pointer="/extras")
@@ -310,6 +342,8 @@ class RigEdit:
                                f"{', '.join(map(str, have))} already (--mesh chooses the meshes only when the first "
                                "axis makes the file a rig)", file=str(path), pointer="/extras/psd")
         self.json = PoseSpaceJson(self.doc, psd)
+        if self.rig is not None:
+            self.json.resolve_nodes(self.rig.pose_space)
         if require == "axes" and not self.json.axis_names():
             raise PsdError("this file has no pose-space axes: add one first (psd axis add)", file=str(path),
                            pointer="/extras/psd")
@@ -342,6 +376,17 @@ class RigEdit:
         json = PoseSpaceJson(self.doc, {})
         return {"version": 2, "meshes": [json._node_entry(n) for n in nodes],
                 "drivers": [{"name": "pose", "axes": [], "examples": [], "solver": dict(NEW_SOLVER)}]}
+
+    def require_solvable(self, why: str) -> None:
+        """Refuse an edit of a rig that does not solve as it is (``psd info`` refuses it) when the edit cannot mend
+        it (mirror copies examples; tune found no setting to store): its own error, and ``why``."""
+        if self.rig is None or self.rig.pose_space is None:
+            return
+        try:
+            self.rig.solved
+        except PsdError as e:
+            raise PsdError(f"{e.message}; {why}", file=e.file or str(self.path), pointer=e.pointer,
+                           field=e.field) from None
 
     def save(self, check: Callable | None = None) -> Path:
         """Write the edit (atomically, after the probe: the written file loads as a rig and every driver solves;

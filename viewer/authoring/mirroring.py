@@ -293,6 +293,7 @@ def mirror(path, *, plane: str = "x", maps: Sequence[tuple[str, str]] = (), out=
     rig, json = edit.rig, edit.json
     if rig.pose_space is None or not rig.pose_space.examples:
         raise PsdError("this rig has no examples to mirror", file=str(path), pointer="/extras/psd")
+    edit.require_solvable("mend it first (psd info shows the same): mirroring copies its examples as they are")
     say = warn or (lambda text: None)
     m = _Plane(rig, plane, tuple(maps) + symmetry.DEFAULT_MAP)
     vertices = VertexMirror(rig, plane, m.name)

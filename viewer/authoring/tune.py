@@ -30,6 +30,9 @@ def tune_text(path, *, kernels=None, write: bool = False, out=None, driver: str 
             edit.json.drivers()[k]["solver"] = solver
             written = True
     text = "\n".join(sections)
+    if write and not written:
+        edit.require_solvable("psd tune --write stored no setting, so the rig still does not solve (psd tune "
+                              "without --write prints the table)")
     if written:
         where = "extras.psd.solver" if len(ps.drivers) == 1 else \
             "the solver of driver(s) " + ", ".join(ps.drivers[k].name for k in chosen)
