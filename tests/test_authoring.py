@@ -47,8 +47,10 @@ def test_a_posed_sculpt_becomes_an_example_that_reproduces_it(tmp_path, capsys):
     original = load_rig(str(FIGURE))
     np.testing.assert_allclose(rig.deform(None, mode="psd"), original.deform(None), atol=1e-6 * diagonal)
     after, _ = split_glb(rig_path.read_bytes())
-    for key in ("nodes", "skins", "animations", "materials", "scenes"):
+    for key in ("nodes", "skins", "animations", "materials"):
         assert json.dumps(after.get(key)) == json.dumps(before.get(key)), key
+    # the scene gains the pose space's copy (version 2, so Blender keeps it), nothing else
+    assert after["scenes"][0].pop("extras")["psd"]["version"] == 2 and after["scenes"] == before["scenes"]
     assert len(after["accessors"]) > len(before["accessors"])
     run(capsys, "example", "remove", rig_path, "knee_90")
     assert "targets" not in split_glb(rig_path.read_bytes())[0]["meshes"][0]["primitives"][0]

@@ -126,6 +126,20 @@ def weight_samplers(doc: dict, mesh: int) -> set[tuple[int, int]]:
             if ch["target"].get("path") == "weights" and ch["target"].get("node") in users}
 
 
+def assert_same_pose_space(scene_copy: dict, root: dict) -> None:
+    """The scene's copy is the root's pose space: the same object for version 2; for a version-1 root, its
+    version-2 form (the same axes, examples, targets, mesh and solver, with node names beside the indices)."""
+    if root.get("version", 1) == 2 or "drivers" in root:
+        assert scene_copy == root, "the scene's copy of extras.psd differs"
+        return
+    assert scene_copy["version"] == 2, "the scene's copy of a version-1 pose space is version 2"
+    a, b = flat_pose_space({"extras": {"psd": scene_copy}}), flat_pose_space({"extras": {"psd": root}})
+    assert a["mesh_node"] == b["mesh_node"] and a["solver"] == b["solver"]
+    assert [{k: v for k, v in x.items() if k != "joint_name"} for x in a["axes"]] == b["axes"]
+    assert [(e["name"], e["pose"], e["targets"]) for e in a["examples"]] == \
+        [(e["name"], e["pose"], e["targets"]) for e in b["examples"]]
+
+
 def assert_lossless(before: dict, after: dict, mesh: int, added: int, *, buffer_uri_may_change: bool = False):
     """``after`` is ``before`` with ``added`` morph targets on mesh ``mesh`` (and extras.psd): nothing else moved."""
     for key in set(before) | set(after):
@@ -135,12 +149,12 @@ def assert_lossless(before: dict, after: dict, mesh: int, added: int, *, buffer_
     simple -= {"accessors", "bufferViews", "buffers", "extras", "meshes", "animations", "scenes"}
     for key in simple:
         assert after.get(key) == before.get(key), f"top-level {key} changed"
-    # the scenes: as they were, but for the copy of a version-2 pose space in the default scene's extras (Blender
-    # keeps scene extras and drops the root's; docs/rig-format.md)
+    # the scenes: as they were, but for the copy of the pose space in the default scene's extras (Blender keeps
+    # scene extras and drops the root's; docs/rig-format.md), version 2 whatever the root's
     scenes = copy.deepcopy(after.get("scenes"))
     for scene in scenes or []:
         if isinstance(scene.get("extras"), dict) and "psd" in scene["extras"]:
-            assert scene["extras"]["psd"] == after["extras"]["psd"], "the scene's copy of extras.psd differs"
+            assert_same_pose_space(scene["extras"]["psd"], after["extras"]["psd"])
             del scene["extras"]["psd"]
             if not scene["extras"] and "extras" not in (before["scenes"][0] if before.get("scenes") else {}):
                 del scene["extras"]

@@ -756,6 +756,7 @@ def test_tune_write_stores_the_best_setting_only(tmp_path, capsys):
     if best.group(2) != "-":
         assert solver["sigma"] == pytest.approx(float(best.group(2)), rel=1e-3)
     del after["extras"]["psd"]["solver"], before["extras"]["psd"]["solver"]
+    assert after["scenes"][0].pop("extras")["psd"]["version"] == 2  # the scene's copy (Blender keeps it)
     assert after == before and after_bin == before_bin
     # the written file solves with it and reports the same lowest setting
     _, again, _ = parse_tune(run(capsys, "tune", rig))

@@ -134,9 +134,6 @@ def test_blender_keeps_the_geometry(figure, tmp_path):
     assert largest_distance(got, want) <= GEOMETRY_BOUND * diagonal(want)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 18 part 4, not yet done: psd writes the pose space to the root extras "
-                                       "only, which Blender's importer never reads, so its export drops it (the "
-                                       "scene's extras, which Blender keeps, hold none)")
 def test_a_rig_exported_by_blender_is_still_a_rig(figure, tmp_path, capsys):
     out = tmp_path / "from_blender.glb"
     blender(tmp_path, glb=figure, export_glb=out)

@@ -4,6 +4,7 @@ everything that counts them: ``mesh.weights``, ``targetNames``, node weights, we
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -394,8 +395,7 @@ class RigEdit:
         what in it is wrong."""
         from viewer.io.rigs import load_rig
 
-        if self.json.version == 2:
-            self.write_scene_copy()
+        self.write_scene_copy()
 
         def probe(path) -> None:
             try:
@@ -411,14 +411,22 @@ class RigEdit:
         return self.doc.save(self.out, check=probe)
 
     def write_scene_copy(self) -> None:
-        """Version 2 is written to the default scene's extras too, so it survives Blender (docs/rig-format.md)."""
+        """The pose space is written to the default scene's extras too, so that it survives Blender, which keeps
+        scene extras and drops the root's (docs/rig-format.md). The copy is version 2 whatever the root's version:
+        Blender renumbers the nodes, and version 2 finds them again by the names beside the indices (a version-1
+        root stays as it is; the loader reads the root first)."""
         scenes = self.doc.doc.get("scenes")
         index = self.doc.doc.get("scene", 0)
         if isinstance(scenes, list) and isinstance(index, int) and 0 <= index < len(scenes) \
                 and isinstance(scenes[index], dict):
             extras = scenes[index].setdefault("extras", {})
             if isinstance(extras, dict):
-                extras["psd"] = self.json.psd
+                if self.json.version == 2:
+                    extras["psd"] = self.json.psd
+                else:
+                    upgraded = PoseSpaceJson(self.doc, copy.deepcopy(self.json.psd))
+                    upgraded.upgrade()
+                    extras["psd"] = upgraded.psd
 
 
 def target_names(mesh: dict, count: int) -> list[str]:
