@@ -7,6 +7,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+# Blender (bpy), installed by setup.sh in a virtual environment of its own, for tests/test_blender_roundtrip.py
+if [ -z "${PSD_BPY_PYTHON:-}" ] && [ -x .venv-bpy/bin/python ]; then
+  export PSD_BPY_PYTHON="$PWD/.venv-bpy/bin/python"
+fi
 args=()
 if [ "${1:-}" = "--quick" ]; then
   shift
