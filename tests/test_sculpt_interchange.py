@@ -134,6 +134,24 @@ def test_a_shape_key_becomes_an_example(tmp_path, capsys):
     assert "--sculpt FILE or --target" in refused(capsys, "example", "add", rig, "x", "--pose", "puff=0.5")
 
 
+def test_a_shape_key_example_keeps_its_helper_joint_offsets(knee, tmp_path, capsys):
+    knee = knee[0]
+    """--target with --helper: the helper's offset is the example's, as with a sculpt (it was dropped)."""
+    from scipy.spatial.transform import Rotation
+
+    run(capsys, "pose", knee, "--pose", "knee_L=60", "--vertices", tmp_path / "at60.npy")
+    np.save(tmp_path / "at60.npy", np.load(tmp_path / "at60.npy") + [0.0, 0.0, 0.01])
+    run(capsys, "example", "add", knee, "knee_60", "--pose", "knee_L=60", "--sculpt", tmp_path / "at60.npy")
+    names = load_rig(knee).geometry.target_names
+    run(capsys, "example", "add", knee, "knee_90", "--pose", "knee_L=90", "--target", names[-1],
+        "--helper", "leg_joint_L_3=20,0,0")
+    rig = load_rig(knee)
+    (example,) = [e for e in rig.pose_space.examples if e.name == "knee_90"]
+    assert len(example.helpers) == 1 and example.helpers[0].joint == rig.joint_index("leg_joint_L_3")
+    np.testing.assert_allclose(Rotation.from_quat(example.helpers[0].rotation).as_euler("xyz", degrees=True),
+                               [20.0, 0.0, 0.0], atol=1e-9)
+
+
 def test_a_pose_space_only_in_scene_extras_is_read_and_renumbered_nodes_found_by_name(knee, tmp_path, capsys):
     """After a Blender export: the root's extras are gone, the scene's kept (version 2 writes both), and the nodes
     renumbered. The rig is still a rig, with a warning that says so."""

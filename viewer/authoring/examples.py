@@ -163,9 +163,10 @@ def check_up_axis(sculpt: np.ndarray, shown: np.ndarray, source) -> None:
                            pointer="option --sculpt")
 
 
-def _example_from_target(edit, name: str, pose, target, d: int, full) -> str:
+def _example_from_target(edit, name: str, pose, target, d: int, full, helpers: Mapping | None = None) -> str:
     """``psd example add --target MORPH``: an existing morph target (by name or index, on the deformed mesh; the
-    first of several meshes that has it) becomes example ``name``'s corrective, in the rest frame as it is."""
+    first of several meshes that has it) becomes example ``name``'s corrective, in the rest frame as it is, with the
+    ``helpers`` offsets as a sculpt's example has them."""
     rig, json = edit.rig, edit.json
     names = rig.geometry.target_names
     count = rig.geometry.target_count
@@ -185,10 +186,13 @@ def _example_from_target(edit, name: str, pose, target, d: int, full) -> str:
         m, span = next((k, t) for k, t in enumerate(rig.geometry.parts.target_slices) if t.start <= index < t.stop)
         local = index - span.start
         json.upgrade()
-    elif len(json.drivers()) > 1:
+    offsets = helper_offsets(rig, helpers or {})
+    if offsets or len(json.drivers()) > 1:
         json.upgrade()
     example = {"name": name, "pose": {k: float(v) for k, v in dict(pose).items()}}
     json.set_targets(example, [(m, local)])
+    if offsets:
+        example["helpers"] = offsets
     json.drivers()[d]["examples"].append(example)
     written = edit.save()
     return f"wrote {written}: example {name!r} (target {index}, {names[index]}) at {pose_text(full)}"
@@ -222,7 +226,7 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
             raise PsdError(f"example {name!r} is at {pose_text(there)}, not {pose_text(full)}: remove it or pick "
                            "another name", file=str(path), pointer="/extras/psd")
     if target is not None:
-        return _example_from_target(edit, name, pose, target, d, full)
+        return _example_from_target(edit, name, pose, target, d, full, helpers)
     if sculpt_path is None:
         raise PsdError("psd example add needs --sculpt FILE (a sculpt at the pose) or --target MORPH (a morph target "
                        "the file has)")
