@@ -103,7 +103,7 @@ def test_the_pose_space_is_kept(exported, key, capsys):
 def baked_clip_errors(source, target, clip: str, folder: Path, *, times=None, count: int = 100, seed: int = 0):
     """three.js playing ``clip`` of ``target`` against psd pose at every key and ``count`` random times; returns
     (largest error / rest diagonal, keys). The truth is ``psd pose SOURCE --animation CLIP --time T`` (the same as
-    of the exported file, but for helper joints, whose baked channels psd would offset again), and for the
+    of the exported file: psd plays a baked helper channel's original), and for the
     generated sweep ``psd pose SOURCE --pose ...`` at the sweep's axis values (an abstract axis has no channel a
     glTF animation could carry: psd shows it at its slider's value, the sweep's players at the baked weights)."""
     from viewer.core.bake import SWEEP_NAME, sweep
@@ -203,6 +203,23 @@ def test_helper_joints_bake_as_joint_channels(exported):
                          for c in anim["channels"] if c["target"].get("node") == FOOT)
         own = {"animation_0": [("scale", False)], BEND_CLIP: []}[clip]  # RiggedFigure's clip keys every joint's TRS
         assert on_foot == sorted([("rotation", True), ("translation", True)] + own)
+
+
+def test_psd_plays_an_exported_file_with_helper_joints_as_it_plays_the_rig(exported):
+    """psd applies helper offsets itself, so on an exported file it plays the joint's own channel the baked
+    channel's mark names (or the joint at rest), not the baked one: ``psd pose --animation`` of the export equals
+    that of the source (the offsets counted once), at the keys and between them."""
+    source, target = exported["helper"]
+    a, b = load_rig(str(source)), load_rig(str(target))
+    diag = rest_diagonal(source)
+    names = [x.name for x in a.scene.animations]
+    for clip in (BEND_CLIP, "animation_0"):
+        index = names.index(clip)
+        end = float(a.scene.animations[index].duration)
+        for t in np.linspace(0.0, end, 7):
+            got = b.deform(animation=[x.name for x in b.scene.animations].index(clip), time=float(t))
+            want = a.deform(animation=index, time=float(t))
+            assert largest_distance(got, want) <= 1e-6 * diag, (clip, t)
 
 
 def baked_channels(path) -> dict:

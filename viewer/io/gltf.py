@@ -740,6 +740,8 @@ class _Loader:
     def _read_animations(self, nodes: list[Node], meshes: list[Mesh]) -> list[Animation]:
         js = self.js
         out = []
+        root_extras = js.doc.get("extras") if isinstance(js.doc.get("extras"), dict) else {}
+        rig = "psd" in root_extras or "psd" in _default_scene_extras(js.doc)[1]
         for a, aj in enumerate(js.array("animations")):
             p = ("animations", a)
             self.where = json_pointer(*p)
@@ -765,6 +767,10 @@ class _Loader:
                     self.warn("CHANNEL_IGNORED", f"channel {c} targets {path!r} of "
                               f"{'no node' if node is None else f'node {node}'}; ignored", json_pointer(*tp))
                     continue
+                if rig:  # psd export's baked helper channels: psd adds the offsets itself (docs/export.md)
+                    si = _unbaked_sampler(cj, si, samplers)
+                    if si is None:
+                        continue
                 channel = self._channel(samplers[si], (*p, "samplers", si), node, path, nodes, meshes, tp)
                 if channel is not None:
                     channels.append(channel)
@@ -848,6 +854,22 @@ def _weights_float64(raw: np.ndarray, component: int) -> np.ndarray:
 def _name(obj: dict, default: str) -> str:
     name = obj.get("name")
     return name if isinstance(name, str) else default
+
+
+def _unbaked_sampler(channel: dict, sampler: int, samplers: list) -> int | None:
+    """The sampler psd plays for a channel of a rig: a helper-joint channel that ``psd export`` baked (marked
+    ``extras.psd_baked.kind == "helper"``) holds the animation with the helper offsets already applied, and psd
+    applies them itself, so it plays the joint's own sampler the mark names (``original``), or none (the joint at
+    rest) where the joint had no channel. Every other channel plays its own sampler."""
+    extras = channel.get("extras")
+    mark = extras.get("psd_baked") if isinstance(extras, dict) else None
+    if not isinstance(mark, dict) or mark.get("kind") != "helper":
+        return sampler
+    original = mark.get("original")
+    if isinstance(original, int) and not isinstance(original, bool) and 0 <= original < len(samplers) \
+            and isinstance(samplers[original], dict):
+        return original
+    return None
 
 
 def _default_scene_extras(doc: dict) -> tuple[int, dict]:
