@@ -197,6 +197,61 @@ def coefficient_blocks(coefficients: np.ndarray) -> np.ndarray:
     return out.reshape(v, groups * 12)
 
 
+class BlockRows:
+    """Per-vertex blocks made a range of rows at a time: the ``(S, floats)`` array :func:`coefficient_blocks` would
+    make whole, for an upload that writes the textures in bands instead of staging a second copy of a large set
+    (1.5 GB, and 4.6 s of fresh pages, for 1M vertices x 128 targets).
+
+    Parameters
+    ----------
+    make : callable(a, b) -> (b - a, floats) array, rows ``a .. b - 1``
+    count, floats : the whole array's shape
+    dtype : float32 or float16
+    """
+
+    def __init__(self, make, count: int, floats: int, dtype):
+        self._make = make
+        self.shape = (int(count), int(floats))
+        self.dtype = np.dtype(dtype)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def rows(self, a: int, b: int) -> np.ndarray:
+        return self._make(a, b)
+
+    @classmethod
+    def of(cls, array: np.ndarray) -> "BlockRows":
+        """An array's rows as they are."""
+        array = np.asarray(array)
+        return cls(lambda a, b: array[a:b], len(array), array.shape[1], array.dtype)
+
+
+def coefficient_rows(coefficients: np.ndarray) -> BlockRows:
+    """:func:`coefficient_blocks` of ``(S, C, 3)`` coefficients as :class:`BlockRows`, each range made by the fast
+    transpose when the rows are a view of target-major deltas (the file's layout), with the same values."""
+    v, c, _ = coefficients.shape
+    groups = activation_groups(c)
+    dtype = np.float16 if coefficients.dtype == np.float16 else np.float32
+    shapes = coefficients.transpose(1, 0, 2)  # (C, S, 3)
+    items = np.dtype((np.void, 12))
+    fast = (coefficients.dtype == np.float32 and not coefficients.flags.c_contiguous and c
+            and shapes.strides[1:] == (12, 4))
+
+    def make(a: int, b: int) -> np.ndarray:
+        if not fast:
+            return coefficient_blocks(coefficients[a:b])
+        # 12-byte vertices moved as one item each (mesh_geometry.vertex_major's transpose), on a range of rows
+        block = np.ascontiguousarray(shapes[:, a:b].view(items).reshape(c, b - a).T).view(np.float32)
+        if c == 4 * groups:
+            return block.reshape(b - a, 12 * groups)
+        out = np.zeros((b - a, 12 * groups), np.float32)
+        out[:, :3 * c] = block.reshape(b - a, 3 * c)
+        return out
+
+    return BlockRows(make, v, 12 * groups, dtype)
+
+
 def activation_groups(count: int) -> int:
     """Number of vec4s that hold ``count`` activations."""
     return max(1, math.ceil(count / 4))

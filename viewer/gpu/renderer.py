@@ -37,7 +37,7 @@ from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
 from viewer.core.geometry import bbox_diagonal
 from viewer.core.shading import LIGHTING_PRESETS, heatmap_sample, heatmap_scale
 from viewer.core.skinning import normal_matrix
-from viewer.core.texels import TEXTURE_BYTE_LIMIT, coefficient_blocks, pack_vec4
+from viewer.core.texels import TEXTURE_BYTE_LIMIT, coefficient_rows, pack_vec4
 from viewer.errors import PsdError
 from viewer.gpu.context import check_errors, clear_errors, parking_framebuffer
 from viewer.gpu.shader_plan import BONE_UNIT, GLLimits, plan_shader
@@ -294,8 +294,8 @@ class MeshRenderer:
         self._index_count = len(indices)
         self._index_buffer = self._buffer(indices)
         check_errors(ctx, "uploading the vertex buffers")
-        data = {"u_coefficients": lambda: coefficient_blocks(static.coefficients),
-                "u_normal_coefficients": lambda: coefficient_blocks(static.normal_coefficients),
+        data = {"u_coefficients": lambda: coefficient_rows(static.coefficients),  # made band by band
+                "u_normal_coefficients": lambda: coefficient_rows(static.normal_coefficients),
                 "u_axis_weights": self._axis_weight_blocks}
         what = {"u_coefficients": "pose-space coefficients", "u_normal_coefficients": "normal coefficients",
                 "u_axis_weights": "weighted-PSD axis weights"}

@@ -18,6 +18,7 @@ from viewer.core.texels import (
     TEXEL_BYTES,
     TEXEL_BYTES_HALF,
     TEXTURE_BYTE_LIMIT,
+    BlockRows,
     plan_vertex_layout,
 )
 from viewer.errors import GLBackendError
@@ -40,26 +41,38 @@ def _upload(ctx: moderngl.Context, block: np.ndarray, what: str) -> moderngl.Tex
     return texture
 
 
-def _upload_rows(ctx: moderngl.Context, data: np.ndarray, layout, index: int, what: str) -> moderngl.Texture:
-    """Texture ``index`` of ``layout``, written straight from ``data``: the full rows as one view, the last partial
-    row zero-padded (``viewer.core.texels.pack_vertex_blocks`` without its copy of a large set)."""
+#: Texels written per call when a texture is uploaded in bands of rows (4 MiB of RGBA32F): the band's rows are made
+#: just before (``BlockRows``), so no second copy of the whole set is staged.
+BAND_TEXELS = 1 << 18
+
+
+def _upload_rows(ctx: moderngl.Context, data: BlockRows, layout, index: int, what: str) -> moderngl.Texture:
+    """Texture ``index`` of ``layout``, written from ``data`` in bands of whole rows, each made from the rows of
+    the vertices it holds, the last partial row zero-padded (``viewer.core.texels.pack_vertex_blocks`` without its
+    copy of a large set)."""
     first, end = layout.texture_vertices(index)
     w, h = layout.texture_size(index)
-    texels = data[first:end].reshape(-1, 4)
-    full = len(texels) // w
+    stride = layout.stride
+    total = (end - first) * stride  # texels of this texture's blocks
     dtype = "f2" if data.dtype == np.float16 else "f4"
     clear_errors(ctx)
     texture = ctx.texture((w, h), 4, dtype=dtype)
     texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
     texture.repeat_x = texture.repeat_y = False
+    band = max(1, BAND_TEXELS // w)
     try:
-        if full:
-            texture.write(texels[:full * w], viewport=(0, 0, w, full))
-        if full < h:
-            tail = np.zeros((w, 4), dtype=data.dtype)
-            tail[: len(texels) - full * w] = texels[full * w:]
-            texture.write(tail, viewport=(0, full, w, 1))
-        check_errors(ctx, f"uploading {what} ({w}x{h} RGBA{16 if dtype == 'f2' else 32}F, {texels.nbytes} bytes)")
+        for r0 in range(0, h, band):
+            r1 = min(h, r0 + band)
+            t0, t1 = r0 * w, min(r1 * w, total)
+            a, b = first + t0 // stride, first + -(-t1 // stride)  # the vertices whose blocks the band holds
+            texels = data.rows(a, b).reshape(-1, 4)[t0 - (a - first) * stride:t1 - (a - first) * stride]
+            if len(texels) < (r1 - r0) * w:  # the last row, zero-padded
+                padded = np.zeros(((r1 - r0) * w, 4), dtype=data.dtype)
+                padded[:len(texels)] = texels
+                texels = padded
+            texture.write(np.ascontiguousarray(texels), viewport=(0, r0, w, r1 - r0))
+        check_errors(ctx, f"uploading {what} ({w}x{h} RGBA{16 if dtype == 'f2' else 32}F, "
+                          f"{total * data.dtype.itemsize * 4} bytes)")
     except BaseException:
         texture.release()
         raise
@@ -72,7 +85,8 @@ class VertexTextures:
     Parameters
     ----------
     ctx : moderngl.Context
-    data : (S, stride * 4) float32 or float16 (RGBA32F or RGBA16F textures)
+    data : (S, stride * 4) float32 or float16 (RGBA32F or RGBA16F textures), or ``viewer.core.texels.BlockRows``
+        making them a range of rows at a time
     limits : GLLimits
     byte_limit : int
         Largest texture in bytes (tests lower it to force a split on a small mesh).
@@ -82,16 +96,19 @@ class VertexTextures:
 
     def __init__(self, ctx: moderngl.Context, data: np.ndarray, *, limits: GLLimits,
                  byte_limit: int = TEXTURE_BYTE_LIMIT, max_textures: int = MAX_SPLIT_TEXTURES, what: str = "data"):
-        data = np.asarray(data)
-        if data.dtype not in (np.float16, np.float32):
-            data = data.astype(np.float32)
-        if data.ndim != 2 or data.shape[1] % 4:
+        if not isinstance(data, BlockRows):
+            data = np.asarray(data)
+            if data.dtype not in (np.float16, np.float32):
+                data = data.astype(np.float32)
+            if data.ndim != 2:
+                raise ValueError(f"{what}: expected (V, 4 k) floats, got shape {data.shape}")
+            data = BlockRows.of(data)
+        if data.shape[1] % 4:
             raise ValueError(f"{what}: expected (V, 4 k) floats, got shape {data.shape}")
         self.layout = plan_vertex_layout(len(data), data.shape[1] // 4, max_size=limits.max_texture_size,
                                          byte_limit=byte_limit, max_textures=max_textures, what=what,
                                          texel_bytes=TEXEL_BYTES_HALF if data.dtype == np.float16 else TEXEL_BYTES)
         self.textures: list[moderngl.Texture] = []
-        data = np.ascontiguousarray(data)
         try:
             for i in range(self.layout.texture_count):
                 self.textures.append(_upload_rows(ctx, data, self.layout, i, f"{what} texture {i}"))

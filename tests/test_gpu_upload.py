@@ -1,0 +1,62 @@
+"""Per-vertex textures uploaded in bands of rows (``viewer.gpu.textures``, ``viewer.core.texels.BlockRows``) hold
+exactly what the whole-array layout puts there: for vertex-major and target-major (the file's layout)
+coefficients, target counts that need padding, half precision, bands of one row and bands that split a vertex's
+block, and sets split over several textures.
+
+Oracle: ``texels.pack_vertex_blocks`` of ``texels.coefficient_blocks`` (the layout the shader's addressing is
+tested against), read back from the textures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from viewer.core import texels
+from viewer.gpu import textures
+from viewer.gpu.shader_plan import GLLimits
+
+
+def _read(texture, dtype) -> np.ndarray:
+    w, h = texture.size
+    return np.frombuffer(texture.read(), dtype=dtype).reshape(h, w, 4)
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("targets, layout_kind, dtype, band", [
+    (8, "target-major", np.float32, 1), (7, "target-major", np.float32, 5), (5, "vertex-major", np.float32, 3),
+    (6, "vertex-major", np.float16, 2), (128, "target-major", np.float32, 1 << 18)])
+def test_banded_upload_holds_the_whole_arrays_layout(gl, monkeypatch, targets, layout_kind, dtype, band):
+    rng = np.random.default_rng(targets)
+    v = 1000
+    per_target = rng.normal(size=(targets, v, 3)).astype(np.float32)
+    coefficients = per_target.transpose(1, 0, 2) if layout_kind == "target-major" else \
+        np.ascontiguousarray(per_target.transpose(1, 0, 2))
+    coefficients = coefficients.astype(dtype) if dtype == np.float16 else coefficients
+    monkeypatch.setattr(textures, "BAND_TEXELS", band)
+    whole = texels.coefficient_blocks(coefficients)
+    stride = whole.shape[1] // 4
+    limits = GLLimits.of(gl)
+    byte_limit = stride * (8 if dtype == np.float16 else 16) * 400  # three textures of at most 400 vertices
+    uploaded = textures.VertexTextures(gl, texels.coefficient_rows(coefficients), limits=limits,
+                                       byte_limit=byte_limit, what="test coefficients")
+    try:
+        layout = uploaded.layout
+        assert layout.texture_count == 3
+        expected = texels.pack_vertex_blocks(whole, layout)
+        for texture, block in zip(uploaded.textures, expected, strict=True):
+            np.testing.assert_array_equal(_read(texture, block.dtype), block)
+    finally:
+        uploaded.release()
+
+
+def test_coefficient_rows_are_the_rows_of_coefficient_blocks():
+    rng = np.random.default_rng(0)
+    per_target = rng.normal(size=(7, 50, 3)).astype(np.float32)
+    for coefficients in (per_target.transpose(1, 0, 2), np.ascontiguousarray(per_target.transpose(1, 0, 2)),
+                         per_target[:, ::2].transpose(1, 0, 2)):
+        rows = texels.coefficient_rows(coefficients)
+        whole = texels.coefficient_blocks(coefficients)
+        assert rows.shape == whole.shape
+        np.testing.assert_array_equal(np.concatenate([rows.rows(a, min(a + 6, len(rows)))
+                                                      for a in range(0, len(rows), 6)]), whole)
