@@ -36,6 +36,18 @@ FRAME_TIME_SMOOTHING = 0.1  # exponential moving average weight of the newest fr
 SCREENSHOT_DIR = "out"
 
 
+def _process_report() -> str:
+    """How long this process has run and its peak resident memory (``/proc`` on Linux; elsewhere unknown)."""
+    try:
+        ticks = int(open("/proc/self/stat").read().rsplit(")", 1)[1].split()[19])  # starttime, field 22
+        uptime = float(open("/proc/uptime").read().split()[0])
+        peak = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+        return f"{uptime - ticks / os.sysconf('SC_CLK_TCK'):.2f} s after the process started, peak resident " \
+               f"{peak / 2**20:.2f} GiB"
+    except (OSError, ValueError, IndexError, StopIteration):
+        return "process age unknown"
+
+
 class ViewerApp:
     """One viewer session.
 
@@ -88,6 +100,8 @@ class ViewerApp:
         self.sweep = None  # (axis name, frames): --sweep moves the axis across its range, as a user dragging it
         self.frame_times: list[float] = []  # seconds between consecutive frames (--frames reports them)
         self._to_present = None  # (texture, rect) of the 3-D view to copy onto the window this frame
+        self._started = time.perf_counter()
+        self._first_picture: float | None = None  # seconds from _started to the first picture of the mesh
 
     # ============================================================== --sweep and frame times
     def set_sweep(self, axis: str, frames: int) -> None:
@@ -270,8 +284,8 @@ class ViewerApp:
         # A scripted run waits for the worker each frame (reproducible pictures); a sweep is a user dragging a
         # slider, who does not wait: its frame times are the ones a user sees.
         wait = self.deterministic and self.sweep is None
-        if wait:
-            self.state.wait_idle()
+        if wait:  # (a refinement in the background, a large rig's normal deltas, is not waited for frame by frame)
+            self.state.wait_idle(background=False)
         self.state.poll()
         if self.script is not None:
             try:
@@ -282,7 +296,7 @@ class ViewerApp:
                 self.exit_code = 1
                 self._exit = True
             if wait:
-                self.state.wait_idle()
+                self.state.wait_idle(background=False)
         if self.sweep is not None:
             self._sweep_step()
         runner = hello_imgui.get_runner_params()
@@ -299,8 +313,8 @@ class ViewerApp:
         self.frame_index += 1
         last = self.frames is not None and self.frame_index >= self.frames
         if last and self.screenshot:
-            if not wait:
-                self.state.wait_idle()  # the picture of the last pose, not of whatever the worker had finished
+            # the picture of the last pose, refinements included, not of whatever the worker had finished
+            self.state.wait_idle()
             self.state.request_screenshot(self.screenshot)
         if last or self._exit:
             hello_imgui.get_runner_params().app_shall_exit = True
@@ -329,6 +343,12 @@ class ViewerApp:
             texture = self.viewport.render(state, (fw, fh), antialias=antialias)
         except PsdError as e:
             state.report_error(f"rendering failed: {e}")
+        if texture is not None:
+            state.picture_drawn()
+        if texture is not None and self._first_picture is None:  # (what psd view's opening time is measured by)
+            self._first_picture = time.perf_counter() - self._started
+            state.info(f"first picture of {state.rig_name}: {_process_report()}, {self._first_picture:.2f} s after "
+                       "the window was made")
         self.viewport_rect = (int(origin.x * scale.x), int(origin.y * scale.y), fw, fh)
         # Copied onto the window under this (transparent) panel just before ImGui draws (_present_view).
         self._to_present = (texture, self.viewport_rect) if texture is not None else None

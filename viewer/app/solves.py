@@ -10,13 +10,17 @@ import dataclasses
 import time
 from collections.abc import Callable
 
-from viewer.app.worker import Job, Worker
+from viewer.app.worker import Cancelled, Job, Worker
 from viewer.core.frame import StaticInputs
 from viewer.core.modes import MODES, Mode
 from viewer.core.posespace import SolverSettings
 from viewer.core.rig import Rig
 
 PREPARED_CACHE = 6  # solved (mode, settings) pairs kept, so switching modes back and forth does not re-solve
+#: A rig of at least this many vertices x morph targets whose normal deltas must be derived (the file has none)
+#: is shown first without them, its correctives shading like the rest mesh, while they are derived in the
+#: background (Prepared.normals): 1M x 128 took 25-30 s to derive, the rest of opening it a few seconds.
+DEFER_NORMALS_VERTEX_TARGETS = 8_000_000
 
 
 @dataclasses.dataclass
@@ -28,6 +32,7 @@ class Prepared:
     mode: Mode
     static: StaticInputs
     seconds: float  # how long preparing took
+    normals: bool = True  # False: the normal deltas are still being derived (the static has none meanwhile)
 
 
 def prepared_key(generation: int, mode: str, solvers, storage=None) -> tuple:
@@ -57,9 +62,13 @@ class SolveCache:
         self.warn = warn
         self.prepared: dict[tuple, Prepared] = {}
         self._pending: set[tuple] = set()
+        self._unrefined: list[tuple[Prepared, Callable[[], int], int]] = []  # shown without normals, and the
+        # picture count (tick) when they landed
+        self.pictures = 0  # pictures of the mesh drawn so far (the window counts them: ViewerState.picture_drawn)
 
     def clear(self) -> None:
         self.prepared.clear()
+        self._unrefined.clear()
 
     def request(self, base: Rig, generation: int, mode: str, solver,
                 current: Callable[[], int]) -> None:
@@ -82,8 +91,9 @@ class SolveCache:
                 rig.solve(progress=progress)
                 if rig.pose_space.examples:
                     rig.example_activations(rig.pose_space.default_pose())  # builds the cardinal basis here too
-            static = rig.static_inputs(m.kind)
-            return Prepared(key, rig, m, static, time.perf_counter() - t0)
+            normals = not defer_normals(rig, m.kind)
+            static = rig.static_inputs(m.kind, normals=normals)
+            return Prepared(key, rig, m, static, time.perf_counter() - t0, normals=normals)
 
         def done(prep: Prepared):
             self._pending.discard(key)
@@ -92,6 +102,8 @@ class SolveCache:
             self.prepared[key] = prep
             while len(self.prepared) > PREPARED_CACHE:
                 self.prepared.pop(next(iter(self.prepared)))
+            if not prep.normals:
+                self._unrefined.append((prep, current, self.pictures))
             if m.kind == "psd":
                 d = prep.rig.solved.diagnostics
                 cond = f", condition number {d.condition_number:.3g}" if d is not None else ""
@@ -104,6 +116,42 @@ class SolveCache:
 
         label = f"solving {m.label}" if m.kind == "psd" else f"preparing {m.label}"
         self.worker.submit(label, work, done, failed)
+
+    def tick(self, *, now: bool = False) -> None:
+        """Start deriving the normal deltas of views shown without them (main thread, once per frame): once a
+        picture has been drawn since they landed (their first picture is not slowed by the worker taking the
+        second core and the memory bandwidth), or at once with ``now``."""
+        waiting = []
+        for prep, current, pictures in self._unrefined:
+            if not (now or self.pictures > pictures):
+                waiting.append((prep, current, pictures))
+            elif prep.key[0] == current() and self.prepared.get(prep.key) is prep:
+                self._derive_normals(prep, current)
+        self._unrefined = waiting
+
+    def _derive_normals(self, prep: Prepared, current: Callable[[], int]) -> None:
+        """The refinement of a view shown without normal deltas: derive them in the background (stopping when the
+        window closes or another file is opened), then replace the view with one that has them."""
+        def work(job: Job):
+            t0 = time.perf_counter()
+
+            def progress(fraction: float) -> None:
+                job.progress = fraction
+                job.check()
+                if prep.key[0] != current():
+                    raise Cancelled(job.what)
+
+            prep.rig.geometry.normal_deltas(progress=progress)
+            static = prep.rig.static_inputs(prep.mode.kind)
+            return dataclasses.replace(prep, static=static, seconds=time.perf_counter() - t0, normals=True)
+
+        def done(full: Prepared):
+            if full.key[0] == current() and self.prepared.get(full.key) is prep:
+                self.prepared[full.key] = full
+                self.info(f"derived the normal deltas of {full.rig.geometry.target_count} morph targets in "
+                          f"{full.seconds:.1f} s; shading them now")
+
+        self.worker.submit("deriving normal deltas", work, done, background=True)
 
     def find(self, generation: int, mode: str, solver: SolverSettings, storage=None) -> Prepared | None:
         """The prepared view of ``mode`` if solved, else the last prepared one of that mode, else of that kind."""
@@ -123,3 +171,11 @@ class SolveCache:
             return self.prepared[key]
         psd = [p for k, p in self.prepared.items() if k[0] == generation and p.mode.kind == "psd"]
         return psd[-1] if psd else None
+
+
+def defer_normals(rig: Rig, kind: str) -> bool:
+    """Whether a view of ``rig`` is shown first without normal deltas (:data:`DEFER_NORMALS_VERTEX_TARGETS`):
+    the kinds that blend morph targets, on a large rig whose normal deltas are not known yet."""
+    g = rig.geometry
+    return (kind in ("psd", "blend") and not g.normals_known
+            and g.vertex_count * g.target_count >= DEFER_NORMALS_VERTEX_TARGETS)

@@ -33,7 +33,7 @@ log = logging.getLogger("psd.viewer")
 
 NUDGE_FRACTION = 0.01  # one arrow-key press moves an axis by 1 % of its range (10 % with shift)
 SWEEP_SAMPLES = 65  # points along the activation sweep curve
-FRAMING_VERTEX_POSES = 16_000_000  # the framing deforms at most this many vertices x poses (every example below)
+FRAMING_VERTEX_POSES = 4_000_000  # the framing deforms at most this many vertices x poses (every example below)
 MAX_MESSAGES = 200  # log lines kept for the in-window log
 class ViewerState:
     """Everything the viewer shows, and every change a user can make.
@@ -106,8 +106,9 @@ class ViewerState:
         self.solves.clear()
         self._frame_cache.clear()
         self._sweep_cache = None
-        self.camera = self._framing_camera()
         self.generation += 1
+        self._example_cloud = None  # (generation, animation, time) and the examples' framing points
+        self.camera = self._framing_camera()
         self._request(self.mode)
         if self.split:
             self._request(self.compare_mode)
@@ -505,20 +506,25 @@ class ViewerState:
 
     def _framing_camera(self, aspect: float = 1.0) -> Camera:
         """A camera fitted to the mesh at the shown pose and at every example (skinning only: correctives are
-        small), so posing does not leave the frame (:func:`fit_camera`)."""
+        small), so posing does not leave the frame (:func:`fit_camera`). The examples' points are kept for the
+        file, animation and time, so framing again (the first frame's aspect, the F key) deforms the shown pose
+        only: a 1M-vertex rig was deformed at 17 poses twice on opening, 6 s."""
         rig = self.base_rig
-        names = list(rig.example_names)
-        most = max(1, FRAMING_VERTEX_POSES // max(rig.vertex_count, 1))  # a big rig frames at a spread of examples
-        if len(names) > most:
-            names = [names[i] for i in np.linspace(0, len(names) - 1, most).round().astype(int)]
-        poses = [self._request_pose() or None] + [rig.example_pose(n) for n in names]
-        clouds = []
-        for pose in poses:
-            try:
-                clouds.append(framing_sample(rig.deform(pose, mode="ssd", animation=self.animation, time=self.time)))
-            except PsdError:
-                clouds.append(framing_sample(rig.geometry.positions))
+        key = (self.generation, self.animation, self.time)
+        if self._example_cloud is None or self._example_cloud[0] != key:
+            names = list(rig.example_names)
+            most = max(1, FRAMING_VERTEX_POSES // max(rig.vertex_count, 1))  # a big rig: a spread of examples
+            if len(names) > most:
+                names = [names[i] for i in np.linspace(0, len(names) - 1, most).round().astype(int)]
+            self._example_cloud = (key, [self._framing_points(rig.example_pose(n)) for n in names])
+        clouds = [self._framing_points(self._request_pose() or None)] + self._example_cloud[1]
         return fit_camera(np.concatenate(clouds), aspect=aspect)
+
+    def _framing_points(self, pose) -> np.ndarray:
+        try:
+            return framing_sample(self.base_rig.deform(pose, mode="ssd", animation=self.animation, time=self.time))
+        except PsdError:
+            return framing_sample(self.base_rig.geometry.positions)
 
     def frame_mesh(self, aspect: float | None = None) -> None:
         """Fit the camera to the mesh (the F key); ``aspect`` defaults to the last drawn (half) viewport's."""
@@ -569,11 +575,21 @@ class ViewerState:
     def poll(self) -> None:
         """Install finished worker results and look at live-linked sculpt files (main thread, once per frame)."""
         self.worker.poll()
+        self.solves.tick()
         self.sculpting.poll()
 
-    def wait_idle(self, timeout: float = 120.0) -> None:
-        """Block until the worker has finished everything queued, then install it (scripts and ``--frames``)."""
-        self.worker.wait_idle(timeout)
+    def wait_idle(self, timeout: float = 120.0, *, background: bool = True) -> None:
+        """Block until the worker has finished everything queued, then install it (scripts and ``--frames``);
+        ``background=False`` leaves refinements running (``Job.background``: a large rig's normal deltas), else
+        they are started first if the window has not drawn a picture yet."""
+        if background:
+            self.worker.wait_idle(timeout, background=False)
+            self.solves.tick(now=True)
+        self.worker.wait_idle(timeout, background=background)
+
+    def picture_drawn(self) -> None:
+        """The window drew a picture of the mesh (refinements wait for the first: ``SolveCache.tick``)."""
+        self.solves.pictures += 1
 
     def close(self) -> None:
         self.worker.close()

@@ -60,6 +60,10 @@ class Viewport:
         if key in self.failed:
             return None
         r = self.renderers.get(key)
+        if r is not None and r.static is not prepared.static:  # the view was refined (its normal deltas landed)
+            self.renderers.pop(key).release()
+            self._frames.pop(key, None)
+            r = None
         if r is None:
             try:
                 r = MeshRenderer(self.ctx, prepared.static)

@@ -18,6 +18,10 @@ from viewer.errors import PsdError
 log = logging.getLogger("psd.viewer")
 
 
+class Cancelled(Exception):
+    """Raised inside a job's work to stop it (the window is closing, or its file was replaced); not an error."""
+
+
 @dataclasses.dataclass
 class Job:
     """Work running on the worker thread."""
@@ -28,6 +32,15 @@ class Job:
     progress: float | None = None  # fraction reported by the work (Rig.solve(progress=...)), None until the first
     on_done: Callable | None = None
     on_fail: Callable | None = None
+    #: A refinement of what is shown already (the normals of a large rig's correctives): frames of a scripted run
+    #: do not wait for it (Worker.wait_idle(background=False)), and closing the window stops it.
+    background: bool = False
+    closing: threading.Event | None = None
+
+    def check(self) -> None:
+        """Stop here (:class:`Cancelled`) when the window is closing: long work calls it between its steps."""
+        if self.closing is not None and self.closing.is_set():
+            raise Cancelled(self.what)
 
     @property
     def elapsed(self) -> float:
@@ -48,11 +61,14 @@ class Worker:
         self._lock = threading.Lock()
         self._report_error = report_error
         self.jobs: list[Job] = []
+        self.closing = threading.Event()
 
     def submit(self, what: str, work: Callable[[Job], object], on_done: Callable | None = None,
-               on_fail: Callable | None = None) -> Job:
-        """Run ``work(job)`` on the worker; the job exists before the work starts, so no progress report is lost."""
-        job = Job(what, None, time.perf_counter(), on_done=on_done, on_fail=on_fail)
+               on_fail: Callable | None = None, *, background: bool = False) -> Job:
+        """Run ``work(job)`` on the worker; the job exists before the work starts, so no progress report is lost.
+        ``background``: a refinement (see :attr:`Job.background`)."""
+        job = Job(what, None, time.perf_counter(), on_done=on_done, on_fail=on_fail, background=background,
+                  closing=self.closing)
         with self._lock:
             job.future = self._executor.submit(work, job)
             self.jobs.append(job)
@@ -70,6 +86,8 @@ class Worker:
         for job in finished:
             try:
                 result = job.future.result()
+            except (Cancelled, concurrent.futures.CancelledError):
+                continue
             except PsdError as e:
                 self._report_error(f"{job.what} failed: {e}")
                 if job.on_fail:
@@ -84,11 +102,15 @@ class Worker:
             if job.on_done:
                 job.on_done(result)
 
-    def wait_idle(self, timeout: float = 120.0) -> None:
-        """Block until everything queued has finished, then install it (scripts and ``--frames``)."""
+    def wait_idle(self, timeout: float = 120.0, *, background: bool = True) -> None:
+        """Block until everything queued has finished, then install it (scripts and ``--frames``); without
+        ``background``, refinements (:attr:`Job.background`) are not waited for."""
         deadline = time.perf_counter() + timeout
-        while self.jobs and time.perf_counter() < deadline:
-            for job in list(self.jobs):
+        while time.perf_counter() < deadline:
+            waiting = [job for job in self.jobs if background or not job.background]
+            if not waiting:
+                break
+            for job in waiting:
                 try:
                     job.future.result(timeout=max(0.0, deadline - time.perf_counter()))
                 except Exception:  # noqa: BLE001 — reported by poll()
@@ -96,4 +118,6 @@ class Worker:
             self.poll()
 
     def close(self) -> None:
+        """Stop: queued jobs are dropped, and running ones that check (:meth:`Job.check`) stop at their next step."""
+        self.closing.set()
         self._executor.shutdown(wait=False, cancel_futures=True)

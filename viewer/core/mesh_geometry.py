@@ -17,6 +17,7 @@ something renders: ``psd pose`` never needs them.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse
@@ -98,15 +99,21 @@ class MeshGeometry:
         """``(V, T, 3) float32``, all targets of a vertex together (a copy, made by a fast transpose)."""
         return vertex_major(self.targets)
 
-    def normal_deltas(self) -> np.ndarray:
-        """``(T, V, 3) float32`` normal deltas: the file's, else derived once (and kept) from the position deltas."""
+    def normal_deltas(self, progress: Callable[[float], None] | None = None) -> np.ndarray:
+        """``(T, V, 3) float32`` normal deltas: the file's, else derived once (and kept) from the position deltas.
+        ``progress`` receives the fraction of targets done while deriving (and may raise to stop)."""
         if self.target_normals is not None:
             return self.target_normals
         if self._derived_normals is None:
-            out = derived_normal_deltas(self.positions, self.indices, self.targets)
+            out = derived_normal_deltas(self.positions, self.indices, self.targets, progress=progress)
             out.flags.writeable = False
             self._derived_normals = out
         return self._derived_normals
+
+    @property
+    def normals_known(self) -> bool:
+        """Whether :meth:`normal_deltas` returns at once (the file has them, or they were derived)."""
+        return self.target_normals is not None or self._derived_normals is not None or not self.target_count
 
 
 def vertex_major(per_shape: np.ndarray) -> np.ndarray:
@@ -186,7 +193,8 @@ def _unit(acc: np.ndarray) -> np.ndarray:
     return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
 
 
-def derived_normal_deltas(positions, indices, deltas) -> np.ndarray:
+def derived_normal_deltas(positions, indices, deltas, *, progress: Callable[[float], None] | None = None
+                          ) -> np.ndarray:
     """Normal deltas of each shape: normals of the displaced mesh minus the rest normals, as
     ``viewer.core.geometry.vertex_normals`` computes both (area-weighted face normals, summed per vertex).
 
@@ -199,6 +207,7 @@ def derived_normal_deltas(positions, indices, deltas) -> np.ndarray:
     positions : (V, 3) float
     indices : (T, 3) integer
     deltas : (K, V, 3) float, position deltas of K shapes
+    progress : callable(fraction), optional: called after each shape or block of shapes (it may raise to stop)
 
     Returns
     -------
@@ -257,6 +266,8 @@ def derived_normal_deltas(positions, indices, deltas) -> np.ndarray:
             block = np.asarray(deltas[k:k + chunk], dtype=np.float32)
             dense(k, block)
             k += len(block)
+        if progress is not None:
+            progress(k / k_count)
     return out
 
 
