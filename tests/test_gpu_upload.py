@@ -60,3 +60,23 @@ def test_coefficient_rows_are_the_rows_of_coefficient_blocks():
         assert rows.shape == whole.shape
         np.testing.assert_array_equal(np.concatenate([rows.rows(a, min(a + 6, len(rows)))
                                                       for a in range(0, len(rows), 6)]), whole)
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("a, b", [(0, 1), (399, 401), (123, 877), (999, 1000)])
+def test_rewriting_a_range_of_vertices_writes_their_new_values_and_keeps_the_rest(gl, monkeypatch, a, b):
+    rng = np.random.default_rng(a)
+    per_target = rng.normal(size=(7, 1000, 3)).astype(np.float32)
+    coefficients = per_target.transpose(1, 0, 2)  # target-major rows: views of per_target
+    monkeypatch.setattr(textures, "BAND_TEXELS", 3)
+    stride = texels.coefficient_blocks(coefficients).shape[1] // 4
+    uploaded = textures.VertexTextures(gl, texels.coefficient_rows(coefficients), limits=GLLimits.of(gl),
+                                       byte_limit=stride * 16 * 400, what="test coefficients")
+    try:
+        per_target[3, a:b] += 1.0  # a target replaced in place over those vertices
+        uploaded.rewrite(texels.coefficient_rows(coefficients), a, b)
+        expected = texels.pack_vertex_blocks(texels.coefficient_blocks(coefficients), uploaded.layout)
+        for texture, block in zip(uploaded.textures, expected, strict=True):
+            np.testing.assert_array_equal(_read(texture, np.float32), block)
+    finally:
+        uploaded.release()

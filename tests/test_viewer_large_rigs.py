@@ -102,3 +102,117 @@ def test_the_viewport_rebuilds_a_refined_views_renderer(gl, large):
         assert refined is not preview and refined.static is large.view("main").static
     finally:
         view.release()
+
+
+def _save_sculpt(path, points) -> None:
+    time.sleep(0.02)  # a new mtime even on coarse clocks
+    np.save(path, points)
+
+
+def _wait_for_import(state, link, count, seconds=60.0) -> None:
+    started = time.perf_counter()
+    while link.imports < count and time.perf_counter() - started < seconds:
+        state.poll()
+        time.sleep(0.02)
+    assert link.imports == count, state.error
+
+
+def _linked(state, example: str, tmp_path):
+    """The state at ``example``'s pose with a live link to a sculpt file of the mesh as shown there: ``(link, pose,
+    posed mesh, sculpt path)``."""
+    from viewer.app.sculpting import LiveLink, _stamp
+
+    state.wait_idle()
+    pose = state.base_rig.example_pose(example)
+    state.pose = dict(pose)
+    posed = state.base_rig.deform(pose)
+    sculpt = tmp_path / "sculpt.npy"
+    np.save(sculpt, posed)
+    link = LiveLink(example, str(sculpt), pose, "posed", _stamp(str(sculpt)))
+    state.sculpting.links[link.example] = link
+    return link, pose, posed, sculpt
+
+
+def test_the_live_link_replaces_a_mapped_rigs_target_in_memory_then_writes_the_file(tmp_path, monkeypatch):
+    """A rig mapped copy-on-write (what psd view opens): a re-imported sculpt replaces the example's target in
+    place, with no reload (the generation stays) and no copy of the other targets, and the file written behind
+    it holds what is shown."""
+    from viewer.io import gltf_container
+
+    monkeypatch.setattr(gltf_container, "MAP_MIN_BYTES", 0)
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 2000, 6)
+    state = ViewerState(load_rig(path, whole_scene=True, editable=True), str(path))
+    try:
+        link, pose, posed, sculpt = _linked(state, "example_2", tmp_path)
+        state.sculpting.add_example("example_2", str(sculpt))  # an existing example: refused, the file unchanged
+        state.wait_idle()
+        assert "exists already" in (state.error or "")
+        state.error = None
+        generation, targets = state.generation, state.base_rig.geometry.targets
+        bulge = posed.copy()
+        bulge[900:1100] += np.array([0.0, 0.004, 0.002], np.float32)
+        _save_sculpt(sculpt, bulge)
+        _wait_for_import(state, link, 1)
+        assert state.generation == generation and state.base_rig.geometry.targets is targets  # no reload
+        assert state.replaced_vertices and "re-imported sculpt.npy into example_2" in state.messages[-1][1]
+        shown = state.base_rig.deform(pose)
+        state.wait_idle()  # the saver has written the file
+        on_disk = load_rig(path)
+        np.testing.assert_array_equal(on_disk.geometry.targets[2], state.base_rig.geometry.targets[2])
+        np.testing.assert_allclose(shown, bulge, atol=1e-5)
+        np.testing.assert_array_equal(on_disk.deform(pose), shown)
+        assert state.error is None
+    finally:
+        state.close()
+
+
+def test_the_live_link_edits_and_reloads_a_rig_read_into_memory(tmp_path):
+    """A small file is read, not mapped: its targets cannot be written in place, so a re-import is the edit and
+    reload it always was."""
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 2000, 6)
+    state = ViewerState(load_rig(path, whole_scene=True, editable=True), str(path))
+    try:
+        link, pose, posed, sculpt = _linked(state, "example_1", tmp_path)
+        generation = state.generation
+        bulge = posed.copy()
+        bulge[100:200] += np.float32(0.003)
+        _save_sculpt(sculpt, bulge)
+        _wait_for_import(state, link, 1)
+        state.wait_idle()
+        assert state.generation > generation  # reloaded
+        np.testing.assert_allclose(state.base_rig.deform(pose), bulge, atol=1e-5)
+    finally:
+        state.close()
+
+
+@pytest.mark.gl
+def test_the_viewport_uploads_the_replaced_vertices_into_the_renderer_it_has(gl, tmp_path, monkeypatch):
+    from viewer.app.viewport import Viewport
+    from viewer.io import gltf_container
+
+    monkeypatch.setattr(gltf_container, "MAP_MIN_BYTES", 0)
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 2000, 6)
+    state = ViewerState(load_rig(path, whole_scene=True, editable=True), str(path))
+    view = Viewport(gl)
+    try:
+        state.wait_idle()
+        state.pose = dict(state.base_rig.example_pose("example_3"))
+        assert view.render(state, (64, 64), antialias=False) is not None
+        before = state.base_rig.deform(state.pose)
+        renderer, draws = view.renderers[state.view("main").key], view.draws
+        g = state.base_rig.geometry
+        delta = np.asarray(g.targets[3]).copy()
+        delta[500:700] *= 3.0
+        a, b = g.replace_target(3, delta)
+        state.targets_replaced(a, b)
+        view.render(state, (64, 64), antialias=False)
+        assert view.renderers[state.view("main").key] is renderer and view.draws == draws + 1  # drawn, not rebuilt
+        after = state.base_rig.deform(state.pose)
+        assert np.abs(after - before).max() > 1e-3  # the new target shows, on the CPU and (uploaded) on the GPU
+        np.testing.assert_allclose(renderer.read_positions(), after, atol=1e-5)
+    finally:
+        view.release()
+        state.close()

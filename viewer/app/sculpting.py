@@ -9,14 +9,24 @@ frame, at most every :data:`POLL_SECONDS`) looks at the files' modification time
 stayed the same for one more poll (the DCC has finished writing it), the sculpt is read again, its corrective
 replaces the example's own (``example_add(..., replace=True)``, same target), and the rig is re-solved. A file
 that cannot be read (half written, welded) is reported once and retried at its next change.
+
+On a rig loaded ``editable`` (``psd view``: a large file mapped copy-on-write) whose views all blend the targets
+themselves, a re-import is done in memory first (:meth:`Sculpting._reimport`): the new corrective replaces the
+target in place (``MeshGeometry.replace_target``; the Lagrange form needs no new solve, as the example's pose did
+not change), the window uploads the vertices it changed, and the file is written behind it on a worker of its own
+(``ViewerState.saver``), with no reload: a 1M x 128 rig shows the new shape in about a second instead of after
+writing and reloading 1.6 GB and solving and uploading it all again.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 import time
 from pathlib import Path
+
+import numpy as np
 
 POLL_SECONDS = 0.1  # how often the live link looks at the sculpt files
 
@@ -33,6 +43,17 @@ class LiveLink:
     pending: tuple[int, int] | None = None  # a changed stamp seen once, imported when seen again unchanged
     imports: int = 0
     last_error: str | None = None
+    saving: object | None = None  # the saver's job writing the last in-memory re-import into the file
+
+
+def _background_priority() -> None:
+    """Run the calling thread (the saver's) at the lowest CPU priority where the system sets it per thread
+    (Linux): writing a 1.6 GB rig takes half a minute of a core, which the next re-import and its frames need
+    more."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):
+        pass
 
 
 def _stamp(path: str) -> tuple[int, int] | None:
@@ -51,6 +72,9 @@ class Sculpting:
         self.links: dict[str, LiveLink] = {}
         self._last_poll = 0.0
         self._busy = False  # an import is on the worker: no second one until it has finished
+        # In-memory re-imports not written into the file yet, with the picture count when they landed: written by
+        # the saver once a picture shows them (their upload and first draw do not share the cores with the write).
+        self._unsaved: dict[str, tuple[LiveLink, int]] = {}
         # The Sculpt panel's text fields (widget scratch values)
         self.obj_path = ""
         self.example_name = ""
@@ -118,6 +142,7 @@ class Sculpting:
         started = time.perf_counter()
 
         def work(_job):
+            state.saver.wait_idle()  # the live link's writes land first: this edit reads the file they wrote
             return edit(path), state.load_for_reload(path)
 
         def done(result):
@@ -151,6 +176,90 @@ class Sculpting:
         self._edit(f"{'re-importing' if replace else 'adding'} {link.example}",
                    lambda path: example_add(path, link.example, link.pose, link.sculpt, space=link.space,
                                            replace=replace, warn=state.warn), then, failed)
+
+    def _in_place_target(self, example: str) -> int | None:
+        """The target a re-import of ``example`` may replace in place (its only one), or None: every view of the
+        rig must blend the morph targets themselves (no weighted PSD, no half or sparse copies of them)."""
+        state = self.state
+        rig = state.base_rig
+        e = next((x for x in rig.pose_space.examples if x.name == example), None) if rig.pose_space else None
+        if e is None or len(e.targets) != 1:
+            return None
+        g = rig.geometry
+        for p in state.prepared.values():
+            st = p.static
+            if st.weighted is not None or (st.coefficients.shape[1] and not np.may_share_memory(st.coefficients,
+                                                                                               g.targets)):
+                return None
+        return e.targets[0]
+
+    def _reimport(self, link: LiveLink) -> None:
+        """A saved sculpt of a live-linked example: in memory first where :meth:`_in_place_target` allows (the
+        target replaced, its vertices uploaded again, the file written behind by :meth:`_save`), else the edit
+        and reload of :meth:`_import`."""
+        from viewer.authoring.examples import read_rig_sculpt, sculpt_to_delta
+
+        state = self.state
+        k = self._in_place_target(link.example)
+        if k is None:
+            self._import(link, replace=True, live=True)
+            return
+        rig = state.base_rig
+        seen = time.perf_counter()
+        self._busy = True
+
+        def work(_job):
+            sculpt = read_rig_sculpt(rig, link.sculpt, link.pose, link.space)
+            delta, report = sculpt_to_delta(rig, link.pose, sculpt, link.space)
+            return rig.geometry.replace_target(k, delta), report
+
+        def done(result):
+            changed, report = result
+            self._busy = False
+            if changed is None:  # not possible in place after all (a file's own normal deltas): edit and reload
+                self._import(link, replace=True, live=True)
+                return
+            link.imports += 1
+            link.last_error = None
+            if report is not None and report.ill_conditioned:
+                state.warn(report.describe())
+            if changed[1] > changed[0]:
+                state.targets_replaced(*changed)
+            state.info(f"re-imported {Path(link.sculpt).name} into {link.example}: {changed[1] - changed[0]} vertices "
+                       f"{changed[0]}..{changed[1] - 1} changed, {time.perf_counter() - seen:.2f} s after the save was "
+                       "seen; the file is written once it is shown")
+            self._unsaved[link.example] = (link, state.solves.pictures)
+
+        def failed():
+            self._busy = False
+            link.last_error = state.error
+
+        state.worker.submit(f"re-importing {link.example}", work, done, failed)
+
+    def save_now(self) -> None:
+        """Write every in-memory re-import into the file now, shown or not (a full wait, closing the window)."""
+        for link, _pictures in self._unsaved.values():
+            self._save(link)
+        self._unsaved.clear()
+
+    def _save(self, link: LiveLink) -> None:
+        """Write a re-imported sculpt into the file (``example_add(..., replace=True)``) on the saver, behind what
+        the window shows; a save still queued for the link covers this one (it reads the sculpt when it runs)."""
+        from viewer.authoring.examples import example_add
+
+        state = self.state
+        if link.saving is not None and not link.saving.future.running() and not link.saving.future.done():
+            return
+        path = state.path
+        started = time.perf_counter()
+
+        def work(_job):
+            _background_priority()
+            return example_add(path, link.example, link.pose, link.sculpt, space=link.space, replace=True,
+                               warn=state.warn)
+
+        link.saving = state.saver.submit(f"writing {link.example} into {Path(path).name}", work,
+                                         lambda text: state.info(f"{text} ({time.perf_counter() - started:.1f} s)"))
 
     def unlink(self, example: str) -> None:
         self.links.pop(example, None)
@@ -207,6 +316,10 @@ class Sculpting:
     def poll(self, now: float | None = None) -> None:
         """Look at the watched sculpt files (cheap: one ``stat`` each); import the ones saved since."""
         now = time.perf_counter() if now is None else now
+        for name, (link, pictures) in list(self._unsaved.items()):  # shown since: write them into the file now
+            if self.state.solves.pictures > pictures:
+                del self._unsaved[name]
+                self._save(link)
         if not self.links or self._busy or now - self._last_poll < POLL_SECONDS:
             return
         self._last_poll = now
@@ -222,5 +335,5 @@ class Sculpting:
             if link.example not in self.state.base_rig.example_names:
                 self.links.pop(link.example)  # removed from the file meanwhile
                 continue
-            self._import(link, replace=True, live=True)
+            self._reimport(link)
             return  # one import at a time

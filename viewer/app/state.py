@@ -50,7 +50,10 @@ class ViewerState:
         self.messages: list[tuple[str, str]] = []  # (level, text), newest last
         self.error: str | None = None  # the latest error, shown in a banner until dismissed
         self.worker = Worker(self.report_error)
+        self.saver = Worker(self.report_error)  # the live link's writes of the file, behind what is shown
         self.solves = SolveCache(self.worker, self.info, self.warn)
+        self.content_version = 0  # bumps when a morph target was replaced in place (the live link)
+        self.replaced_vertices: list[tuple[int, int]] = []  # their vertex ranges, for the GPU to upload again
         self.generation = 0  # bumps when a new file is installed (the window re-frames and rebuilds renderers)
         self.frame_count = 0
         # Display
@@ -119,7 +122,7 @@ class ViewerState:
         path = str(path)
 
         def work(_job):
-            return load_rig(path, whole_scene=True)
+            return load_rig(path, whole_scene=True, editable=True)
 
         def done(rig):
             self._install_rig(rig, path)
@@ -131,7 +134,7 @@ class ViewerState:
     @staticmethod
     def load_for_reload(path: str) -> Rig:
         """Load a file for :meth:`install_reloaded` (the worker's half of a reload)."""
-        return load_rig(path, whole_scene=True)
+        return load_rig(path, whole_scene=True, editable=True)
 
     def install_reloaded(self, rig: Rig) -> None:
         """Install the same file again after an edit (an example added, a sculpt re-imported): pose, joint
@@ -575,8 +578,21 @@ class ViewerState:
     def poll(self) -> None:
         """Install finished worker results and look at live-linked sculpt files (main thread, once per frame)."""
         self.worker.poll()
+        self.saver.poll()
         self.solves.tick()
         self.sculpting.poll()
+
+    def targets_replaced(self, a: int, b: int) -> None:
+        """A morph target of the shown rig was replaced in place over vertices ``a .. b - 1`` (the live link,
+        ``MeshGeometry.replace_target``): the window uploads those vertices again and draws anew."""
+        self.replaced_vertices.append((int(a), int(b)))
+        self.content_version += 1
+        self._frame_cache.clear()
+
+    def take_replaced_vertices(self) -> list[tuple[int, int]]:
+        """The vertex ranges replaced since the last call (the viewport uploads them once)."""
+        out, self.replaced_vertices = self.replaced_vertices, []
+        return out
 
     def wait_idle(self, timeout: float = 120.0, *, background: bool = True) -> None:
         """Block until the worker has finished everything queued, then install it (scripts and ``--frames``);
@@ -586,6 +602,9 @@ class ViewerState:
             self.worker.wait_idle(timeout, background=False)
             self.solves.tick(now=True)
         self.worker.wait_idle(timeout, background=background)
+        if background:
+            self.sculpting.save_now()
+            self.saver.wait_idle(timeout)
 
     def picture_drawn(self) -> None:
         """The window drew a picture of the mesh (refinements wait for the first: ``SolveCache.tick``)."""
@@ -593,6 +612,8 @@ class ViewerState:
 
     def close(self) -> None:
         self.worker.close()
+        self.sculpting.save_now()
+        self.saver.close(cancel=False)  # a sculpt being saved into the file is finished first, never lost
 
     def info(self, text: str) -> None:
         log.info(text)

@@ -107,6 +107,9 @@ class Viewport:
         size = (max(1, int(size[0])), max(1, int(size[1])))
         now = time.perf_counter() if now is None else now
         self._prune(state)
+        for a, b in state.take_replaced_vertices():  # the live link replaced a target in place: upload its rows
+            for r in self.renderers.values():
+                r.rewrite_vertices(a, b)
         w, h = size
         sides = [("compare", (0, 0, w // 2, h)), ("main", (w // 2, 0, w - w // 2, h))] if state.split \
             else [("main", (0, 0, w, h))]
@@ -120,7 +123,7 @@ class Viewport:
             if renderer is not None:
                 drawn.append((side, prepared, frame, renderer))
         cam = state.camera
-        key = (size, state.split,
+        key = (size, state.split, state.content_version,
                (cam.azimuth_deg, cam.elevation_deg, cam.distance, tuple(cam.target), cam.fov_deg),
                (state.heatmap, state.heatmap_scale, state.wireframe, state.lighting, tuple(state.background)),
                tuple((side, prepared.key) for side, prepared, _frame, _ in drawn))

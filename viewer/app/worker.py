@@ -117,7 +117,9 @@ class Worker:
                     pass
             self.poll()
 
-    def close(self) -> None:
-        """Stop: queued jobs are dropped, and running ones that check (:meth:`Job.check`) stop at their next step."""
-        self.closing.set()
-        self._executor.shutdown(wait=False, cancel_futures=True)
+    def close(self, *, cancel: bool = True) -> None:
+        """Stop: queued jobs are dropped, and running ones that check (:meth:`Job.check`) stop at their next step;
+        without ``cancel``, everything queued still runs (the process waits for it before it exits)."""
+        if cancel:
+            self.closing.set()
+        self._executor.shutdown(wait=False, cancel_futures=cancel)

@@ -65,7 +65,7 @@ def run(args) -> int:
                 raise PsdError(f"{option} {str(path)!r}: expected a file name such as out/view.png")
             image_format(path)  # a name Pillow cannot write is refused before the window opens
         check_outputs([(option, path)])  # one at a time: only one of them is written
-    rig = arguments.with_overrides(load_rig(rig_path, whole_scene=True), args)
+    rig = arguments.with_overrides(load_rig(rig_path, whole_scene=True, editable=True), args)  # (the live link)
     clip = start_clip(rig, args.animation, args.time)
 
     from viewer.app.launch import display_problem, open_window

@@ -72,6 +72,7 @@ class MeshGeometry:
 
     def __post_init__(self) -> None:
         self._derived_normals: np.ndarray | None = None
+        self._derived_normals_rw: np.ndarray | None = None
         for f in ("positions", "normals", "indices", "joints", "weights", "targets", "target_normals", "base_color",
                   "uv", "texture_ids"):
             a = getattr(self, f)
@@ -106,14 +107,61 @@ class MeshGeometry:
             return self.target_normals
         if self._derived_normals is None:
             out = derived_normal_deltas(self.positions, self.indices, self.targets, progress=progress)
+            self._derived_normals_rw = out[...]  # (a writable view kept for replace_target)
             out.flags.writeable = False
             self._derived_normals = out
         return self._derived_normals
+
+    def replace_target(self, k: int, delta: np.ndarray) -> tuple[int, int] | None:
+        """Target ``k``'s position deltas replaced by ``delta`` ``(V, 3)`` in place, and its normal deltas with them
+        (the file's are not kept: derived again from ``delta``, :func:`derived_normal_deltas`, when the geometry
+        derives them; a file's own normal deltas make the replacement impossible): the viewer's live link, which
+        must not copy a 1.5 GB rig to change one sculpt. Everything that views the target (the scene, the
+        corrective rows, the GPU's upload source) sees the new values.
+
+        Returns the range ``(a, b)`` of the vertices whose deltas changed (``(0, 0)`` for none), or None when the
+        target cannot be written in place: its memory is the file's, mapped read-only (load with ``editable``), or
+        a copy shared read-only. Nothing is changed then."""
+        target = _writable(self.targets[k])
+        if target is None or self.target_normals is not None:
+            return None
+        new = np.asarray(delta, np.float32).reshape(target.shape)
+        changed = np.flatnonzero((target != new).any(axis=1))
+        if not len(changed):
+            return 0, 0
+        a, b = int(changed[0]), int(changed[-1]) + 1
+        target[a:b] = new[a:b]
+        if self._derived_normals is not None:
+            self._derived_normals_rw[k] = derived_normal_deltas(self.positions, self.indices, new[None])[0]
+        if self.largest_deltas is not None:
+            lo, hi = geometry.value_range(new)
+            self.largest_deltas[k] = max(-lo, hi)
+        return a, b
 
     @property
     def normals_known(self) -> bool:
         """Whether :meth:`normal_deltas` returns at once (the file has them, or they were derived)."""
         return self.target_normals is not None or self._derived_normals is not None or not self.target_count
+
+
+def _writable(a: np.ndarray) -> np.ndarray | None:
+    """A writable view of ``a``'s memory when that memory is a writable buffer (a copy-on-write map of the file:
+    ``load_rig(editable=True)``), else None (a read-only map, bytes, an array made read-only). Only
+    :meth:`MeshGeometry.replace_target` writes through it."""
+    root = a
+    while getattr(root, "base", None) is not None:  # arrays, and as_strided's interface holder
+        root = root.base
+    if isinstance(root, np.ndarray):
+        return None
+    try:
+        view = memoryview(root)
+    except TypeError:
+        return None
+    if view.readonly:
+        return None
+    memory = np.frombuffer(view, np.uint8)
+    start = a.__array_interface__["data"][0] - memory.__array_interface__["data"][0]
+    return np.ndarray(a.shape, a.dtype, buffer=memory, offset=start, strides=a.strides)
 
 
 def vertex_major(per_shape: np.ndarray) -> np.ndarray:

@@ -236,6 +236,7 @@ class MeshRenderer:
         self._byte_limit = byte_limit
         self._buffers: list[moderngl.Buffer] = []
         self._textures: list[tuple[VertexTextures, int]] = []  # (textures, first unit), bound every frame
+        self._texture_names: list[str] = []  # the sampler of each
         self._programs: dict[tuple, moderngl.Program] = {}
         self._vaos: dict[tuple, moderngl.VertexArray] = {}
         self._bones: BoneTexture | None = None
@@ -294,15 +295,14 @@ class MeshRenderer:
         self._index_count = len(indices)
         self._index_buffer = self._buffer(indices)
         check_errors(ctx, "uploading the vertex buffers")
-        data = {"u_coefficients": lambda: coefficient_rows(static.coefficients),  # made band by band
-                "u_normal_coefficients": lambda: coefficient_rows(static.normal_coefficients),
-                "u_axis_weights": self._axis_weight_blocks}
         what = {"u_coefficients": "pose-space coefficients", "u_normal_coefficients": "normal coefficients",
                 "u_axis_weights": "weighted-PSD axis weights"}
         for tset in plan.texture_sets:
-            textures = VertexTextures(ctx, data[tset.name](), limits=self.limits, byte_limit=self._byte_limit,
-                                      max_textures=tset.layout.texture_count, what=what[tset.name])
+            textures = VertexTextures(ctx, self._texture_data(tset.name), limits=self.limits,
+                                      byte_limit=self._byte_limit, max_textures=tset.layout.texture_count,
+                                      what=what[tset.name])
             self._textures.append((textures, tset.first_unit))
+            self._texture_names.append(tset.name)
         if plan.weighted:
             av, n = d["AXIS_VEC4S"], d["EXAMPLE_COUNT"]
             centers = np.zeros((max(1, n), 4 * av), dtype=np.float32)
@@ -313,6 +313,32 @@ class MeshRenderer:
             sigmas[:n] = static.weighted.sigmas()
             self._centers_bytes, self._masks_bytes, self._sigmas_bytes = (centers.tobytes(), masks.tobytes(),
                                                                           sigmas.tobytes())
+
+    def _texture_data(self, name: str):
+        """The rows of texture set ``name``, made band by band as they are written (``texels.BlockRows``)."""
+        static = self.static
+        if name == "u_coefficients":
+            return coefficient_rows(static.coefficients)
+        if name == "u_normal_coefficients":
+            return coefficient_rows(static.normal_coefficients)
+        return self._axis_weight_blocks()
+
+    def rewrite_vertices(self, a: int, b: int) -> None:
+        """Upload the per-vertex data of vertices ``a .. b - 1`` again (the rows that hold them, not every texture):
+        the viewer's live link replaced a morph target there in place (``MeshGeometry.replace_target``), and the
+        coefficients this renderer was made from are views of it."""
+        clear_errors(self.ctx)
+        if self.static.slots is not None:  # stored rows: those of the vertices in the range that have one
+            slots = np.asarray(self.static.slots)[a:b]
+            slots = slots[slots >= 0]
+            if not len(slots):
+                return
+            a, b = int(slots.min()), int(slots.max()) + 1
+        for (textures, _unit), name in zip(self._textures, self._texture_names):
+            if name != "u_axis_weights":
+                textures.rewrite(self._texture_data(name), a, b)
+        self._version += 1  # (the heat-map scale and the readback are found again)
+        check_errors(self.ctx, f"uploading vertices {a}..{b} again")
 
     def _axis_weight_blocks(self) -> np.ndarray:
         d = self.plan.defines

@@ -59,24 +59,34 @@ def _upload_rows(ctx: moderngl.Context, data: BlockRows, layout, index: int, wha
     texture = ctx.texture((w, h), 4, dtype=dtype)
     texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
     texture.repeat_x = texture.repeat_y = False
-    band = max(1, BAND_TEXELS // w)
     try:
-        for r0 in range(0, h, band):
-            r1 = min(h, r0 + band)
-            t0, t1 = r0 * w, min(r1 * w, total)
-            a, b = first + t0 // stride, first + -(-t1 // stride)  # the vertices whose blocks the band holds
-            texels = data.rows(a, b).reshape(-1, 4)[t0 - (a - first) * stride:t1 - (a - first) * stride]
-            if len(texels) < (r1 - r0) * w:  # the last row, zero-padded
-                padded = np.zeros(((r1 - r0) * w, 4), dtype=data.dtype)
-                padded[:len(texels)] = texels
-                texels = padded
-            texture.write(np.ascontiguousarray(texels), viewport=(0, r0, w, r1 - r0))
+        _write_rows(texture, data, layout, index, 0, h)
         check_errors(ctx, f"uploading {what} ({w}x{h} RGBA{16 if dtype == 'f2' else 32}F, "
                           f"{total * data.dtype.itemsize * 4} bytes)")
     except BaseException:
         texture.release()
         raise
     return texture
+
+
+def _write_rows(texture: moderngl.Texture, data: BlockRows, layout, index: int, row0: int, row1: int) -> None:
+    """Rows ``row0 .. row1 - 1`` of texture ``index`` of ``layout`` written from ``data``, in bands of at most
+    :data:`BAND_TEXELS` texels, each made from the rows of the vertices it holds (the last row zero-padded)."""
+    first, end = layout.texture_vertices(index)
+    w, _ = layout.texture_size(index)
+    stride = layout.stride
+    total = (end - first) * stride  # texels of this texture's blocks
+    band = max(1, BAND_TEXELS // w)
+    for r0 in range(row0, row1, band):
+        r1 = min(row1, r0 + band)
+        t0, t1 = r0 * w, min(r1 * w, total)
+        a, b = first + t0 // stride, first + -(-t1 // stride)  # the vertices whose blocks the band holds
+        texels = data.rows(a, b).reshape(-1, 4)[t0 - (a - first) * stride:t1 - (a - first) * stride]
+        if len(texels) < (r1 - r0) * w:  # the last row, zero-padded
+            padded = np.zeros(((r1 - r0) * w, 4), dtype=data.dtype)
+            padded[:len(texels)] = texels
+            texels = padded
+        texture.write(np.ascontiguousarray(texels), viewport=(0, r0, w, r1 - r0))
 
 
 class VertexTextures:
@@ -115,6 +125,19 @@ class VertexTextures:
         except BaseException:
             self.release()
             raise
+
+    def rewrite(self, data: BlockRows, a: int, b: int) -> None:
+        """Write rows ``a .. b - 1`` of the set again from ``data`` (its new values: the viewer's live link
+        replaced a target of those vertices), as the texture rows that hold them, not the whole set."""
+        layout = self.layout
+        for i, texture in enumerate(self.textures):
+            first, end = layout.texture_vertices(i)
+            lo, hi = max(a, first), min(b, end)
+            if lo >= hi:
+                continue
+            w, _ = layout.texture_size(i)
+            _write_rows(texture, data, layout, i, (lo - first) * layout.stride // w,
+                        -(-(hi - first) * layout.stride // w))
 
     def use(self, first_unit: int) -> None:
         for i, texture in enumerate(self.textures):

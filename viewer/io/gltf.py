@@ -73,13 +73,15 @@ _TARGET_PATHS = {"translation": 3, "rotation": 4, "scale": 3}
 _INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 
 
-def load_scene(path: str | os.PathLike, *, limits: Limits | None = None) -> Scene:
+def load_scene(path: str | os.PathLike, *, limits: Limits | None = None, editable: bool = False) -> Scene:
     """Load a ``.gltf`` or ``.glb`` file.
 
     Parameters
     ----------
     path : the file; a GLB is recognised by its magic bytes, whatever its extension.
     limits : caps on sizes (:class:`Limits` defaults when None).
+    editable : a large file is mapped copy-on-write, so that its morph targets can be replaced in memory
+        (``MeshGeometry.replace_target``: the viewer's live link); see ``gltf_container.read_file_bytes``.
 
     Returns
     -------
@@ -91,7 +93,7 @@ def load_scene(path: str | os.PathLike, *, limits: Limits | None = None) -> Scen
     PsdError
         For every fault, naming the file and the JSON pointer or byte offset. No other exception escapes.
     """
-    loader = _Loader(os.fspath(path), limits or Limits())
+    loader = _Loader(os.fspath(path), limits or Limits(), editable=editable)
     try:
         return loader.load()
     except PsdError:
@@ -107,9 +109,10 @@ def load_scene(path: str | os.PathLike, *, limits: Limits | None = None) -> Scen
 
 
 class _Loader:
-    def __init__(self, file: str, limits: Limits) -> None:
+    def __init__(self, file: str, limits: Limits, *, editable: bool = False) -> None:
         self.file = file
         self.limits = limits
+        self.editable = editable
         self.where = ""  # JSON pointer of the part being read, for wrapped unexpected exceptions
         self.warnings: list[PsdWarning] = []
         self.js: Json
@@ -128,7 +131,7 @@ class _Loader:
 
     # ------------------------------------------------------------------ container
     def load(self) -> Scene:
-        self.container = ContainerReader(self.file, self.limits, self.warnings)
+        self.container = ContainerReader(self.file, self.limits, self.warnings, editable=self.editable)
         doc, bin_chunk, is_glb = self.container.read_document()
         self.js = self.container.js
         self._check_root(doc)

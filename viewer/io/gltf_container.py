@@ -63,10 +63,11 @@ class ContainerReader:
     :meth:`read_buffers`. Findings go to ``warnings``; faults are :class:`PsdError` naming the file and the byte
     offset or JSON pointer."""
 
-    def __init__(self, file: str, limits: Limits, warnings: list[PsdWarning]) -> None:
+    def __init__(self, file: str, limits: Limits, warnings: list[PsdWarning], *, editable: bool = False) -> None:
         self.file = file
         self.limits = limits
         self.warnings = warnings
+        self.editable = editable  # a large file is mapped copy-on-write (read_file_bytes)
         self.where = ""  # JSON pointer of the part being read, for wrapped unexpected exceptions
         self.js: Json | None = None
 
@@ -110,7 +111,7 @@ class ContainerReader:
             raise PsdError(f"file is {st.st_size} bytes, over the limit of {self.limits.max_file_bytes}",
                            file=self.file)
         try:
-            return read_file_bytes(self.file, self.limits.max_file_bytes)
+            return read_file_bytes(self.file, self.limits.max_file_bytes, editable=self.editable)
         except OSError as exc:
             raise PsdError(f"cannot read: {exc.strerror or exc}", file=self.file) from None
 
@@ -218,7 +219,7 @@ class ContainerReader:
             if size > self.limits.max_file_bytes:
                 raise self.error(f"buffer file {uri!r} is {size} bytes, over the limit of "
                                  f"{self.limits.max_file_bytes}", *p, "uri")
-            return read_file_bytes(path, self.limits.max_file_bytes)
+            return read_file_bytes(path, self.limits.max_file_bytes, editable=self.editable)
         except OSError as exc:
             raise self.error(f"cannot read buffer file {uri!r}: {exc.strerror or exc}", *p, "uri") from None
 
@@ -227,30 +228,36 @@ class ContainerReader:
 MAP_MIN_BYTES = 16 * 2**20
 
 
-def read_file_bytes(path: str, max_bytes: int) -> bytes | memoryview:
+def read_file_bytes(path: str, max_bytes: int, *, editable: bool = False) -> bytes | memoryview:
     """The bytes of the file at ``path`` (at most ``max_bytes + 1`` of them: the caller compares the length).
 
-    A file of :data:`MAP_MIN_BYTES` or more is mapped read-only instead of read (a memoryview of the map, its pages
-    mapped in one go where the system can): a 1.6 GB rig is then the page cache's copy, not a second one, and
-    reading it costs no allocation. The arrays decoded from it are views of the map (read-only, as they were of
-    the bytes) and keep it alive. The editing commands and the viewer's live link replace a file by renaming a new
-    one over it (``viewer.io.atomic``), which leaves a map of the old file whole; a program that truncated the
-    file in place while it is mapped would make reading the lost pages fail (SIGBUS), as it does for any mapped
-    file. Where mapping is refused (some file systems, special files), the file is read.
+    A file of :data:`MAP_MIN_BYTES` or more is mapped instead of read (a memoryview of the map): a 1.6 GB rig is then
+    the page cache's copy, not a second one, and reading it costs no allocation. The arrays decoded from it are
+    views of the map (read-only, as they were of the bytes) and keep it alive. By default the map is read-only, its
+    pages mapped in one go where the system can (0.07 s for 1.6 GB here instead of a fault per 4 KiB page on first
+    touch); ``editable`` maps it copy-on-write instead (``MeshGeometry.replace_target``, the viewer's live link:
+    a page the process writes becomes its own, the file is never written through it; its pages are mapped as they
+    are first read, populating a writable private map would copy them all).
+
+    The editing commands and the live link replace a file by renaming a new one over it (``viewer.io.atomic``),
+    which leaves a map of the old file whole; a program that truncated the file in place while it is mapped would
+    make reading the lost pages fail (SIGBUS), as it does for any mapped file. Where mapping is refused (some file
+    systems, special files), the file is read.
     """
     with open(path, "rb") as fh:
         size = os.fstat(fh.fileno()).st_size
         if MAP_MIN_BYTES <= size <= max_bytes:
             try:
-                return memoryview(_map_read_only(fh.fileno()))
+                return memoryview(_map(fh.fileno(), editable))
             except (OSError, ValueError):
                 pass
         return fh.read(max_bytes + 1)
 
 
-def _map_read_only(fd: int) -> mmap.mmap:
-    """The whole file as a read-only shared map, populated up front where the system offers that (one call maps
-    every page instead of a fault per 4 KiB page on first touch: 0.07 s rather than 0.2 s for 1.6 GB here)."""
+def _map(fd: int, editable: bool) -> mmap.mmap:
+    """The whole file mapped: copy-on-write when ``editable``, else read-only and populated where the system can."""
+    if editable:
+        return mmap.mmap(fd, 0, access=mmap.ACCESS_COPY)
     if hasattr(mmap, "MAP_POPULATE"):
         return mmap.mmap(fd, 0, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE, prot=mmap.PROT_READ)
     return mmap.mmap(fd, 0, access=mmap.ACCESS_READ)

@@ -12,9 +12,10 @@ from viewer.io.rig_format import default_mesh_node, field_pointer, parse_pose_sp
 
 
 def load_rig(path, *, solver: SolverSettings | None = None, limits: Limits | None = None,
-             whole_scene: bool = False) -> Rig:
-    """Load a rig (or a plain glTF) from ``path``; ``whole_scene`` previews every mesh of a plain glTF."""
-    return rig_from_scene(load_scene(path, limits=limits), solver=solver, whole_scene=whole_scene)
+             whole_scene: bool = False, editable: bool = False) -> Rig:
+    """Load a rig (or a plain glTF) from ``path``; ``whole_scene`` previews every mesh of a plain glTF; ``editable``
+    lets its morph targets be replaced in memory (``Rig.replace_target``, the viewer's live link)."""
+    return rig_from_scene(load_scene(path, limits=limits, editable=editable), solver=solver, whole_scene=whole_scene)
 
 
 def rig_from_scene(scene: Scene, *, solver: SolverSettings | None = None, whole_scene: bool = False) -> Rig:

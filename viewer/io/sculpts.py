@@ -65,7 +65,12 @@ def read_sculpt(path: str | os.PathLike, vertex_count: int, *, option: str | Non
     else:
         points = _read_gltf(path, vertex_count)
         found = len(points)
-    points = np.asarray(points, np.float64)
+    return _checked(path, np.asarray(points, np.float64), found, vertex_count, where, others)
+
+
+def _checked(path: Path, points: np.ndarray, found: int, vertex_count: int, where: str | None, others) -> np.ndarray:
+    """A sculpt's positions (``found`` of them in the file, the first ``vertex_count`` given), refused by name when
+    the count differs from the rig's, or a vertex is not finite or not within :data:`MAGNITUDE_LIMIT`."""
     if found != vertex_count:
         raise PsdError(f"the sculpt has {found} vertices but the rig's mesh has {vertex_count}, "
                        f"{count_advice(found, vertex_count, others)}; export the mesh without welding or reordering "
@@ -151,8 +156,11 @@ def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], 
         return read_sculpt(path, total, option=option, others=others)
     _check_readable(path, where)
     objects = _obj_objects(path, where)
-    if len(objects) <= 1:
-        return read_sculpt(path, total, option=option, others=others)
+    if len(objects) <= 1:  # one object (or none): the sculpt of every mesh, as read_sculpt checks it
+        if not objects:
+            raise PsdError("the OBJ has no 'v' lines (vertex positions)", file=str(path), pointer=where)
+        points = objects[0][1]
+        return _checked(path, np.asarray(points[:total], np.float64), len(points), total, where, others)
     counts = dict(meshes)
     out: dict[str, np.ndarray] = {}
     for name, points in objects:
