@@ -47,8 +47,12 @@ RHEE_SIZES = (2972, 11574, 46036)
 RHEE_2006_FPS = {"SSD": (1425, 630, 164), "PSD": (1230, 530, 140), "WPSD": (85, 25, 7)}
 #: The targets (issue: the Lagrange form).
 TARGETS = {
-    "pose_wall_ratio": 0.25,  # psd pose end to end vs scipy build + call
+    "pose_speedup": 8.0,  # psd pose end to end vs scipy build + call (issue 19; 4x, a wall ratio of 0.25, before)
+    "pose_over_read_floor": 3.0,  # psd pose end to end vs reading the file and one numpy pass over it (issue 19)
+    "pose_peak_bytes": 2.2 * 2**30,  # psd pose's peak resident memory at 1M x 128 (issue 19)
     "pose_memory_ratio": 1 / 2.5,
+    "view_first_picture_s": 15.0,  # psd view of the 1M x 128 rig: its first picture (issue 19)
+    "view_first_picture_bytes": 4 * 2**30,
     "solve_speedup": 100.0,  # load-time solve vs scipy's build, at the largest size
     "deform_over_blend": 4.0,  # whole deform_cpu vs the blend alone, 100k x 32
     "rhee_psd_fps": 300.0,
@@ -396,16 +400,54 @@ def bench_end_to_end(sizes: Sizes, folder: Path) -> dict:
     path = folder / f"synthetic_{v}x{n}.glb"
     info = write_synthetic_rig(path, v, n)
     pose = {"elbow": 70.0, "axis_1": 0.3, "axis_2": -0.2}
-    ours = _run_program("ours", str(path), json.dumps(pose), str(folder / "ours.npy"))
-    ours = _run_program("ours", str(path), json.dumps(pose), str(folder / "ours.npy"))  # page cache warm
+    arguments = (str(path), json.dumps(pose), str(folder / "ours.npy"))
+    _run_program("ours", *arguments)  # the page cache warm for what follows
+    runs = {"ours": [], "floor": []}
+    for _ in range(END_TO_END_ROUNDS):  # alternating, so that a load from elsewhere weighs on both alike
+        for which in runs:
+            runs[which].append(_run_program(which, *arguments))
     peer = _run_program("peer", str(path), json.dumps(pose), str(folder / "peer.npy"))
+    ours = _median_run(runs["ours"])
+    floor = _median_run(runs["floor"])
     a, b = np.load(folder / "ours.npy"), np.load(folder / "peer.npy")
     error = float(np.abs(a - b).max() / (bbox_diagonal(b) or 1.0))
-    return {"vertices": info["vertices"], "examples": n, "file_bytes": info["bytes"],
+    return {"vertices": info["vertices"], "examples": n, "file_bytes": info["bytes"], "path": str(path),
             "ours_s": ours["seconds"], "ours_peak_rss_bytes": ours["peak_rss_bytes"],
+            "floor_s": floor["seconds"], "floor_peak_rss_bytes": floor["peak_rss_bytes"],
             "scipy_s": peer["seconds"], "scipy_peak_rss_bytes": peer["peak_rss_bytes"],
-            "wall_ratio": ours["seconds"] / peer["seconds"],
-            "memory_ratio": ours["peak_rss_bytes"] / peer["peak_rss_bytes"], "error_of_bbox": error}
+            "wall_ratio": ours["seconds"] / peer["seconds"], "speedup": peer["seconds"] / ours["seconds"],
+            "floor_ratio": ours["seconds"] / floor["seconds"],
+            "memory_ratio": ours["peak_rss_bytes"] / peer["peak_rss_bytes"], "error_of_bbox": error,
+            "rounds": {k: [r["seconds"] for r in v] for k, v in runs.items()}}
+
+
+#: psd pose and the read floor are each run this many times, alternating; the medians are compared.
+END_TO_END_ROUNDS = 3
+
+
+def _median_run(runs: list[dict]) -> dict:
+    """The run of median wall time (its peak memory with it)."""
+    return sorted(runs, key=lambda r: r["seconds"])[len(runs) // 2]
+
+
+def bench_viewer_open(path: Path) -> dict:
+    """``psd view RIG --frames 3`` under the display (or Xvfb): when its first picture of the mesh came after the
+    process started, and the peak resident memory then (the viewer's log line says both)."""
+    prefix: list[str] = []
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if shutil.which("xvfb-run") is None:
+            return {"skipped": "no display and no xvfb-run"}
+        prefix = ["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24"]
+    with tempfile.TemporaryDirectory() as config:
+        done = subprocess.run(prefix + [sys.executable, "-m", "viewer", "view", str(path), "--frames", "3",
+                                        "--size", "1280x800"], capture_output=True, text=True, timeout=900,
+                              env=dict(os.environ, XDG_CONFIG_HOME=config, PYTHONPATH=os.pathsep.join(sys.path)))
+    line = next((ln for ln in (done.stderr + done.stdout).splitlines() if "first picture of" in ln), None)
+    if line is None:
+        return {"skipped": (done.stderr.strip() or done.stdout.strip())[-200:]}
+    seconds = float(line.split("first picture of")[1].split(": ")[1].split(" s after the process")[0])
+    peak = float(line.split("peak resident ")[1].split(" GiB")[0]) * 2**30
+    return {"first_picture_s": seconds, "peak_bytes": peak}
 
 
 def bench_viewer(frames: int) -> list[dict]:
@@ -474,10 +516,19 @@ def report(results: dict) -> str:
                          f"({RHEE_2006_FPS['PSD'][i]}) | {r['WPSD']:.0f} ({RHEE_2006_FPS['WPSD'][i]}) | "
                          f"{r['floor']:.0f} |")
     e = results["end_to_end"]
-    lines += ["", f"end to end, {e['vertices']} x {e['examples']} rig file ({e['file_bytes'] / 1e9:.2f} GB): psd pose "
-              f"{_ms(e['ours_s'])}, {_mib(e['ours_peak_rss_bytes'])} peak; scipy load + build + call "
-              f"{_ms(e['scipy_s'])}, {_mib(e['scipy_peak_rss_bytes'])} peak; wall {e['wall_ratio']:.3f}x, memory "
-              f"{e['memory_ratio']:.3f}x; results differ by {e['error_of_bbox']:.2g} of the bbox diagonal"]
+    lines += ["", f"end to end, {e['vertices']} x {e['examples']} rig file ({e['file_bytes'] / 1e9:.2f} GB), each in "
+              f"its own process, medians of {len(e['rounds']['ours'])} alternating runs:",
+              f"  psd pose {_ms(e['ours_s'])}, {_mib(e['ours_peak_rss_bytes'])} peak",
+              f"  read floor (the file mapped, one numpy pass over it) {_ms(e['floor_s'])}, "
+              f"{_mib(e['floor_peak_rss_bytes'])} peak: psd pose is {e['floor_ratio']:.2f}x it",
+              f"  scipy load + build + call {_ms(e['scipy_s'])}, {_mib(e['scipy_peak_rss_bytes'])} peak: psd pose is "
+              f"{e['speedup']:.1f}x faster (wall {e['wall_ratio']:.3f}x), memory {e['memory_ratio']:.3f}x; results "
+              f"differ by {e['error_of_bbox']:.2g} of the bbox diagonal"]
+    v = results.get("viewer_open")
+    if v:
+        lines.append(f"  psd view of the same file: skipped ({v['skipped']})" if "skipped" in v else
+                     f"  psd view of the same file: first picture {v['first_picture_s']:.2f} s after the process "
+                     f"started, {v['peak_bytes'] / 2**30:.2f} GiB peak")
     if results.get("viewer"):
         lines += ["", "viewer, whole window 1280x800 while an axis sweeps (psd view --frames N --sweep AXIS)"]
         for r in results["viewer"]:
@@ -496,8 +547,13 @@ def report(results: dict) -> str:
 def check_targets(results: dict) -> list[tuple[str, bool]]:
     out = []
     e = results["end_to_end"]
-    out.append((f"psd pose wall {e['wall_ratio']:.3f}x of scipy's (<= {TARGETS['pose_wall_ratio']})",
-                e["wall_ratio"] <= TARGETS["pose_wall_ratio"]))
+    out.append((f"psd pose {e['speedup']:.1f}x faster than scipy's build + call (>= {TARGETS['pose_speedup']:g}x)",
+                e["speedup"] >= TARGETS["pose_speedup"]))
+    out.append((f"psd pose {e['floor_ratio']:.2f}x the read floor (<= {TARGETS['pose_over_read_floor']:g}x)",
+                e["floor_ratio"] <= TARGETS["pose_over_read_floor"]))
+    out.append((f"psd pose peak memory {e['ours_peak_rss_bytes'] / 2**30:.2f} GiB "
+                f"(<= {TARGETS['pose_peak_bytes'] / 2**30:.1f} GiB)",
+                e["ours_peak_rss_bytes"] <= TARGETS["pose_peak_bytes"]))
     out.append((f"psd pose peak memory {e['memory_ratio']:.3f}x of scipy's (<= {TARGETS['pose_memory_ratio']:.2f})",
                 e["memory_ratio"] <= TARGETS["pose_memory_ratio"]))
     out.append((f"psd pose equals the float64 peer to {e['error_of_bbox']:.2g} of the bbox "
@@ -515,6 +571,14 @@ def check_targets(results: dict) -> list[tuple[str, bool]]:
                     r["PSD"] >= TARGETS["rhee_psd_fps"]))
         out.append((f"Rhee 46k x 8: WPSD {r['WPSD']:.0f} fps (>= {TARGETS['rhee_wpsd_fps']:.0f}{limit})",
                     r["WPSD"] >= TARGETS["rhee_wpsd_fps"]))
+    v = results.get("viewer_open") or {}
+    if "first_picture_s" in v:
+        out.append((f"psd view {e['vertices']} x {e['examples']}: first picture after {v['first_picture_s']:.1f} s "
+                    f"(<= {TARGETS['view_first_picture_s']:g} s)",
+                    v["first_picture_s"] <= TARGETS["view_first_picture_s"]))
+        out.append((f"psd view {e['vertices']} x {e['examples']}: {v['peak_bytes'] / 2**30:.2f} GiB peak then "
+                    f"(<= {TARGETS['view_first_picture_bytes'] / 2**30:g} GiB)",
+                    v["peak_bytes"] <= TARGETS["view_first_picture_bytes"]))
     for r in results.get("viewer") or []:
         if "speedup" in r:
             out.append((f"viewer {r['case']} {r['speedup']:.2f}x the frame rate before (>= {r['target']}x)",
@@ -636,6 +700,9 @@ def run(*, quick: bool = False, json_path=None, plot_path=None, gpu: bool = True
     echo("end to end ...")
     with tempfile.TemporaryDirectory(prefix="psd-bench-") as folder:
         results["end_to_end"] = bench_end_to_end(sizes, Path(folder))
+        if viewer:
+            echo("psd view of that file ...")
+            results["viewer_open"] = bench_viewer_open(Path(results["end_to_end"]["path"]))
     results["rhee"] = []
     if gpu:
         ctx = None

@@ -3,6 +3,7 @@ the file read are counted as a user meets them:
 
     python -m viewer.commands.bench_processes ours RIG POSE_JSON OUT.npy    # psd pose, as the command line runs it
     python -m viewer.commands.bench_processes peer RIG POSE_JSON OUT.npy    # load + scipy RBFInterpolator + LBS
+    python -m viewer.commands.bench_processes floor RIG POSE_JSON OUT.npy   # read the file, one numpy pass over it
 
 Each prints one JSON line: ``seconds`` (from the process's first line to the written result) and
 ``peak_rss_bytes``.
@@ -69,7 +70,24 @@ def peer(path: str, pose: dict, out: str) -> dict:
     return {}
 
 
-PROGRAMS = {"ours": ours, "peer": peer}
+def floor(path: str, pose: dict, out: str) -> dict:
+    """The read floor: the file's bytes in memory and one numpy pass over them (their sum as 64-bit words), the
+    fastest way there is to have read it (mapped, its pages mapped in one go where the system can, as the loader
+    maps a large file); writes nothing. What ``psd pose`` must do at least, besides deforming."""
+    import mmap
+
+    import numpy as np
+
+    with open(path, "rb") as fh:
+        if hasattr(mmap, "MAP_POPULATE"):
+            data = mmap.mmap(fh.fileno(), 0, flags=mmap.MAP_SHARED | mmap.MAP_POPULATE, prot=mmap.PROT_READ)
+        else:
+            data = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    words = np.frombuffer(data, np.uint64, count=len(data) // 8)
+    return {"sum": int(words.sum()) & 0xFFFF}
+
+
+PROGRAMS = {"ours": ours, "peer": peer, "floor": floor}
 
 
 def main(argv: list[str]) -> None:
