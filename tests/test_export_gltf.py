@@ -130,7 +130,8 @@ def baked_clip_errors(source, target, clip: str, folder: Path, *, times=None, co
 
 @pytest.mark.slow
 @pytest.mark.parametrize("key,clip", [("arm", "psd_sweep"), ("face", "psd_sweep"), ("figure", BEND_CLIP),
-                                      ("figure", "animation_0"), ("helper", BEND_CLIP), ("helper", "animation_0")])
+                                      ("figure", "animation_0"), ("helper", BEND_CLIP), ("helper", "animation_0"),
+                                      ("robot", "Walking")])
 def test_threejs_plays_the_baked_clip_as_psd_does(exported, key, clip, tmp_path):
     source, target = exported[key]
     error, keys = baked_clip_errors(source, target, clip, tmp_path)

@@ -3,7 +3,8 @@
 ``UsdSkel.BakeSkinning`` (usd-core's own skinning: blend shapes in the rest frame, then linear blend skinning of the
 joints it reads from the SkelAnimation) of the exported stage must equal ``psd pose --animation CLIP --time T`` (or
 ``--pose ...`` at the generated sweep's axis values) to 1e-5 of the bounding-box diagonal at 20 of the clip's keys
-on the arm, the face and RiggedFigure with an authored knee, and to the export's tolerance (plus that) at 20 frames
+on the arm, the face, the robot (14 meshes on two skins) and RiggedFigure with an authored knee, and to the
+export's tolerance (plus that) at 20 frames
 between keys, where UsdSkel interpolates; usd-core's validators (``UsdValidation``, what ``usdchecker`` runs;
 ``UsdUtils.ComplianceChecker`` too where the installed usd-core still has it) must report no error.
 """
@@ -124,7 +125,7 @@ def check_against_psd_pose(source, target, clip: str, folder, *, keys: bool = Tr
 
 
 CLIPS = [("arm", SWEEP_NAME), ("face", SWEEP_NAME), ("figure", BEND_CLIP), ("figure", "animation_0"),
-         ("helper", BEND_CLIP)]
+         ("helper", BEND_CLIP), ("robot", "Walking")]
 
 
 @pytest.mark.slow
@@ -159,7 +160,8 @@ def validation_errors(stage) -> list[str]:
     return errors
 
 
-@pytest.mark.parametrize("key", ["arm", "figure", pytest.param("face", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("key", ["arm", "figure", pytest.param("face", marks=pytest.mark.slow),
+                                 pytest.param("robot", marks=pytest.mark.slow)])
 def test_usd_validators_report_no_error(exported, key):
     assert validation_errors(Usd.Stage.Open(str(exported[key][1]))) == []
 

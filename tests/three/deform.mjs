@@ -44,9 +44,10 @@ const v = new THREE.Vector3();
 let deformer = null;
 let mixer = null;
 let action = null;
+let clip = null;
 if (job.live) deformer = new PoseSpaceDeformer(gltf);
 if (job.clip !== undefined) {
-  const clip = gltf.animations.find((c) => c.name === job.clip);
+  clip = gltf.animations.find((c) => c.name === job.clip);
   if (!clip) throw new Error(`no clip ${job.clip}; the file has ${gltf.animations.map((c) => c.name).join(', ')}`);
   mixer = new THREE.AnimationMixer(gltf.scene);
   action = mixer.clipAction(clip);
@@ -63,7 +64,16 @@ frames.forEach((frame, f) => {
     deformer.update();
     weights.push(Object.fromEntries(deformer.weights));
   } else {
-    action.reset(); // a clip that reached its end (LoopOnce) pauses there: start it again for each frame
+    // A new mixer for every frame: an AnimationMixer evaluated once carries state into the next evaluation (its
+    // property mixers' saved originals), and RobotExpressive's Walking at 0.5 s came out 0.83 apart the second
+    // time; a player that starts a clip fresh is what psd pose --animation --time is.
+    mixer.stopAllAction();
+    mixer.uncacheRoot(gltf.scene);
+    mixer = new THREE.AnimationMixer(gltf.scene);
+    action = mixer.clipAction(clip);
+    action.setLoop(THREE.LoopOnce, 1);
+    action.clampWhenFinished = true;
+    action.play();
     mixer.setTime(frame);
     weights.push(meshes.map((m) => Array.from(m.morphTargetInfluences || [])));
   }
