@@ -38,9 +38,10 @@ if [ ! -e "$stamp" ]; then
   .venv/bin/python -m pip install -q -e '.[test]'
   touch "$stamp"
 fi
-# The package's bytecode, as a non-editable install has it: where PYTHONDONTWRITEBYTECODE is set, every psd process
-# otherwise compiles its modules again (0.15 s of each start here). Hash-checked, so an edited module is never run
-# from a stale file (Python compares the source's hash; compiling them all takes 0.4 s).
+# The package's bytecode, as a non-editable install has it (docs/performance.md trap 10): where
+# PYTHONDONTWRITEBYTECODE is set, every psd process otherwise compiles its modules again (0.15 s of each start
+# here). Hash-checked, so an edited module is never run from a stale file (Python compares the source's hash;
+# compiling them all takes 0.4 s).
 .venv/bin/python -m compileall -q --invalidation-mode checked-hash viewer >/dev/null
 
 # npm packages pinned by their package-lock.json, each in its own folder: the Khronos glTF-Validator

@@ -33,7 +33,8 @@ from viewer.core.skinning import (
 PARALLEL_MIN_VERTICES = 32768
 #: Larger meshes are deformed in ranges of at most this many vertices, shared out over the threads: each range's
 #: temporaries (its blended skin matrices: 4 MiB) are reused from cache instead of 64 MiB of fresh pages per
-#: thread for a 1M-vertex mesh (0.25 s instead of 0.34 s for its first deformation on two loaded cores).
+#: thread for a 1M-vertex mesh (0.25 s instead of 0.34 s for its first deformation on two loaded cores;
+#: docs/performance.md trap 9).
 RANGE_VERTICES = 65536
 
 def _rows(static, vertices):

@@ -65,7 +65,8 @@ SCALE_RATIO_LIMIT = 1e4
 DELTA_LIMIT = 1e3
 # Vertices this many times the size of the bulk of a mesh outside it are reported (POSITION_OUTLIERS).
 OUTLIER_FACTOR = 1e3
-#: Vertices per step of the per-vertex checks (normals, skin weights and their renormalisation: 2 MiB of float64).
+#: Vertices per step of the per-vertex checks (normals, skin weights and their renormalisation: 2 MiB of float64;
+#: docs/performance.md trap 9).
 VERTEX_CHUNK = 65536
 
 MODE_POINTS, MODE_LINES, MODE_LINE_LOOP, MODE_LINE_STRIP, MODE_TRIANGLES, MODE_STRIP, MODE_FAN = range(7)

@@ -241,8 +241,8 @@ def read_file_bytes(path: str, max_bytes: int, *, editable: bool = False) -> byt
 
     The editing commands and the live link replace a file by renaming a new one over it (``viewer.io.atomic``),
     which leaves a map of the old file whole; a program that truncated the file in place while it is mapped would
-    make reading the lost pages fail (SIGBUS), as it does for any mapped file. Where mapping is refused (some file
-    systems, special files), the file is read.
+    make reading the lost pages fail (SIGBUS, docs/performance.md trap 8), as it does for any mapped file. Where
+    mapping is refused (some file systems, special files), the file is read.
     """
     with open(path, "rb") as fh:
         size = os.fstat(fh.fileno()).st_size
