@@ -41,3 +41,27 @@ def test_quick_bench_runs_every_section_and_the_peers_agree(tmp_path, capsys):
     assert "targets: not judged" in printed
     image = np.asarray(Image.open(out_png))
     assert image.ndim == 3 and image.shape[0] > 100 and image.std() > 0
+
+
+def test_targets_are_judged_as_ratios_of_the_same_run():
+    """``check_targets`` compares each row with its own run's peer: weighted PSD against plain PSD of the same
+    table, psd pose against the read floor and scipy of the same rounds (issue 19's rows)."""
+    from viewer.commands.bench import check_targets
+
+    def judged(wpsd, floor_ratio):
+        results = {
+            "end_to_end": {"speedup": 31.0, "floor_ratio": floor_ratio, "ours_peak_rss_bytes": 1.7 * 2**30,
+                           "memory_ratio": 0.2, "error_of_bbox": 1e-7, "vertices": 10, "examples": 2},
+            "solve": [{"vertices": 10, "examples": 2, "speedup": 200.0}],
+            "deform": {"ratio": 2.0, "vertices": 10, "examples": 2},
+            "rhee": [{"PSD": 20.0, "WPSD": wpsd, "floor": 25.0}],
+        }
+        return {text.split(" (")[0]: ok for text, ok in check_targets(results)}
+
+    met = judged(wpsd=18.5, floor_ratio=2.9)
+    assert met["Rhee 46k x 8: WPSD 0.93x the frame rate of PSD"] is True
+    assert met["psd pose 2.90x the read floor"] is True
+    assert met["Rhee 46k x 8: PSD 20 fps"] is False  # the absolute 2006-GPU target stays unmet on llvmpipe
+    missed = judged(wpsd=17.0, floor_ratio=3.1)
+    assert missed["Rhee 46k x 8: WPSD 0.85x the frame rate of PSD"] is False
+    assert missed["psd pose 3.10x the read floor"] is False

@@ -57,6 +57,7 @@ TARGETS = {
     "deform_over_blend": 4.0,  # whole deform_cpu vs the blend alone, 100k x 32
     "rhee_psd_fps": 300.0,
     "rhee_wpsd_fps": 140.0,
+    "rhee_wpsd_over_psd": 0.9,  # weighted PSD's frame rate against plain PSD's at 46k x 8 (issue 19)
     "pose_equal_to_float64": 1e-5,  # of the bbox diagonal
 }
 #: The viewer's frame before this work (commit 0ce1d98), measured side by side with tools/viewer_frame_times.py on
@@ -571,6 +572,8 @@ def check_targets(results: dict) -> list[tuple[str, bool]]:
                     r["PSD"] >= TARGETS["rhee_psd_fps"]))
         out.append((f"Rhee 46k x 8: WPSD {r['WPSD']:.0f} fps (>= {TARGETS['rhee_wpsd_fps']:.0f}{limit})",
                     r["WPSD"] >= TARGETS["rhee_wpsd_fps"]))
+        out.append((f"Rhee 46k x 8: WPSD {r['WPSD'] / r['PSD']:.2f}x the frame rate of PSD "
+                    f"(>= {TARGETS['rhee_wpsd_over_psd']:g}x)", r["WPSD"] >= TARGETS["rhee_wpsd_over_psd"] * r["PSD"]))
     v = results.get("viewer_open") or {}
     if "first_picture_s" in v:
         out.append((f"psd view {e['vertices']} x {e['examples']}: first picture after {v['first_picture_s']:.1f} s "
