@@ -65,3 +65,22 @@ def test_targets_are_judged_as_ratios_of_the_same_run():
     missed = judged(wpsd=17.0, floor_ratio=3.1)
     assert missed["Rhee 46k x 8: WPSD 0.85x the frame rate of PSD"] is False
     assert missed["psd pose 3.10x the read floor"] is False
+
+
+def test_the_viewer_baseline_is_unpacked_from_history_or_not_at_all(tmp_path, monkeypatch):
+    """The viewer rows run the baseline commit's own viewer on its own rig files (the bundled face has grown
+    since); outside a history holding the commit there is no side-by-side, and the rows say so."""
+    import subprocess
+
+    from viewer.commands import bench
+
+    repo = bench.Path(bench.__file__).resolve().parents[2]
+    held = subprocess.run(["git", "-C", str(repo), "cat-file", "-e", f"{bench.VIEWER_BASELINE_COMMIT}^{{commit}}"],
+                          capture_output=True).returncode == 0
+    tree = bench._baseline_checkout(tmp_path / "a")
+    if held:
+        assert (tree / "viewer" / "app" / "app.py").is_file() and (tree / "assets" / "rigs" / "face.glb").is_file()
+    else:
+        assert tree is None
+    monkeypatch.setattr(bench, "VIEWER_BASELINE_COMMIT", "0" * 40)
+    assert bench._baseline_checkout(tmp_path / "b") is None

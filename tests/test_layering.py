@@ -16,7 +16,7 @@ STDLIB = {"__future__", "abc", "argparse", "ast", "base64", "binascii", "collect
           "textwrap", "threading", "time", "tomllib", "traceback", "types", "typing", "urllib", "uuid", "warnings",
           "xml", "zlib", "datetime", "fnmatch", "gc", "heapq", "numbers", "operator", "pickle", "selectors",
           "socket", "statistics", "tracemalloc", "weakref", "zipfile", "getpass", "locale", "shlex", "fcntl",
-          "msvcrt", "errno", "mmap"}
+          "msvcrt", "errno", "mmap", "tarfile"}
 
 # package or module -> what its modules may import (top-level names, or viewer subpackages/modules). Every module of
 # the package falls under exactly one rule (the longest prefix): a module without one fails

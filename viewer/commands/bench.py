@@ -63,6 +63,9 @@ TARGETS = {
 #: The viewer's frame before this work (commit 0ce1d98), measured side by side with tools/viewer_frame_times.py on
 #: this machine kind: whole window 1280x800 under Xvfb while an axis sweeps, medians of 150 frames.
 VIEWER_BASELINE_MS = {"face": 87.0, "arm split": 62.0}
+#: The commit the viewer's frame is compared with, run side by side where the history holds it (bench_viewer).
+VIEWER_BASELINE_COMMIT = "0ce1d98"
+VIEWER_FRAME_TOOL = Path("tools") / "viewer_frame_times.py"
 VIEWER_TARGET_SPEEDUP = {"face": 3.0, "arm split": 2.5}
 
 
@@ -434,11 +437,9 @@ def _median_run(runs: list[dict]) -> dict:
 def bench_viewer_open(path: Path) -> dict:
     """``psd view RIG --frames 3`` under the display (or Xvfb): when its first picture of the mesh came after the
     process started, and the peak resident memory then (the viewer's log line says both)."""
-    prefix: list[str] = []
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        if shutil.which("xvfb-run") is None:
-            return {"skipped": "no display and no xvfb-run"}
-        prefix = ["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24"]
+    prefix = _display_prefix()
+    if prefix is None:
+        return {"skipped": "no display and no xvfb-run"}
     with tempfile.TemporaryDirectory() as config:
         done = subprocess.run(prefix + [sys.executable, "-m", "viewer", "view", str(path), "--frames", "3",
                                         "--size", "1280x800"], capture_output=True, text=True, timeout=900,
@@ -451,19 +452,89 @@ def bench_viewer_open(path: Path) -> dict:
     return {"first_picture_s": seconds, "peak_bytes": peak}
 
 
-def bench_viewer(frames: int) -> list[dict]:
-    """The whole window while an axis sweeps: ``psd view --frames N --sweep AXIS`` under the display (or Xvfb)."""
-    runs = [("face", ["face", "--sweep", "valence"]), ("arm split", ["arm", "--split", "--sweep", "elbow"])]
-    prefix: list[str] = []
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        if shutil.which("xvfb-run") is None:
-            return [{"case": c, "skipped": "no display and no xvfb-run"} for c, _ in runs]
-        prefix = ["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24"]
+def _display_prefix() -> list[str] | None:
+    """What runs a window here: nothing under a display, ``xvfb-run`` without one, None when neither exists."""
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return []
+    if shutil.which("xvfb-run") is None:
+        return None
+    return ["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24"]
+
+
+def _baseline_checkout(folder: Path) -> Path | None:
+    """The source tree of :data:`VIEWER_BASELINE_COMMIT`, unpacked from this repository's history into ``folder``
+    (None outside a git checkout holding it, or without ``tools/viewer_frame_times.py``, as in a shallow clone)."""
+    repo = Path(__file__).resolve().parents[2]
+    if not (repo / VIEWER_FRAME_TOOL).is_file() or shutil.which("git") is None:
+        return None
+    try:
+        archive = subprocess.run(["git", "-C", str(repo), "archive", "--format=tar", VIEWER_BASELINE_COMMIT],
+                                 capture_output=True, timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    if archive.returncode != 0:
+        return None
+    import io
+    import tarfile
+
+    out = folder / "baseline"
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(out, filter="data")
+    return out
+
+
+def _frame_times(prefix: list[str], source: Path, rig: Path, argv: list[str], frames: int, config: str) -> dict:
+    """``tools/viewer_frame_times.py`` on ``rig`` with the package of ``source`` (this tree or the baseline's)."""
+    repo = Path(__file__).resolve().parents[2]
+    command = prefix + [sys.executable, str(repo / VIEWER_FRAME_TOOL), str(rig), *argv, "--frames", str(frames),
+                        "--size", "1280x800"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=900, cwd=str(source),
+                          env=dict(os.environ, XDG_CONFIG_HOME=config, PYTHONPATH=str(source)))
+    line = next((ln for ln in done.stdout.splitlines() if ": median " in ln), None)
+    if line is None:
+        return {"skipped": (done.stderr.strip() or done.stdout.strip())[-200:]}
+    return {"median_ms": float(line.split("median ")[1].split(" ms")[0]),
+            "p95_ms": float(line.split("p95 ")[1].split(" ms")[0])}
+
+
+def bench_viewer(frames: int, rounds: int = 2) -> list[dict]:
+    """The whole window while an axis sweeps.
+
+    Where this repository's history holds :data:`VIEWER_BASELINE_COMMIT`, the viewer of that commit and this one
+    run side by side on the rig files of that commit (the bundled face has grown since: 24,102 vertices on five
+    meshes in three drivers, against 18,069 and one), ``rounds`` times alternating, and the medians are compared:
+    the target's like-for-like ratio. Otherwise the bundled rigs run through ``psd view --frames N --sweep AXIS``
+    against :data:`VIEWER_BASELINE_MS`, measured that way before, which is what the row then says."""
+    cases = [("face", "face.glb", ["--axis", "valence"], ["--sweep", "valence"]),
+             ("arm split", "arm.glb", ["--split", "--axis", "elbow"], ["--split", "--sweep", "elbow"])]
+    prefix = _display_prefix()
+    if prefix is None:
+        return [{"case": c[0], "skipped": "no display and no xvfb-run"} for c in cases]
     rows = []
-    with tempfile.TemporaryDirectory() as config:
-        for case, argv in runs:
-            command = prefix + [sys.executable, "-m", "viewer", "view", *argv, "--frames", str(frames),
-                                "--size", "1280x800"]
+    repo = Path(__file__).resolve().parents[2]
+    with tempfile.TemporaryDirectory() as folder:
+        config = str(Path(folder) / "config")
+        baseline = _baseline_checkout(Path(folder))
+        for case, rig_name, tool_argv, view_argv in cases:
+            if baseline is not None:
+                rig = baseline / "assets" / "rigs" / rig_name
+                runs: dict[str, list[dict]] = {"after": [], "before": []}
+                for _ in range(rounds):
+                    for side, source in (("after", repo), ("before", baseline)):
+                        runs[side].append(_frame_times(prefix, source, rig, tool_argv, frames, config))
+                failed = [r for rs in runs.values() for r in rs if "skipped" in r]
+                if failed:
+                    rows.append({"case": case, "skipped": failed[0]["skipped"]})
+                    continue
+                median = statistics.median(r["median_ms"] for r in runs["after"])
+                base = statistics.median(r["median_ms"] for r in runs["before"])
+                rows.append({"case": case, "median_ms": median,
+                             "p95_ms": statistics.median(r["p95_ms"] for r in runs["after"]),
+                             "baseline_ms": base, "speedup": base / median, "target": VIEWER_TARGET_SPEEDUP[case],
+                             "side_by_side": True, "rounds": runs})
+                continue
+            command = prefix + [sys.executable, "-m", "viewer", "view", rig_name.removesuffix(".glb"), *view_argv,
+                                "--frames", str(frames), "--size", "1280x800"]
             done = subprocess.run(command, capture_output=True, text=True, timeout=900,
                                   env=dict(os.environ, XDG_CONFIG_HOME=config,
                                            PYTHONPATH=os.pathsep.join(sys.path)))
@@ -475,7 +546,7 @@ def bench_viewer(frames: int) -> list[dict]:
             p95 = float(line.split("percentile ")[1].split(" ms")[0])
             base = VIEWER_BASELINE_MS[case]
             rows.append({"case": case, "median_ms": median, "p95_ms": p95, "baseline_ms": base,
-                         "speedup": base / median, "target": VIEWER_TARGET_SPEEDUP[case]})
+                         "speedup": base / median, "target": VIEWER_TARGET_SPEEDUP[case], "side_by_side": False})
     return rows
 
 
@@ -531,13 +602,16 @@ def report(results: dict) -> str:
                      f"  psd view of the same file: first picture {v['first_picture_s']:.2f} s after the process "
                      f"started, {v['peak_bytes'] / 2**30:.2f} GiB peak")
     if results.get("viewer"):
-        lines += ["", "viewer, whole window 1280x800 while an axis sweeps (psd view --frames N --sweep AXIS)"]
+        lines += ["", "viewer, whole window 1280x800 while an axis sweeps"]
         for r in results["viewer"]:
             if "skipped" in r:
                 lines.append(f"  {r['case']}: skipped ({r['skipped']})")
-            else:
-                lines.append(f"  {r['case']}: median {r['median_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms; before "
-                             f"{r['baseline_ms']:.0f} ms: {r['speedup']:.2f}x (target {r['target']}x)")
+                continue
+            how = (f"this tree and {VIEWER_BASELINE_COMMIT} side by side on {VIEWER_BASELINE_COMMIT}'s rig files, "
+                   f"medians of {len(r['rounds']['after'])} alternating runs") if r.get("side_by_side") else \
+                f"psd view --sweep on today's bundled rig; before: measured so at {VIEWER_BASELINE_COMMIT} earlier"
+            lines.append(f"  {r['case']} ({how}): median {r['median_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms; before "
+                         f"{r['baseline_ms']:.1f} ms: {r['speedup']:.2f}x (target {r['target']}x)")
     if results["quick"]:
         lines += ["", "targets: not judged (--quick runs the small sizes; the targets are set at the full ones)"]
     else:
