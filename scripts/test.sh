@@ -2,7 +2,7 @@
 # Set up, then run the tests (headless GL through EGL; window tests under Xvfb).
 #   bash scripts/test.sh           the whole suite (what CI runs)
 #   bash scripts/test.sh --quick   the fast lane: everything not marked slow (fuzz, bench, subprocess end-to-end,
-#                                  workflow scripts), on every core; under a minute on 2 cores
+#                                  workflow scripts), on every core; about a minute on 2 cores
 # Further arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
