@@ -588,3 +588,21 @@ def test_a_gltf_with_an_external_image_edits_into_another_folder(tmp_path, capsy
     np.testing.assert_array_equal(edited.geometry.textures[0].image, original.geometry.textures[0].image)
     report = validate_many([out])[0]
     assert report["numErrors"] == 0, report["errors"]
+
+
+@pytest.mark.parametrize("sample", [FIGURE, SIMPLE_SKIN_EMBEDDED, RIGGED_SIMPLE], ids=lambda p: p.name)
+def test_an_edit_replaces_the_file_once_keeping_its_mode_and_links(tmp_path, capsys, sample):
+    """A file with no side ``.bin`` is written once: its checked probe is renamed over it (with the file's mode,
+    through a symbolic link beside it to the link's target); a ``.gltf`` with a side ``.bin`` writes both as
+    before. Either way the edit lands, nothing but the outputs is left in the folder, and the edit reads back."""
+    rig = copy_sample(sample, tmp_path)
+    rig.chmod(0o640)
+    link = tmp_path / f"link{rig.suffix}"
+    link.symlink_to(rig.name)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    run(capsys, "axis", "add", str(link), "bend", "--joint", JOINTS.get(rig.name, "node_2"), "--rotation-axis",
+        "1,0,0", "--min", "-90", "--max", "90")
+    assert link.is_symlink() and link.resolve() == rig.resolve()
+    assert rig.stat().st_mode & 0o777 == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no probe, no temporary
+    assert [a.name for a in load_rig(str(rig)).pose_space.axes] == ["bend"]

@@ -413,10 +413,12 @@ def atomic_output(path: str | os.PathLike) -> Iterator:
         raise
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that readers see either the old file or the complete new one."""
+def write_bytes_atomic(path: str | os.PathLike, data) -> None:
+    """Write ``data`` to ``path`` so that readers see either the old file or the complete new one. ``data``: bytes,
+    or a list or tuple of bytes-like pieces written one after the other (a large file is never joined in memory)."""
     with atomic_output(path) as f:
-        f.write(data)
+        for piece in (data if isinstance(data, (list, tuple)) else (data,)):
+            f.write(piece)
 
 
 def npy_bytes(array: np.ndarray) -> bytes:

@@ -22,6 +22,7 @@ import copy
 import json
 import os
 import shutil
+import stat
 from collections.abc import Callable
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from viewer.core.geometry import column_extent
 from viewer.errors import PsdError
 from viewer.io.atomic import (
     OutputError,
+    check_output,
     check_outputs,
     folder_lock,
     missing_folders,
@@ -38,7 +40,7 @@ from viewer.io.atomic import (
     sibling_name,
     write_bytes_atomic,
 )
-from viewer.io.glb import ARRAY_BUFFER, COMPONENT_TYPES, FLOAT, TYPES_BY_COMPONENTS, pack_glb
+from viewer.io.glb import ARRAY_BUFFER, COMPONENT_TYPES, FLOAT, TYPES_BY_COMPONENTS, glb_head, glb_padding
 from viewer.io.gltf_accessors import storable_float32
 from viewer.io.gltf_container import ContainerReader, Limits, resolve_uri
 
@@ -157,13 +159,18 @@ class GltfDocument:
         return reader.floats(accessor)
 
     # ---------------------------------------------------------------------------------------------- writing
-    def to_bytes(self, out: Path) -> tuple[bytes, dict[Path, bytes]]:
-        """The bytes of the main file written as ``out``, and the side files (``.bin``) to write with it."""
+    def to_bytes(self, out: Path) -> tuple[bytes | list, dict[Path, bytes]]:
+        """The bytes of the main file written as ``out``, and the side files (``.bin``) to write with it. A GLB is
+        its pieces (header and JSON, the binary chunk as a view of buffer 0, the padding), for
+        :func:`~viewer.io.atomic.write_bytes_atomic` to write one after the other: a 1.6 GB rig was copied twice
+        in memory to be joined (8 s of fresh pages here). The view holds buffer 0 until the pieces are dropped."""
         doc = copy.deepcopy(self.doc)
         side: dict[Path, bytes] = {}
-        blob = bytes(self.buffers[0]) if self.buffers and self.buffers[0] is not None else b""
+        glb = out.suffix.lower() == ".glb"
+        whole = self.buffers[0] if self.buffers and self.buffers[0] is not None else b""
+        blob = memoryview(whole) if glb else bytes(whole)
         doc, blob = _compact(doc, blob, self.released)
-        if out.suffix.lower() == ".glb":
+        if glb:
             if doc.get("buffers"):
                 first = doc["buffers"][0]
                 first.pop("uri", None)
@@ -171,7 +178,9 @@ class GltfDocument:
                 for i, b in enumerate(doc["buffers"][1:], start=1):  # other buffers keep their (copied) files
                     if "uri" not in b and self.buffers[i] is not None:
                         raise PsdError("a GLB can hold only one buffer without a URI")
-            return pack_glb(doc, blob if doc.get("buffers") else b""), side
+            if not doc.get("buffers"):
+                blob = b""
+            return [glb_head(doc, len(blob)), blob, glb_padding(len(blob))], side
         if doc.get("buffers"):
             first = doc["buffers"][0]
             first["byteLength"] = len(blob)
@@ -236,39 +245,70 @@ class GltfDocument:
                             raise PsdError(f"cannot copy {uri} beside the output ({e.strerror or e}); nothing was "
                                            "written", file=str(out)) from None
                         copied.append(target)
+            # The probe is the file itself when it holds the file's bytes (no side .bin) and the file is a plain
+            # one in this folder: once checked it is renamed over the file (with the file's mode) instead of the
+            # bytes being written a second time (a 1.6 GB rig: 8 s and the memory of a second copy). The folder's
+            # lock is held from the probe to the rename: two edits at once share the probe's name.
+            target, st = check_output(out)
+            becomes_file = not side and (st is None or stat.S_ISREG(st.st_mode)) \
+                and _real(target.parent) == _real(probe.parent)
             try:
-                write_bytes_atomic(probe, _probe_bytes(data, side, out))
-            except PsdError as e:  # an unwritable folder: say so, not that the edit would not load
-                raise PsdError(f"cannot write there ({e.message}); nothing was written", file=str(out)) from None
-            try:
-                if check is None:
-                    load_scene(probe)
-                else:
-                    check(probe)
-            except PsdError as e:
-                why = f"the edited file would not load ({e.message})" if check is None else e.message
-                raise PsdError(f"{why}; nothing was written", file=str(out), pointer=e.pointer, field=e.field) from None
+                with folder_lock(out.parent):
+                    try:
+                        write_bytes_atomic(probe, data if becomes_file else _probe_bytes(data, side, out))
+                    except PsdError as e:  # an unwritable folder: say so, not that the edit would not load
+                        raise PsdError(f"cannot write there ({e.message}); nothing was written",
+                                       file=str(out)) from None
+                    try:
+                        if check is None:
+                            load_scene(probe)
+                        else:
+                            check(probe)
+                    except PsdError as e:
+                        why = f"the edited file would not load ({e.message})" if check is None else e.message
+                        raise PsdError(f"{why}; nothing was written", file=str(out), pointer=e.pointer,
+                                       field=e.field) from None
+                    written = {_real(p) for p in (out, *side)}
+                    for source, stamp in self._stamps.items():
+                        if source in written and _stamp(source) != stamp:
+                            raise PsdError(f"{source.name} changed since this edit read it (another edit, or the "
+                                           "viewer's live link, wrote it meanwhile): nothing was written, so that "
+                                           "edit is kept; run this edit again on the new file", file=str(out))
+                    for path, blob in side.items():
+                        write_bytes_atomic(path, blob)
+                    if becomes_file:
+                        _rename_over(probe, target, st)
+                    else:
+                        write_bytes_atomic(out, data)
+                    for source in self._stamps:
+                        if source in written:
+                            self._stamps[source] = _stamp(source)
             finally:
                 probe.unlink(missing_ok=True)
-            written = {_real(p) for p in (out, *side)}
-            with folder_lock(out.parent):
-                for source, stamp in self._stamps.items():
-                    if source in written and _stamp(source) != stamp:
-                        raise PsdError(f"{source.name} changed since this edit read it (another edit, or the viewer's "
-                                       "live link, wrote it meanwhile): nothing was written, so that edit is kept; "
-                                       "run this edit again on the new file", file=str(out))
-                for path, blob in side.items():
-                    write_bytes_atomic(path, blob)
-                write_bytes_atomic(out, data)
-                for source in self._stamps:
-                    if source in written:
-                        self._stamps[source] = _stamp(source)
+                for piece in data if isinstance(data, list) else ():
+                    if isinstance(piece, memoryview):
+                        piece.release()  # buffer 0 may grow again (a later edit of this document)
         except PsdError:
             for c in copied:
                 c.unlink(missing_ok=True)
             remove_empty_folders(made)
             raise
         return out
+
+
+def _rename_over(staged: Path, target: Path, st: os.stat_result | None) -> None:
+    """``staged`` (written and synced beside ``target``) becomes ``target`` in one rename, with the mode of the file
+    it replaces (or a new file's)."""
+    try:
+        if st is not None:
+            os.chmod(staged, st.st_mode & 0o777)
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(staged, 0o666 & ~umask)
+        os.replace(staged, target)
+    except OSError as e:
+        raise PsdError(f"cannot write there ({e.strerror or e}); nothing was written", file=str(target)) from None
 
 
 def _real(path: Path) -> Path:
