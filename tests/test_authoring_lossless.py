@@ -606,3 +606,16 @@ def test_an_edit_replaces_the_file_once_keeping_its_mode_and_links(tmp_path, cap
     assert rig.stat().st_mode & 0o777 == 0o640
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # no probe, no temporary
     assert [a.name for a in load_rig(str(rig)).pose_space.axes] == ["bend"]
+
+
+def test_an_edit_to_a_new_file_gets_a_new_files_mode(tmp_path, capsys):
+    import os
+
+    rig = copy_sample(FIGURE, tmp_path)
+    out = tmp_path / "made" / "new.glb"
+    run(capsys, "axis", "add", str(rig), "bend", "--joint", JOINTS[rig.name], "--rotation-axis", "1,0,0",
+        "--min", "-90", "--max", "90", "-o", str(out))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~umask
+    assert sorted(p.name for p in out.parent.iterdir()) == ["new.glb"]

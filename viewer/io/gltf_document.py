@@ -298,14 +298,10 @@ class GltfDocument:
 
 def _rename_over(staged: Path, target: Path, st: os.stat_result | None) -> None:
     """``staged`` (written and synced beside ``target``) becomes ``target`` in one rename, with the mode of the file
-    it replaces (or a new file's)."""
+    it replaces (a new file keeps the staged one's, which ``write_bytes_atomic`` gave a new file)."""
     try:
         if st is not None:
             os.chmod(staged, st.st_mode & 0o777)
-        else:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(staged, 0o666 & ~umask)
         os.replace(staged, target)
     except OSError as e:
         raise PsdError(f"cannot write there ({e.strerror or e}); nothing was written", file=str(target)) from None
