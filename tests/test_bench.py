@@ -48,13 +48,14 @@ def test_targets_are_judged_as_ratios_of_the_same_run():
     table, psd pose against the read floor and scipy of the same rounds (issue 19's rows)."""
     from viewer.commands.bench import check_targets
 
-    def judged(wpsd, floor_ratio):
+    def judged(wpsd, floor_ratio, drawn=1.9):
         results = {
             "end_to_end": {"speedup": 31.0, "floor_ratio": floor_ratio, "ours_peak_rss_bytes": 1.7 * 2**30,
                            "memory_ratio": 0.2, "error_of_bbox": 1e-7, "vertices": 10, "examples": 2},
             "solve": [{"vertices": 10, "examples": 2, "speedup": 200.0}],
             "deform": {"ratio": 2.0, "vertices": 10, "examples": 2},
             "rhee": [{"PSD": 20.0, "WPSD": wpsd, "floor": 25.0}],
+            "live_link": {"saves": [{"in_memory_s": 0.5, "drawn_s": 1.5}, {"in_memory_s": 0.9, "drawn_s": drawn}]},
         }
         return {text.split(" (")[0]: ok for text, ok in check_targets(results)}
 
@@ -62,7 +63,9 @@ def test_targets_are_judged_as_ratios_of_the_same_run():
     assert met["Rhee 46k x 8: WPSD 0.93x the frame rate of PSD"] is True
     assert met["psd pose 2.90x the read floor"] is True
     assert met["Rhee 46k x 8: PSD 20 fps"] is False  # the absolute 2006-GPU target stays unmet on llvmpipe
-    missed = judged(wpsd=17.0, floor_ratio=3.1)
+    assert met["live link 10 x 2: every save drawn within 1.9 s"] is True
+    missed = judged(wpsd=17.0, floor_ratio=3.1, drawn=9.1)
+    assert missed["live link 10 x 2: every save drawn within 9.1 s"] is False
     assert missed["Rhee 46k x 8: WPSD 0.85x the frame rate of PSD"] is False
     assert missed["psd pose 3.10x the read floor"] is False
 

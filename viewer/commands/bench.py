@@ -53,6 +53,7 @@ TARGETS = {
     "pose_memory_ratio": 1 / 2.5,
     "view_first_picture_s": 15.0,  # psd view of the 1M x 128 rig: its first picture (issue 19)
     "view_first_picture_bytes": 4 * 2**30,
+    "live_link_s": 2.0,  # the live link on the 1M x 128 rig: a sculpt's save to its new shape drawn (issue 19)
     "solve_speedup": 100.0,  # load-time solve vs scipy's build, at the largest size
     "deform_over_blend": 4.0,  # whole deform_cpu vs the blend alone, 100k x 32
     "rhee_psd_fps": 300.0,
@@ -66,6 +67,7 @@ VIEWER_BASELINE_MS = {"face": 87.0, "arm split": 62.0}
 #: The commit the viewer's frame is compared with, run side by side where the history holds it (bench_viewer).
 VIEWER_BASELINE_COMMIT = "0ce1d98"
 VIEWER_FRAME_TOOL = Path("tools") / "viewer_frame_times.py"
+LIVE_LINK_TOOL = Path("tools") / "live_link_time.py"
 VIEWER_TARGET_SPEEDUP = {"face": 3.0, "arm split": 2.5}
 
 
@@ -461,6 +463,34 @@ def _display_prefix() -> list[str] | None:
     return ["xvfb-run", "-a", "-s", "-screen 0 1920x1080x24"]
 
 
+def bench_live_link(path: Path, saves: int = 3) -> dict:
+    """The live link on the end-to-end rig: ``tools/live_link_time.py`` in a window (the display or Xvfb) saves a
+    sculpt of one example ``saves`` times, each once the previous one is drawn, and says when the viewer had each
+    new corrective and when a frame showed it, after the save (skipped outside a checkout holding the tool)."""
+    repo = Path(__file__).resolve().parents[2]
+    tool = repo / LIVE_LINK_TOOL
+    prefix = _display_prefix()
+    if prefix is None:
+        return {"skipped": "no display and no xvfb-run"}
+    if not tool.is_file():
+        return {"skipped": f"{LIVE_LINK_TOOL} is not here (an installed package, not a checkout)"}
+    with tempfile.TemporaryDirectory() as config:
+        done = subprocess.run(prefix + [sys.executable, str(tool), str(path), "--saves", str(saves)],
+                              capture_output=True, text=True, timeout=1800,
+                              env=dict(os.environ, XDG_CONFIG_HOME=config, PYTHONPATH=str(repo)))
+    rows = []
+    peak = None
+    for line in done.stdout.splitlines():
+        if line.startswith("save ") and "new shape drawn after" in line:
+            rows.append({"in_memory_s": float(line.split("in memory after ")[1].split(" s")[0]),
+                         "drawn_s": float(line.split("drawn after ")[1].split(" s")[0])})
+        elif line.startswith("peak resident memory"):
+            peak = float(line.split("memory ")[1].split(" GiB")[0]) * 2**30
+    if not rows:
+        return {"skipped": (done.stderr.strip() or done.stdout.strip())[-200:]}
+    return {"saves": rows, "peak_bytes": peak}
+
+
 def _baseline_checkout(folder: Path) -> Path | None:
     """The source tree of :data:`VIEWER_BASELINE_COMMIT`, unpacked from this repository's history into ``folder``
     (None outside a git checkout holding it, or without ``tools/viewer_frame_times.py``, as in a shallow clone)."""
@@ -601,6 +631,13 @@ def report(results: dict) -> str:
         lines.append(f"  psd view of the same file: skipped ({v['skipped']})" if "skipped" in v else
                      f"  psd view of the same file: first picture {v['first_picture_s']:.2f} s after the process "
                      f"started, {v['peak_bytes'] / 2**30:.2f} GiB peak")
+    link = results.get("live_link")
+    if link:
+        lines.append(f"  the live link on the same file: skipped ({link['skipped']})" if "skipped" in link else
+                     "  the live link on the same file (tools/live_link_time.py, a sculpt saved again once drawn): " +
+                     ", ".join(f"save {i} in memory {r['in_memory_s']:.1f} s, drawn {r['drawn_s']:.1f} s"
+                               for i, r in enumerate(link["saves"], start=1)) +
+                     (f"; {link['peak_bytes'] / 2**30:.2f} GiB peak" if link.get("peak_bytes") else ""))
     if results.get("viewer"):
         lines += ["", "viewer, whole window 1280x800 while an axis sweeps"]
         for r in results["viewer"]:
@@ -656,6 +693,11 @@ def check_targets(results: dict) -> list[tuple[str, bool]]:
         out.append((f"psd view {e['vertices']} x {e['examples']}: {v['peak_bytes'] / 2**30:.2f} GiB peak then "
                     f"(<= {TARGETS['view_first_picture_bytes'] / 2**30:g} GiB)",
                     v["peak_bytes"] <= TARGETS["view_first_picture_bytes"]))
+    link = results.get("live_link") or {}
+    if link.get("saves"):
+        slowest = max(r["drawn_s"] for r in link["saves"])
+        out.append((f"live link {e['vertices']} x {e['examples']}: every save drawn within {slowest:.1f} s "
+                    f"(<= {TARGETS['live_link_s']:g} s)", slowest <= TARGETS["live_link_s"]))
     for r in results.get("viewer") or []:
         if "speedup" in r:
             out.append((f"viewer {r['case']} {r['speedup']:.2f}x the frame rate before (>= {r['target']}x)",
@@ -780,6 +822,9 @@ def run(*, quick: bool = False, json_path=None, plot_path=None, gpu: bool = True
         if viewer:
             echo("psd view of that file ...")
             results["viewer_open"] = bench_viewer_open(Path(results["end_to_end"]["path"]))
+            if not quick:
+                echo("the live link on that file ...")
+                results["live_link"] = bench_live_link(Path(results["end_to_end"]["path"]))
     results["rhee"] = []
     if gpu:
         ctx = None
