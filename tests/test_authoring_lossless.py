@@ -32,6 +32,7 @@ from viewer.commands.main import main
 from viewer.core.animation import animation_duration, sample_animation
 from viewer.io.gltf import load_scene
 from viewer.io.rigs import load_rig
+from viewer.errors import PsdError
 
 SAMPLES = paths.assets_dir() / "samples"
 TEXTURED = SAMPLES / "MorphPrimitivesTest" / "glTF-Binary" / "MorphPrimitivesTest.glb"
@@ -619,3 +620,28 @@ def test_an_edit_to_a_new_file_gets_a_new_files_mode(tmp_path, capsys):
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o666 & ~umask
     assert sorted(p.name for p in out.parent.iterdir()) == ["new.glb"]
+
+
+def test_a_document_saved_as_pieces_can_grow_again(tmp_path):
+    """The streamed save lends buffer 0 to the writer as a view; once saved (or refused) the document can be edited
+    again and its bytes are what ``to_bytes`` joins."""
+    from viewer.io.gltf_document import GltfDocument
+
+    rig = copy_sample(FIGURE, tmp_path)
+    doc = GltfDocument(rig)
+    from viewer.io.atomic import sibling_name
+
+    blocked = tmp_path / "blocked.glb"
+    (tmp_path / sibling_name(blocked, "check.glb")).mkdir()  # its probe's name is taken: refused after the pieces
+    with pytest.raises(PsdError, match="nothing was written"):
+        doc.save(blocked)
+    assert not blocked.exists()
+    doc.append_accessor(np.zeros((3, 3), np.float32), name="first")
+    doc.save(tmp_path / "a.glb")
+    doc.append_accessor(np.ones((3, 3), np.float32), name="second")
+    doc.save(tmp_path / "b.glb")
+    assert (tmp_path / "b.glb").read_bytes() == doc.to_bytes(tmp_path / "b.glb")[0]
+    doc_b, _ = read_gltf(tmp_path / "b.glb")
+    names = [a.get("name") for a in doc_b["accessors"]]
+    assert "psd: first" in names and "psd: second" in names
+    load_scene(str(tmp_path / "b.glb"))  # and it loads

@@ -159,11 +159,20 @@ class GltfDocument:
         return reader.floats(accessor)
 
     # ---------------------------------------------------------------------------------------------- writing
-    def to_bytes(self, out: Path) -> tuple[bytes | list, dict[Path, bytes]]:
-        """The bytes of the main file written as ``out``, and the side files (``.bin``) to write with it. A GLB is
-        its pieces (header and JSON, the binary chunk as a view of buffer 0, the padding), for
-        :func:`~viewer.io.atomic.write_bytes_atomic` to write one after the other: a 1.6 GB rig was copied twice
-        in memory to be joined (8 s of fresh pages here). The view holds buffer 0 until the pieces are dropped."""
+    def to_bytes(self, out: Path) -> tuple[bytes, dict[Path, bytes]]:
+        """The bytes of the main file written as ``out``, and the side files (``.bin``) to write with it."""
+        data, side = self.to_pieces(out)
+        if isinstance(data, list):
+            joined = b"".join(data)
+            _release(data)
+            data = joined
+        return data, side
+
+    def to_pieces(self, out: Path) -> tuple[bytes | list, dict[Path, bytes]]:
+        """As :meth:`to_bytes`, but a GLB is its pieces (header and JSON, the binary chunk as a view of buffer 0,
+        the padding), for :func:`~viewer.io.atomic.write_bytes_atomic` to write one after the other: a 1.6 GB rig
+        was copied twice in memory to be joined (8 s of fresh pages here). The view holds buffer 0 (it cannot grow)
+        until it is released."""
         doc = copy.deepcopy(self.doc)
         side: dict[Path, bytes] = {}
         glb = out.suffix.lower() == ".glb"
@@ -223,9 +232,13 @@ class GltfDocument:
             if out.suffix.lower() not in (".glb", ".gltf"):
                 raise OutputError(f"cannot write {str(out)!r}", path=str(out), reason="expected a file name ending "
                                   "in .glb or .gltf (the file's form follows its extension)")
-            data, side = self.to_bytes(out)
             probe = out.parent / sibling_name(out, f"check{out.suffix}")
-            check_outputs([out, *side, probe])
+            data, side = self.to_pieces(out)
+            try:
+                check_outputs([out, *side, probe])
+            except OutputError:
+                _release(data)
+                raise
         except OutputError as e:
             raise PsdError(f"cannot write there ({e.reason}); nothing was written", file=e.path or str(out)) from None
         from viewer.io.gltf import load_scene
@@ -285,15 +298,20 @@ class GltfDocument:
                             self._stamps[source] = _stamp(source)
             finally:
                 probe.unlink(missing_ok=True)
-                for piece in data if isinstance(data, list) else ():
-                    if isinstance(piece, memoryview):
-                        piece.release()  # buffer 0 may grow again (a later edit of this document)
+                _release(data)  # buffer 0 may grow again (a later edit of this document)
         except PsdError:
             for c in copied:
                 c.unlink(missing_ok=True)
             remove_empty_folders(made)
             raise
         return out
+
+
+def _release(data) -> None:
+    """Let go of the views of buffer 0 among :meth:`GltfDocument.to_pieces`' pieces."""
+    for piece in data if isinstance(data, list) else ():
+        if isinstance(piece, memoryview):
+            piece.release()
 
 
 def _rename_over(staged: Path, target: Path, st: os.stat_result | None) -> None:
