@@ -75,20 +75,25 @@ def _checked(path: Path, points: np.ndarray, found: int, vertex_count: int, wher
         raise PsdError(f"the sculpt has {found} vertices but the rig's mesh has {vertex_count}, "
                        f"{count_advice(found, vertex_count, others)}; export the mesh without welding or reordering "
                        "vertices (start from psd pose --obj)", file=str(path), pointer=where)
-    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
-    if len(bad):
-        raise PsdError(f"vertex {int(bad[0])} of the sculpt is not finite ({len(bad)} vertices are not)",
-                       file=str(path), pointer=where)
-    far = np.flatnonzero(np.abs(points).max(axis=1, initial=0.0) > MAGNITUDE_LIMIT) if len(points) else []
-    if len(far):
-        k = int(far[0])
-        raise PsdError(f"vertex {k} of the sculpt is at {[float(x) for x in points[k]]}, beyond {MAGNITUDE_LIMIT:.3g} "
-                       f"scene units ({len(far)} vertices are): expected a model's size", file=str(path),
-                       pointer=where)
+    _check_values(path, points, where, "the sculpt")
     if vertex_count and float(np.ptp(points, axis=0).max()) == 0.0:
         raise PsdError("every vertex of the sculpt is at the same point: a degenerate file", file=str(path),
                        pointer=where)
     return points
+
+
+def _check_values(path: Path, points: np.ndarray, where: str | None, what: str) -> None:
+    """Every vertex of ``what`` (the sculpt, or one of its objects) finite and within :data:`MAGNITUDE_LIMIT`."""
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if len(bad):
+        raise PsdError(f"vertex {int(bad[0])} of {what} is not finite ({len(bad)} vertices are not)",
+                       file=str(path), pointer=where)
+    far = np.flatnonzero(np.abs(points).max(axis=1, initial=0.0) > MAGNITUDE_LIMIT) if len(points) else []
+    if len(far):
+        k = int(far[0])
+        raise PsdError(f"vertex {k} of {what} is at {[float(x) for x in points[k]]}, beyond {MAGNITUDE_LIMIT:.3g} "
+                       f"scene units ({len(far)} vertices are): expected a model's size", file=str(path),
+                       pointer=where)
 
 
 def _check_readable(path: Path, where: str | None) -> None:
@@ -155,7 +160,7 @@ def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], 
     if path.suffix.lower() != ".obj":
         return read_sculpt(path, total, option=option, others=others)
     _check_readable(path, where)
-    objects = _obj_objects(path, where)
+    objects, _ = _obj_objects(path, where)
     if len(objects) <= 1:  # one object (or none): the sculpt of every mesh, as read_sculpt checks it
         if not objects:
             raise PsdError("the OBJ has no 'v' lines (vertex positions)", file=str(path), pointer=where)
@@ -175,23 +180,26 @@ def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], 
                            f"{counts[name]}: export it without welding or reordering vertices (start from psd pose "
                            "--obj)", file=str(path), pointer=where)
         points = np.asarray(points, np.float64)
-        bad = np.flatnonzero(~np.isfinite(points).all(axis=1) | (np.abs(points).max(axis=1) > MAGNITUDE_LIMIT))
-        if len(bad):
-            raise PsdError(f"vertex {int(bad[0])} of object {name!r} is not a finite position within "
-                           f"{MAGNITUDE_LIMIT:.3g} scene units", file=str(path), pointer=where)
+        _check_values(path, points, where, f"object {name!r}")
         out[name] = points
     return out
 
 
-def _obj_objects(path: Path, where: str | None) -> list[tuple[str | None, list]]:
-    """The OBJ's ``v`` lines by ``o`` object, in order: ``[(name or None, [(x, y, z), ...])]``."""
+def _obj_objects(path: Path, where: str | None, limit: int | None = None) -> tuple[list[tuple[str | None, list]], int]:
+    """The OBJ's ``v`` lines by ``o`` object, in order: ``[(name or None, [(x, y, z), ...])]``, and how many ``v``
+    lines it has. With ``limit`` only the first ``limit`` positions are kept (and parsed), the rest only counted:
+    a file far larger than the rig's mesh is refused by its count without being held."""
     objects: list[tuple[str | None, list]] = [(None, [])]
     append = objects[-1][1].append
+    found = 0
     try:
         with open(path, "r", encoding="utf-8", errors="replace") as fh:
             for number, line in enumerate(fh, start=1):
                 head = line[:2]  # one slice, not four startswith calls a line: 1.36 -> 0.86 s for 1M vertices
                 if head == "v " or head == "v\t":
+                    found += 1
+                    if limit is not None and found > limit:
+                        continue  # counted, not kept: the count's refusal says how many
                     parts = line.split()
                     try:
                         append((float(parts[1]), float(parts[2]), float(parts[3])))
@@ -203,31 +211,16 @@ def _obj_objects(path: Path, where: str | None) -> list[tuple[str | None, list]]
                     append = objects[-1][1].append
     except OSError as e:
         raise PsdError(f"cannot read the sculpt: {e.strerror or e}", file=str(path), pointer=where) from None
-    return [o for o in objects if o[1]]
+    return [o for o in objects if o[1]], found
 
 
 def _read_obj(path: Path, vertex_count: int, where: str | None) -> tuple[np.ndarray, int]:
-    """The first ``vertex_count`` positions of the OBJ's ``v`` lines, and how many ``v`` lines it has."""
-    points = []
-    found = 0
-    try:
-        with open(path, "r", encoding="utf-8", errors="replace") as fh:
-            for number, line in enumerate(fh, start=1):
-                head = line[:2]
-                if head == "v " or head == "v\t":
-                    found += 1
-                    if len(points) == vertex_count:
-                        continue  # counted, not kept: the count's refusal says how many
-                    parts = line.split()
-                    try:
-                        points.append((float(parts[1]), float(parts[2]), float(parts[3])))
-                    except (IndexError, ValueError):
-                        raise PsdError(f"line {number} is not 'v X Y Z': {line.strip()[:60]!r}",
-                                       file=str(path), pointer=where) from None
-    except OSError as e:
-        raise PsdError(f"cannot read the sculpt: {e.strerror or e}", file=str(path), pointer=where) from None
-    if not points:
+    """The first ``vertex_count`` positions of the OBJ's ``v`` lines (every object's, in order), and how many ``v``
+    lines it has."""
+    objects, found = _obj_objects(path, where, limit=vertex_count)
+    if not objects:
         raise PsdError("the OBJ has no 'v' lines (vertex positions)", file=str(path), pointer=where)
+    points = objects[0][1] if len(objects) == 1 else [p for _, object_points in objects for p in object_points]
     return np.array(points), found
 
 
