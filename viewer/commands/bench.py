@@ -68,6 +68,8 @@ VIEWER_BASELINE_MS = {"face": 87.0, "arm split": 62.0}
 VIEWER_BASELINE_COMMIT = "0ce1d98"
 VIEWER_FRAME_TOOL = Path("tools") / "viewer_frame_times.py"
 LIVE_LINK_TOOL = Path("tools") / "live_link_time.py"
+#: The checkout this module runs from (its tools/ and history exist only there, not in an installed package).
+REPO = Path(__file__).resolve().parents[2]
 VIEWER_TARGET_SPEEDUP = {"face": 3.0, "arm split": 2.5}
 
 
@@ -443,15 +445,28 @@ def bench_viewer_open(path: Path) -> dict:
     if prefix is None:
         return {"skipped": "no display and no xvfb-run"}
     with tempfile.TemporaryDirectory() as config:
-        done = subprocess.run(prefix + [sys.executable, "-m", "viewer", "view", str(path), "--frames", "3",
-                                        "--size", "1280x800"], capture_output=True, text=True, timeout=900,
-                              env=dict(os.environ, XDG_CONFIG_HOME=config, PYTHONPATH=os.pathsep.join(sys.path)))
+        done = _run_window(prefix, ["-m", "viewer", "view", str(path), "--frames", "3", "--size", "1280x800"], config)
     line = next((ln for ln in (done.stderr + done.stdout).splitlines() if "first picture of" in ln), None)
     if line is None:
-        return {"skipped": (done.stderr.strip() or done.stdout.strip())[-200:]}
+        return {"skipped": _why(done)}
     seconds = float(line.split("first picture of")[1].split(": ")[1].split(" s after the process")[0])
     peak = float(line.split("peak resident ")[1].split(" GiB")[0]) * 2**30
     return {"first_picture_s": seconds, "peak_bytes": peak}
+
+
+def _run_window(prefix: list[str], argv: list[str], config: str, *, source: Path | None = None,
+                timeout: float = 900) -> subprocess.CompletedProcess:
+    """This interpreter on ``argv`` in a window (``prefix``: :func:`_display_prefix`), with a settings folder of
+    its own (``config``) and the package of ``source`` (a baseline's tree; default: this process's path)."""
+    path = str(source) if source is not None else os.pathsep.join(sys.path)
+    return subprocess.run(prefix + [sys.executable, *argv], capture_output=True, text=True, timeout=timeout,
+                          cwd=str(source) if source is not None else None,
+                          env=dict(os.environ, XDG_CONFIG_HOME=config, PYTHONPATH=path))
+
+
+def _why(done: subprocess.CompletedProcess) -> str:
+    """What a window program that printed no result said last."""
+    return (done.stderr.strip() or done.stdout.strip())[-200:]
 
 
 def _display_prefix() -> list[str] | None:
@@ -467,17 +482,14 @@ def bench_live_link(path: Path, saves: int = 3) -> dict:
     """The live link on the end-to-end rig: ``tools/live_link_time.py`` in a window (the display or Xvfb) saves a
     sculpt of one example ``saves`` times, each once the previous one is drawn, and says when the viewer had each
     new corrective and when a frame showed it, after the save (skipped outside a checkout holding the tool)."""
-    repo = Path(__file__).resolve().parents[2]
-    tool = repo / LIVE_LINK_TOOL
+    tool = REPO / LIVE_LINK_TOOL
     prefix = _display_prefix()
     if prefix is None:
         return {"skipped": "no display and no xvfb-run"}
     if not tool.is_file():
         return {"skipped": f"{LIVE_LINK_TOOL} is not here (an installed package, not a checkout)"}
     with tempfile.TemporaryDirectory() as config:
-        done = subprocess.run(prefix + [sys.executable, str(tool), str(path), "--saves", str(saves)],
-                              capture_output=True, text=True, timeout=1800,
-                              env=dict(os.environ, XDG_CONFIG_HOME=config, PYTHONPATH=str(repo)))
+        done = _run_window(prefix, [str(tool), str(path), "--saves", str(saves)], config, source=REPO, timeout=1800)
     rows = []
     peak = None
     for line in done.stdout.splitlines():
@@ -487,18 +499,17 @@ def bench_live_link(path: Path, saves: int = 3) -> dict:
         elif line.startswith("peak resident memory"):
             peak = float(line.split("memory ")[1].split(" GiB")[0]) * 2**30
     if not rows:
-        return {"skipped": (done.stderr.strip() or done.stdout.strip())[-200:]}
+        return {"skipped": _why(done)}
     return {"saves": rows, "peak_bytes": peak}
 
 
 def _baseline_checkout(folder: Path) -> Path | None:
     """The source tree of :data:`VIEWER_BASELINE_COMMIT`, unpacked from this repository's history into ``folder``
     (None outside a git checkout holding it, or without ``tools/viewer_frame_times.py``, as in a shallow clone)."""
-    repo = Path(__file__).resolve().parents[2]
-    if not (repo / VIEWER_FRAME_TOOL).is_file() or shutil.which("git") is None:
+    if not (REPO / VIEWER_FRAME_TOOL).is_file() or shutil.which("git") is None:
         return None
     try:
-        archive = subprocess.run(["git", "-C", str(repo), "archive", "--format=tar", VIEWER_BASELINE_COMMIT],
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", VIEWER_BASELINE_COMMIT],
                                  capture_output=True, timeout=120)
     except (OSError, subprocess.TimeoutExpired):
         return None
@@ -515,14 +526,11 @@ def _baseline_checkout(folder: Path) -> Path | None:
 
 def _frame_times(prefix: list[str], source: Path, rig: Path, argv: list[str], frames: int, config: str) -> dict:
     """``tools/viewer_frame_times.py`` on ``rig`` with the package of ``source`` (this tree or the baseline's)."""
-    repo = Path(__file__).resolve().parents[2]
-    command = prefix + [sys.executable, str(repo / VIEWER_FRAME_TOOL), str(rig), *argv, "--frames", str(frames),
-                        "--size", "1280x800"]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=900, cwd=str(source),
-                          env=dict(os.environ, XDG_CONFIG_HOME=config, PYTHONPATH=str(source)))
+    done = _run_window(prefix, [str(REPO / VIEWER_FRAME_TOOL), str(rig), *argv, "--frames", str(frames),
+                                "--size", "1280x800"], config, source=source)
     line = next((ln for ln in done.stdout.splitlines() if ": median " in ln), None)
     if line is None:
-        return {"skipped": (done.stderr.strip() or done.stdout.strip())[-200:]}
+        return {"skipped": _why(done)}
     return {"median_ms": float(line.split("median ")[1].split(" ms")[0]),
             "p95_ms": float(line.split("p95 ")[1].split(" ms")[0])}
 
@@ -541,7 +549,6 @@ def bench_viewer(frames: int, rounds: int = 2) -> list[dict]:
     if prefix is None:
         return [{"case": c[0], "skipped": "no display and no xvfb-run"} for c in cases]
     rows = []
-    repo = Path(__file__).resolve().parents[2]
     with tempfile.TemporaryDirectory() as folder:
         config = str(Path(folder) / "config")
         baseline = _baseline_checkout(Path(folder))
@@ -550,7 +557,7 @@ def bench_viewer(frames: int, rounds: int = 2) -> list[dict]:
                 rig = baseline / "assets" / "rigs" / rig_name
                 runs: dict[str, list[dict]] = {"after": [], "before": []}
                 for _ in range(rounds):
-                    for side, source in (("after", repo), ("before", baseline)):
+                    for side, source in (("after", REPO), ("before", baseline)):
                         runs[side].append(_frame_times(prefix, source, rig, tool_argv, frames, config))
                 failed = [r for rs in runs.values() for r in rs if "skipped" in r]
                 if failed:
@@ -563,14 +570,11 @@ def bench_viewer(frames: int, rounds: int = 2) -> list[dict]:
                              "baseline_ms": base, "speedup": base / median, "target": VIEWER_TARGET_SPEEDUP[case],
                              "side_by_side": True, "rounds": runs})
                 continue
-            command = prefix + [sys.executable, "-m", "viewer", "view", rig_name.removesuffix(".glb"), *view_argv,
-                                "--frames", str(frames), "--size", "1280x800"]
-            done = subprocess.run(command, capture_output=True, text=True, timeout=900,
-                                  env=dict(os.environ, XDG_CONFIG_HOME=config,
-                                           PYTHONPATH=os.pathsep.join(sys.path)))
+            done = _run_window(prefix, ["-m", "viewer", "view", rig_name.removesuffix(".glb"), *view_argv,
+                                        "--frames", str(frames), "--size", "1280x800"], config)
             line = next((ln for ln in done.stdout.splitlines() if "frame time:" in ln), None)
             if line is None:
-                rows.append({"case": case, "skipped": (done.stderr.strip() or done.stdout.strip())[-200:]})
+                rows.append({"case": case, "skipped": _why(done)})
                 continue
             median = float(line.split("median ")[1].split(" ms")[0])
             p95 = float(line.split("percentile ")[1].split(" ms")[0])
