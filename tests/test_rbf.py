@@ -120,6 +120,30 @@ def test_examples_are_reproduced(rig, kernel):
     assert system.diagnostics.warnings == []
 
 
+@pytest.mark.parametrize("kernel", sorted(KERNELS))
+def test_the_weights_at_an_example_are_exactly_one_hot(rig, kernel):
+    """At a pose equal to an example's centre the cardinal weights are exactly 1 and 0 (not 1 ± 1e-16 and round-off):
+    the other correctives are then not blended at all (the shader reads only active groups). Anywhere else, and
+    with smoothing, the solved weights are kept as they are."""
+    centers, values, queries = rig
+    options = dict(kernel=kernel, sigma=SIGMA, polynomial=max(KERNELS[kernel].min_polynomial, 0))
+    system = factor(centers, values, **options)
+    solved = rbf_activations(system, centers) @ system.inverse[:, :N]
+    assert np.count_nonzero(solved - np.eye(N))  # what exact_at_examples mends: round-off, never exactly zero
+    np.testing.assert_array_equal(cardinal_weights(system, centers), np.eye(N))
+    np.testing.assert_array_equal(cardinal_weights(system, centers[7]), np.eye(N)[7])
+    mixed = np.vstack([queries[:3], centers[4:5], queries[3:5]])
+    got = cardinal_weights(system, mixed)
+    np.testing.assert_array_equal(got[3], np.eye(N)[4])
+    np.testing.assert_array_equal(np.delete(got, 3, axis=0),
+                                  rbf_activations(system, np.delete(mixed, 3, axis=0)) @ system.inverse[:, :N])
+    nearly = centers[2] + np.array([1e-12, 0.0, 0.0])
+    assert cardinal_weights(system, nearly)[2] != 1.0 or np.count_nonzero(cardinal_weights(system, nearly)) > 1
+    smooth = factor(centers, values, smoothing=0.05, **options)
+    np.testing.assert_array_equal(cardinal_weights(smooth, centers),
+                                  rbf_activations(smooth, centers) @ smooth.inverse[:, :N])
+
+
 @pytest.mark.parametrize("polynomial", [0, 1])
 def test_smoothing_trades_reproduction_for_the_polynomial(rig, polynomial):
     """λ > 0 no longer reproduces the examples, and λ → ∞ tends to the least-squares polynomial (scipy's lstsq)."""

@@ -546,4 +546,29 @@ def cardinal_weights(system: RbfSystem, x) -> np.ndarray:
     (N,) or (Q, N) float64
     """
     n = len(system.centers)
-    return rbf_activations(system, x) @ system.inverse[:, :n]  # A is symmetric: (A⁻¹ a)ᵀ = aᵀ A⁻¹
+    weights = rbf_activations(system, x) @ system.inverse[:, :n]  # A is symmetric: (A⁻¹ a)ᵀ = aᵀ A⁻¹
+    if system.smoothing == 0 and n:
+        exact_at_examples(system.centers, x, weights)
+    return weights
+
+
+def exact_at_examples(centers: np.ndarray, x, weights: np.ndarray) -> None:
+    """Set the weights of a pose equal to an example's centre to exactly 1 there and 0 elsewhere, in place.
+
+    Interpolation makes ``ℓ_k(x_j) = δ_kj`` mathematically; solved in floating point the other weights come out
+    as round-off (1e-17), never exactly 0, so every corrective would still be blended (and read, on the GPU) at a
+    pose that shows one. Only for interpolating systems: smoothing λ > 0 does not reproduce the examples.
+
+    centers : (N, D); x : (D,) or (Q, D); weights : (N,) or (Q, N), as :func:`cardinal_weights` returns them
+    """
+    d = np.shape(centers)[1]
+    if d == 0:  # no axes: one pose, one example (duplicates are refused without smoothing)
+        return
+    q = np.asarray(x, np.float64).reshape(-1, d)
+    hit = (q[:, None, :] == np.asarray(centers, np.float64)[None]).all(axis=2)  # (Q, N); at most one per row
+    rows = np.flatnonzero(hit.any(axis=1))
+    if not len(rows):
+        return
+    w = weights.reshape(len(q), -1)
+    w[rows] = 0.0
+    w[rows, hit[rows].argmax(axis=1)] = 1.0
