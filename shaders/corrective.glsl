@@ -47,6 +47,8 @@ vec4 weighted_activations(vec4 axis_weights[AXIS_VEC4S], int group) {
 }
 #else
 uniform vec4 u_activations[ACTIVATION_GROUPS];  // (C,) activations, zero-padded, 4 per vec4 (docs/performance.md)
+uniform ivec4 u_active_groups[ACTIVE_VEC4S];    // the groups with a nonzero activation, ascending, 4 per ivec4
+uniform int u_active_count;                     // how many (viewer.core.texels.active_groups)
 #endif
 
 // d_v = sum_k a_k C[slot, k] for the vertex's row `slot` (viewer.core.frame: a_slot when sparse, else the vertex);
@@ -61,13 +63,18 @@ void pose_space_displacement(int slot, out vec3 position_delta, out vec3 normal_
     vec4 axis_weights[AXIS_VEC4S];
     load_axis_weights(slot, axis_weights);
 #endif
-    for (int g = 0; g < ACTIVATION_GROUPS; ++g) {
 #if WEIGHTED
+    for (int g = 0; g < ACTIVATION_GROUPS; ++g) {
         vec4 a = weighted_activations(axis_weights, g);
+        if (a == vec4(0.0)) continue;  // a group no example reaches at this vertex costs no texel reads
 #else
+    // Only the active groups, in ascending order: a loop whose trip count is a uniform costs nothing for the inactive
+    // ones even where the vertex stage runs both sides of a branch (llvmpipe's SIMD lanes); a pose at an example, the
+    // other drivers at their defaults, blend shapes at zero read one group or none (docs/performance.md).
+    for (int i = 0; i < u_active_count; ++i) {
+        int g = u_active_groups[i / 4][i % 4];
         vec4 a = u_activations[g];
 #endif
-        if (a == vec4(0.0)) continue;  // inactive examples cost no texel reads (Shepard, blend shapes)
         int t = base + 3 * g;
         position_delta += blend_group(a, coefficient_texel(chunk, t), coefficient_texel(chunk, t + 1),
                                       coefficient_texel(chunk, t + 2));

@@ -5,6 +5,8 @@ The GLSL kernels are also checked against their analytic formulas directly."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import random_bones, random_frame, random_static
@@ -74,6 +76,33 @@ def test_a_skinned_mesh_without_bone_matrices_uses_the_model_matrix_like_the_cpu
     static = random_static(rng, 500, 2)
     model = random_bones(rng, 1)[0].astype(np.float32)
     assert_matches_cpu(gl, static, FrameInputs(np.ones(2, np.float32), ACTIVATION_UNIFORM, None, model))
+
+
+@pytest.mark.parametrize("active", [[], [0], [5], [1, 2, 9], list(range(12))])
+def test_only_the_active_groups_are_read(gl, active):
+    """The corrective loop runs over the groups with a nonzero activation (``u_active_groups``, a uniform trip
+    count): the inactive groups take no part (their coefficients here are NaN), and the result is the CPU's without
+    them."""
+    from viewer.core.texels import active_groups
+
+    rng = np.random.default_rng(40 + len(active))
+    static = random_static(rng, 700, 45, normal_deltas=True)  # 12 groups, the last one partly padding
+    frame = random_frame(rng, static)
+    groups = np.arange(45) // 4
+    frame.activations = np.where(np.isin(groups, active), frame.activations, 0.0).astype(np.float32)
+    frame.activations[4 * 9 + 1:4 * 9 + 3] = 0.0  # a group is active if any of its four is
+    np.testing.assert_array_equal(active_groups(frame.activations), [g for g in active])
+    clean = static
+    poisoned = dataclasses.replace(static, coefficients=static.coefficients.copy(),
+                                   normal_coefficients=static.normal_coefficients.copy())
+    unread = ~np.isin(groups, active)
+    poisoned.coefficients[:, unread] = np.nan
+    poisoned.normal_coefficients[:, unread] = np.nan
+    positions, normals, renderer = gpu_deform(gl, poisoned, frame)
+    assert renderer._active[1] == len(active)
+    cpu_positions, cpu_normals = deform_cpu(clean, frame)
+    np.testing.assert_allclose(positions, cpu_positions, rtol=0, atol=READBACK_TOLERANCE * diagonal(cpu_positions))
+    np.testing.assert_allclose(normals, cpu_normals, rtol=0, atol=NORMAL_TOLERANCE)
 
 
 @pytest.mark.parametrize("kernel", sorted(KERNELS))

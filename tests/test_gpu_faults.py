@@ -102,6 +102,29 @@ def test_too_many_basis_functions_for_the_uniform_array(gl):
         MeshRenderer(gl, static)
 
 
+def test_the_most_basis_functions_the_plan_allows_compile_and_match_the_cpu(gl):
+    """The plan counts the activations' groups and the list of active groups: at its limit the program still links
+    (the count is not an underestimate) and one more group is refused."""
+    from viewer.core.deform import deform_cpu
+    from viewer.gpu.shader_plan import UNIFORM_VECTOR_MARGIN
+
+    limits = GLLimits.of(gl)
+    room = limits.max_vertex_uniform_vectors - UNIFORM_VECTOR_MARGIN - 1  # the count: one int
+    groups = max(g for g in range(1, room + 1) if g + -(-g // 4) <= room)
+    rng = np.random.default_rng(2)
+    static = random_static(rng, 8, 4 * groups, scale=0.01)
+    frame = random_frame(rng, static)
+    frame.activations[:-8] = 0.0  # the last two groups act
+    renderer = MeshRenderer(gl, static)
+    try:
+        renderer.update(frame)
+        np.testing.assert_allclose(renderer.read_positions(), deform_cpu(static, frame)[0], rtol=0, atol=1e-5)
+    finally:
+        renderer.release()
+    with pytest.raises(GLBackendError, match="GL_MAX_VERTEX_UNIFORM_VECTORS"):
+        MeshRenderer(gl, random_static(rng, 8, 4 * (groups + 4), scale=0.0))
+
+
 def test_bone_texture_wraps_and_refuses_beyond_the_limit(gl):
     limits = GLLimits.of(gl)
     big = limits.max_texture_size * limits.max_texture_size + 4

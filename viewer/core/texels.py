@@ -257,6 +257,24 @@ def activation_groups(count: int) -> int:
     return max(1, math.ceil(count / 4))
 
 
+def active_groups(activations: np.ndarray) -> np.ndarray:
+    """The vec4 groups of ``activations`` with a nonzero value, ascending, ``(n,) int32``: the only groups the
+    shader's corrective loop reads (``u_active_groups``, ``u_active_count``), as :func:`viewer.core.corrective.
+    pose_space_displacement` reads only the nonzero activations."""
+    a = np.asarray(activations, dtype=np.float32).ravel()
+    padded = np.zeros(4 * activation_groups(len(a)), np.float32)
+    padded[:len(a)] = a
+    return np.flatnonzero((padded.reshape(-1, 4) != 0).any(axis=1)).astype(np.int32)
+
+
+def pack_ivec4(values: np.ndarray, groups: int) -> bytes:
+    """Zero-pad a 1-D integer array to ``4 * groups`` and return its bytes for a ``uniform ivec4 x[groups]``."""
+    values = np.asarray(values, dtype=np.int32).ravel()
+    out = np.zeros(groups * 4, dtype=np.int32)
+    out[: len(values)] = values
+    return out.tobytes()
+
+
 def pack_vec4(values: np.ndarray, groups: int | None = None) -> bytes:
     """Zero-pad a 1-D float array to ``4 * groups`` and return its bytes for a ``uniform vec4 x[groups]``."""
     values = np.asarray(values, dtype=np.float32).ravel()

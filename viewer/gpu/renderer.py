@@ -37,7 +37,7 @@ from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
 from viewer.core.geometry import bbox_diagonal
 from viewer.core.shading import LIGHTING_PRESETS, heatmap_sample, heatmap_scale
 from viewer.core.skinning import normal_matrix
-from viewer.core.texels import TEXTURE_BYTE_LIMIT, coefficient_rows, pack_vec4
+from viewer.core.texels import TEXTURE_BYTE_LIMIT, active_groups, coefficient_rows, pack_ivec4, pack_vec4
 from viewer.errors import PsdError
 from viewer.gpu.context import check_errors, clear_errors, parking_framebuffer
 from viewer.gpu.shader_plan import BONE_UNIT, GLLimits, plan_shader
@@ -243,6 +243,7 @@ class MeshRenderer:
         self._feedback_buffer: moderngl.Buffer | None = None
         self._frame: FrameInputs | None = None
         self._frame_bytes: bytes = b""
+        self._active: tuple[bytes, int] = (b"", 0)  # u_active_groups, u_active_count (plain activations)
         self._skinned = False
         self._version = 0
         self._readback: tuple[int, np.ndarray] | None = None
@@ -382,6 +383,9 @@ class MeshRenderer:
         d = self.plan.defines
         if d["HAS_CORRECTIVE"]:
             _set(program, "u_pose" if d["WEIGHTED"] else "u_activations", self._frame_bytes)
+            if not d["WEIGHTED"]:
+                _set(program, "u_active_groups", self._active[0])
+                _set(program, "u_active_count", self._active[1])
         for textures, unit in self._textures:
             textures.use(unit)
         if self._skinned:
@@ -408,6 +412,8 @@ class MeshRenderer:
                     raise PsdError(f"mesh with {self.coefficient_count} basis functions needs as many uniform "
                                    f"activations, got mode {frame.activation_mode} with {len(activations)}")
                 self._frame_bytes = pack_vec4(activations, d["ACTIVATION_GROUPS"])
+                active = active_groups(activations)
+                self._active = (pack_ivec4(active, d["ACTIVE_VEC4S"]), len(active))
         self._skinned = self.static.joints is not None and frame.bone_texels is not None
         if self._skinned:
             texels = np.asarray(frame.bone_texels, dtype=np.float32).reshape(-1, 4)

@@ -128,7 +128,8 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
     groups = activation_groups(c)
     d = {k: 0 for k in ("HAS_CORRECTIVE", "HAS_NORMAL_COEFFICIENTS", "COEFF_TEXTURES", "WEIGHTED", "KERNEL",
                         "EXAMPLE_COUNT", "AXIS_COUNT", "AXIS_WIDTH", "HAS_VERTEX_COLOR", "SPARSE", "HAS_TEXTURE")}
-    d.update(COEFF_STRIDE=1, COEFF_WIDTH=1, COEFF_VPT=1, ACTIVATION_GROUPS=groups, POLYNOMIAL=-1, AXIS_VEC4S=1,
+    d.update(COEFF_STRIDE=1, COEFF_WIDTH=1, COEFF_VPT=1, ACTIVATION_GROUPS=groups,
+             ACTIVE_VEC4S=activation_groups(groups), POLYNOMIAL=-1, AXIS_VEC4S=1,
              CENTER_VEC4S=1, SIGMA_VEC4S=1, SKIN_SETS=1)
     sets: list[TextureSet] = []
     unit = BONE_UNIT + 1
@@ -169,7 +170,7 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
             unit += 1
             uniform_vectors += av + 2 * n * av + sigma_vec4s  # pose, centres, masks, sigmas
         else:
-            uniform_vectors += groups
+            uniform_vectors += groups + d["ACTIVE_VEC4S"] + 1  # activations, the active groups' list and count
     if uniform_vectors > limits.max_vertex_uniform_vectors:
         raise GLBackendError(
             f"the vertex shader needs {uniform_vectors} uniform vec4 slots for {c} basis functions, the context "
