@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import stat
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -185,17 +187,25 @@ def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], 
     return out
 
 
-def _obj_objects(path: Path, where: str | None, limit: int | None = None) -> tuple[list[tuple[str | None, list]], int]:
-    """The OBJ's ``v`` lines by ``o`` object, in order: ``[(name or None, [(x, y, z), ...])]``, and how many ``v``
+def _obj_objects(path: Path, where: str | None, limit: int | None = None) -> tuple[list[tuple[str | None, np.ndarray]], int]:
+    """The OBJ's ``v`` lines by ``o`` object, in order: ``[(name or None, (n, 3) float64)]``, and how many ``v``
     lines it has. With ``limit`` only the first ``limit`` positions are kept (and parsed), the rest only counted:
-    a file far larger than the rig's mesh is refused by its count without being held."""
-    objects: list[tuple[str | None, list]] = [(None, [])]
-    append = objects[-1][1].append
-    found = 0
+    a file far larger than the rig's mesh is refused by its count without being held.
+
+    The ``v`` lines of an exporter come in a few runs of consecutive lines (one per object): each run is parsed
+    whole by numpy's text reader (:func:`_obj_runs`, 0.3 s for a million vertices); a file it cannot read so
+    (malformed lines, runs broken up line by line) is read line by line, which also names the line at fault."""
     try:
+        if path.stat().st_size <= OBJ_WHOLE_READ_BYTES:
+            fast = _obj_runs(path.read_bytes(), limit)
+            if fast is not None:
+                return fast
+        objects: list[tuple[str | None, list]] = [(None, [])]
+        append = objects[-1][1].append
+        found = 0
         with open(path, "r", encoding="utf-8", errors="replace") as fh:
             for number, line in enumerate(fh, start=1):
-                head = line[:2]  # one slice, not four startswith calls a line: 1.36 -> 0.86 s for 1M vertices
+                head = line[:2]  # one slice, not four startswith calls a line
                 if head == "v " or head == "v\t":
                     found += 1
                     if limit is not None and found > limit:
@@ -211,7 +221,76 @@ def _obj_objects(path: Path, where: str | None, limit: int | None = None) -> tup
                     append = objects[-1][1].append
     except OSError as e:
         raise PsdError(f"cannot read the sculpt: {e.strerror or e}", file=str(path), pointer=where) from None
-    return [o for o in objects if o[1]], found
+    return [(name, np.array(points, np.float64).reshape(-1, 3)) for name, points in objects if points], found
+
+
+#: An OBJ up to this size is read whole and its runs of ``v`` lines parsed by numpy; a larger one is streamed
+#: line by line (a wrong file of many gigabytes is counted and refused without being held).
+OBJ_WHOLE_READ_BYTES = 1 << 30
+
+
+#: More runs of ``v`` lines than this (vertices interleaved with other lines) are read line by line.
+OBJ_MAX_RUNS = 256
+
+
+#: The start of a ``v`` line after the first, the end of a run of them, an ``o`` line after the first.
+_V_LINE = re.compile(rb"\nv[ \t]")
+_RUN_END = re.compile(rb"\n(?!v[ \t])")
+_O_LINE = re.compile(rb"\no[ \t]")
+
+
+def _obj_runs(data: bytes, limit: int | None) -> tuple[list[tuple[str | None, np.ndarray]], int] | None:
+    """:func:`_obj_objects` for a file whose ``v`` lines come in runs of consecutive lines, or None where numpy's
+    reader refuses a run (the line-by-line reader then says which line) or there are too many runs. The runs
+    are found by searching for line starts (a million ``v`` and two million ``f`` lines: a tenth of a second), not
+    by splitting the file into lines."""
+    def line_start(pattern, letter: bytes, pos: int) -> int | None:
+        """Where the first line starting with ``letter`` and a space or tab at or after ``pos`` (a line start)
+        begins."""
+        if pos == 0 and data[:2] in (letter + b" ", letter + b"\t"):
+            return 0
+        m = pattern.search(data, max(0, pos - 1))
+        return None if m is None else m.start() + 1
+
+    o_starts = []
+    pos = 0
+    while (o := line_start(_O_LINE, b"o", pos)) is not None:
+        o_starts.append(o)
+        pos = o + 2
+    names = [None] + [data[o + 2:(data.find(b"\n", o) + 1 or len(data))].decode("utf-8", errors="replace").strip()
+                      for o in o_starts]
+    objects: list[tuple[str | None, list[np.ndarray]]] = []
+    owner = -1
+    found = kept = runs = 0
+    pos = 0
+    while (a := line_start(_V_LINE, b"v", pos)) is not None:
+        runs += 1
+        if runs > OBJ_MAX_RUNS:
+            return None
+        end = _RUN_END.search(data, a)
+        b = len(data) if end is None else end.start() + 1
+        count = data.count(b"\n", a, b) + (not data.endswith(b"\n") and b == len(data))
+        found += count
+        pos = b
+        want = count if limit is None else min(count, max(0, limit - kept))
+        if not want:
+            continue
+        o = int(np.searchsorted(o_starts, a))  # the object: the o lines before the run
+        if o != owner:
+            objects.append((names[o], []))
+            owner = o
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # a partial read is a refusal, not a warning
+                points = np.loadtxt(io.BytesIO(data[a:b]), usecols=(1, 2, 3), ndmin=2, dtype=np.float64,
+                                    comments="#", max_rows=want)
+        except (ValueError, UserWarning, RuntimeWarning):
+            return None
+        if len(points) != want:  # a line break numpy reads that the search did not (a bare carriage return)
+            return None
+        objects[-1][1].append(points)
+        kept += want
+    return [(name, parts[0] if len(parts) == 1 else np.concatenate(parts)) for name, parts in objects], found
 
 
 def _read_obj(path: Path, vertex_count: int, where: str | None) -> tuple[np.ndarray, int]:
@@ -220,8 +299,7 @@ def _read_obj(path: Path, vertex_count: int, where: str | None) -> tuple[np.ndar
     objects, found = _obj_objects(path, where, limit=vertex_count)
     if not objects:
         raise PsdError("the OBJ has no 'v' lines (vertex positions)", file=str(path), pointer=where)
-    points = objects[0][1] if len(objects) == 1 else [p for _, object_points in objects for p in object_points]
-    return np.array(points), found
+    return np.concatenate([points for _, points in objects]), found
 
 
 def _read_gltf(path: Path, vertex_count: int) -> np.ndarray:
