@@ -3,6 +3,7 @@ morph target); the posed mesh to sculpt on (``psd pose --obj``)."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
@@ -16,35 +17,45 @@ from viewer.errors import PsdError
 SCULPT_REACH_WARN = 0.5
 
 
-def sculpt_to_delta(rig, pose: Mapping[str, float], sculpt: np.ndarray, space: str = "posed"):
+def sculpt_to_delta(rig, pose: Mapping[str, float], sculpt: np.ndarray, space: str = "posed", *,
+                    vertices: np.ndarray | None = None):
     """The corrective (rest-frame delta) of a sculpt made at ``pose``: inverse skinning for ``posed`` (world space
     as shown at the pose), the sculpt as is for ``rest``; relative to the rest mesh with the file's own blend shapes
     at their weights (``Rig.free_targets``), which psd mode shows under the correctives.
-    Returns ``(delta (V, 3) float32, InverseReport|None)``."""
+
+    ``vertices`` (indices): only those rows, ``sculpt`` being ``(V, 3)`` still (the viewer's live link solves
+    only the vertices a save moved; every vertex is solved on its own, so a row is the same either way).
+    Returns ``(delta (V, 3) or (len(vertices), 3) float32, InverseReport|None)``, the report's vertices numbered
+    as the mesh's."""
     from viewer.core import skeleton
     from viewer.core.inverse_skinning import blended_skin_matrices, invert_skinning
 
     if space not in ("posed", "rest"):
         raise PsdError(f"--space {space!r}: expected posed or rest")
+    rows = slice(None) if vertices is None else np.asarray(vertices, np.int64)
+    sculpt = np.asarray(sculpt, np.float64)[rows]
     node_pose, _ = rig.node_pose(pose)
     # What psd mode shows at the pose before any corrective: the rest mesh with the file's own blend shapes (the
     # targets no example uses) at their weights. The corrective is the whole rest-frame difference from it.
-    rest = rig.geometry.positions.astype(np.float64)
+    g = rig.geometry
+    rest = g.positions[rows].astype(np.float64)
     free = rig.free_targets
     if len(free):
         w = rig.blend_weights(None, node_pose)[free].astype(np.float64)
-        rest = rest + np.einsum("t,tvi->vi", w, rig.geometry.targets[free].astype(np.float64))
+        rest = rest + np.einsum("t,tvi->vi", w, g.targets[free][:, rows].astype(np.float64))
     if space == "rest":
-        return (np.asarray(sculpt, np.float64) - rest).astype(np.float32), None
+        return (sculpt - rest).astype(np.float32), None
     world = skeleton.world_matrices(rig.scene, skeleton.local_matrices(rig.scene, node_pose))
     if rig.palette is not None:
-        matrices = blended_skin_matrices(rig.geometry.joints, rig.geometry.weights, rig.palette.matrices(world))
+        matrices = blended_skin_matrices(g.joints[rows], g.weights[rows], rig.palette.matrices(world))
     elif rig.skin_index is not None:
         bones = skeleton.skin_joint_matrices(rig.scene, rig.skin_index, world)
-        matrices = blended_skin_matrices(rig.geometry.joints, rig.geometry.weights, bones)
+        matrices = blended_skin_matrices(g.joints[rows], g.weights[rows], bones)
     else:
         matrices = world[rig.mesh_node]
     rest_new, report = invert_skinning(sculpt, rest, matrices)
+    if vertices is not None:
+        report = dataclasses.replace(report, worst=[(int(rows[v]), c) for v, c in report.worst])
     return (rest_new - rest).astype(np.float32), report
 
 

@@ -126,13 +126,14 @@ class MeshGeometry:
         if target is None or self.target_normals is not None:
             return None
         new = np.asarray(delta, np.float32).reshape(target.shape)
-        changed = np.flatnonzero((target != new).any(axis=1))
+        moved = (target != new).any(axis=1)
+        changed = np.flatnonzero(moved)
         if not len(changed):
             return 0, 0
         a, b = int(changed[0]), int(changed[-1]) + 1
         target[a:b] = new[a:b]
         if self._derived_normals is not None:
-            self._derived_normals_rw[k] = derived_normal_deltas(self.positions, self.indices, new[None])[0]
+            refresh_normal_deltas(self.positions, self.indices, new, moved, self._derived_normals_rw[k])
         if self.largest_deltas is not None:
             lo, hi = geometry.value_range(new)
             self.largest_deltas[k] = max(-lo, hi)
@@ -239,6 +240,26 @@ def _unit(acc: np.ndarray) -> np.ndarray:
     """Unit rows (zero rows stay zero), in the dtype given."""
     length = np.sqrt(np.einsum("vc,vc->v", acc, acc))[:, None]
     return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
+
+
+def refresh_normal_deltas(positions, indices, delta, moved, out) -> None:
+    """One shape's normal deltas ``out`` ``(V, 3)`` brought up to date, in place, after its position deltas
+    changed at the vertices ``moved`` ``(V,) bool`` to ``delta``: only the vertices of the triangles those touch
+    can change, and each is summed again over all its triangles (the ring around them), as
+    :func:`derived_normal_deltas` sums it. A brush stroke on a million-vertex mesh costs the stroke."""
+    p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
+    tri = np.asarray(indices, dtype=np.int64).reshape(-1, 3)
+    v = len(p)
+    touched = np.zeros(v, dtype=bool)
+    touched[tri[moved[tri].any(axis=1)].ravel()] = True  # vertices whose normal can change
+    where = np.flatnonzero(touched)
+    if not len(where):
+        return
+    ring = tri[touched[tri].any(axis=1)]  # every triangle of those vertices
+    d = np.asarray(delta, dtype=np.float32).reshape(-1, 3)
+    rest = _unit(_accumulate(ring, _face_normals(p, ring), v)[where])
+    shaped = _unit(_accumulate(ring, _face_normals(p + d, ring), v)[where])
+    out[where] = (shaped - rest).astype(np.float32)
 
 
 def derived_normal_deltas(positions, indices, deltas, *, progress: Callable[[float], None] | None = None
