@@ -167,6 +167,87 @@ def test_the_live_link_replaces_a_mapped_rigs_target_in_memory_then_writes_the_f
         state.close()
 
 
+def test_the_live_link_solves_only_the_vertices_a_save_moved(tmp_path, monkeypatch):
+    """After the import that makes the link (the Sculpt panel's add, here replacing the example's own), each save is
+    compared with the sculpt the target holds: only the vertices it moved are inverse-skinned, and the target is
+    the one a whole solve of the save gives, bit for bit."""
+    from viewer.app.sculpting import LiveLink, _stamp
+    from viewer.authoring import examples
+    from viewer.io import gltf_container
+
+    monkeypatch.setattr(gltf_container, "MAP_MIN_BYTES", 0)
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 3000, 6)
+    state = ViewerState(load_rig(path, whole_scene=True, editable=True), str(path))
+    solved: list[int | None] = []
+    whole = examples.sculpt_to_delta
+
+    def counting(rig, pose, sculpt, space="posed", *, vertices=None):
+        solved.append(None if vertices is None else len(vertices))
+        return whole(rig, pose, sculpt, space, vertices=vertices)
+
+    monkeypatch.setattr(examples, "sculpt_to_delta", counting)
+    try:
+        state.wait_idle()
+        rig = state.base_rig
+        pose = rig.example_pose("example_3")
+        state.pose = dict(pose)
+        posed = rig.deform(pose).astype(np.float64)
+        sculpt = tmp_path / "sculpt.npy"
+        np.save(sculpt, posed)
+        link = LiveLink("example_3", str(sculpt), pose, "posed", _stamp(str(sculpt)))
+        state.sculpting._import(link, replace=True, live=True)
+        state.wait_idle()
+        assert link.baseline is not None and link.baseline[0] is state.base_rig
+        np.testing.assert_array_equal(link.baseline[1], posed)
+        solved.clear()
+        for stroke in (slice(1000, 1040), slice(1020, 1100)):
+            shape = np.load(sculpt)
+            shape[stroke] += np.array([0.0, 0.003, 0.001])
+            _save_sculpt(sculpt, shape)
+            _wait_for_import(state, link, link.imports + 1)
+            assert solved[-1] == stroke.stop - stroke.start  # the stroke, not the mesh
+            expected, _ = whole(state.base_rig, pose, shape, "posed")
+            np.testing.assert_array_equal(state.base_rig.geometry.targets[3], expected)
+        state.wait_idle()
+        assert state.error is None
+        np.testing.assert_array_equal(load_rig(path).geometry.targets[3], state.base_rig.geometry.targets[3])
+    finally:
+        state.close()
+
+
+def test_a_sculpt_changed_while_it_is_imported_is_not_kept_as_the_baseline(tmp_path, monkeypatch):
+    """The baseline is the sculpt the target holds: read again after the edit, it is kept only if the file did not
+    change meanwhile; else the next save is solved whole."""
+    from viewer.app.sculpting import LiveLink, _stamp
+    from viewer.authoring import examples
+    from viewer.io import gltf_container
+
+    monkeypatch.setattr(gltf_container, "MAP_MIN_BYTES", 0)
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 2000, 6)
+    state = ViewerState(load_rig(path, whole_scene=True, editable=True), str(path))
+    read = examples.read_rig_sculpt
+    sculpt = tmp_path / "sculpt.npy"
+
+    def artist_saves_meanwhile(rig, sculpt_path, pose, space):
+        points = read(rig, sculpt_path, pose, space)
+        _save_sculpt(sculpt, points + 0.001)
+        return points
+
+    try:
+        state.wait_idle()
+        pose = state.base_rig.example_pose("example_2")
+        np.save(sculpt, state.base_rig.deform(pose).astype(np.float64))
+        link = LiveLink("example_2", str(sculpt), pose, "posed", _stamp(str(sculpt)))
+        monkeypatch.setattr(examples, "read_rig_sculpt", artist_saves_meanwhile)
+        state.sculpting._import(link, replace=True, live=True)
+        state.wait_idle()
+        assert link.imports == 1 and link.baseline is None
+    finally:
+        state.close()
+
+
 def test_the_live_link_edits_and_reloads_a_rig_read_into_memory(tmp_path):
     """A small file is read, not mapped: its targets cannot be written in place, so a re-import is the edit and
     reload it always was."""

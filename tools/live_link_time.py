@@ -6,7 +6,8 @@ Without RIG.glb a synthetic rig of ``--vertices`` x ``--examples`` is written to
 (``viewer.io.synthetic``, the psd bench rig). The viewer opens the rig in a window (run it under ``xvfb-run`` where
 there is no display), waits for the normal deltas of its correctives, links the example's sculpt file, and saves it
 ``--saves`` times as an artist would: the posed mesh with a brush stroke (``tools/stand_in_artist.py``'s formula),
-stronger each time, each save once the previous one is on the screen. It prints, per save, when the viewer had
+stronger each time, each save once the previous one is on the screen. The link is made as the Sculpt panel makes
+it: the sculpt imported into the example first (an edit and a reload), then watched. It prints, per save, when the viewer had
 the new corrective (its log line) and when the first frame showing it was drawn, both after the save, and the
 peak resident memory; the rig file is written behind by the viewer (docs/performance.md).
 """
@@ -83,6 +84,7 @@ def main(argv=None) -> int:
     viewport_module.Viewport.render = timed_render
     link = LiveLink(example, sculpt, pose, "posed", None)
     linked: list[int] = []  # the frame the link was made at
+    imported: list[bool] = []
 
     def step(app: ViewerApp) -> None:
         for _level, text in state.messages:
@@ -92,10 +94,16 @@ def main(argv=None) -> int:
                 print(f"  viewer: {text}", flush=True)
                 if "re-imported" in text and saves and "corrective" not in saves[-1]:
                     saves[-1]["corrective"] = time.perf_counter() - saves[-1]["at"]
-        if not linked and state.base_rig.geometry.normals_known:  # once the correctives' normals are derived
+        if not imported and state.base_rig.geometry.normals_known:  # once the correctives' normals are derived
+            # The link as the Sculpt panel makes it: the sculpt imported into the example by an edit and a reload
+            # (what "add example" does, here replacing the example's own), watched from then on.
             link.stamp = _stamp(sculpt)
-            state.sculpting.links[example] = link
+            state.sculpting._import(link, replace=True, live=True)
+            imported.append(True)
+        if not linked and link.imports and state.base_rig.geometry.normals_known and not state.worker.busy:
             linked.append(app.frame_index)
+            print(f"  linked: {'the next save is compared with the imported sculpt' if link.baseline else 'no baseline'}",
+                  flush=True)
         ready = bool(linked) and app.frame_index > linked[0] + 2
         if ready and len(saves) < a.saves and (not saves or "drawn" in saves[-1]):
             shape = brush(posed, centre, radius, np.array([0.0, 0.3, 0.15]) * radius * (len(saves) + 1))

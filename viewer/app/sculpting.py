@@ -5,17 +5,19 @@ Every edit goes through :mod:`viewer.authoring`, the functions behind ``psd pose
 on the worker thread; the rig is then reloaded with the pose, camera and view kept (:meth:`ViewerState.reload`).
 
 Live link: each example added while the viewer is open remembers its sculpt file. :meth:`Sculpting.poll` (every
-frame, at most every :data:`POLL_SECONDS`) looks at the files' modification time and size; when one changed and has
-stayed the same for one more poll (the DCC has finished writing it), the sculpt is read again, its corrective
-replaces the example's own (``example_add(..., replace=True)``, same target), and the rig is re-solved. A file
-that cannot be read (half written, welded) is reported once and retried at its next change.
+frame, at most every :data:`POLL_SECONDS`) looks at the files' modification time and size; when one changed, the
+worker waits for it to stay the same for :data:`POLL_SECONDS` (the DCC has finished writing it: :func:`_settled`,
+not two polls a frame apart, which on a million-vertex rig are two slow frames), the sculpt is read again, its
+corrective replaces the example's own (``example_add(..., replace=True)``, same target), and the rig is re-solved.
+A file that cannot be read (half written, welded) is reported once and retried at its next change.
 
 On a rig loaded ``editable`` (``psd view``: a large file mapped copy-on-write) whose views all blend the targets
 themselves, a re-import is done in memory first (:meth:`Sculpting._reimport`): the new corrective replaces the
 target in place (``MeshGeometry.replace_target``; the Lagrange form needs no new solve, as the example's pose did
 not change), the window uploads the vertices it changed, and the file is written behind it on a worker of its own
-(``ViewerState.saver``), with no reload: a 1M x 128 rig shows the new shape in about a second instead of after
-writing and reloading 1.6 GB and solving and uploading it all again.
+(``ViewerState.saver``), with no reload. Only the vertices the save moved are solved: the link keeps the sculpt
+whose corrective the target holds (:attr:`LiveLink.baseline`) and compares the next save with it, so a brush stroke
+costs the stroke (inverse skinning, the normal deltas around it: ``MeshGeometry.replace_target``), not the mesh.
 """
 
 from __future__ import annotations
@@ -40,10 +42,12 @@ class LiveLink:
     pose: dict[str, float]
     space: str
     stamp: tuple[int, int] | None  # (mtime_ns, size) last imported
-    pending: tuple[int, int] | None = None  # a changed stamp seen once, imported when seen again unchanged
     imports: int = 0
     last_error: str | None = None
     saving: object | None = None  # the saver's job writing the last in-memory re-import into the file
+    # (rig, sculpt (V, 3) float64): the sculpt whose corrective that rig's target holds now. The next save is
+    # compared with it and only the vertices it moved are solved (the artist's stroke, not the mesh).
+    baseline: tuple[object, np.ndarray] | None = None
 
 
 def _background_priority() -> None:
@@ -62,6 +66,23 @@ def _stamp(path: str) -> tuple[int, int] | None:
     except OSError:
         return None
     return (st.st_mtime_ns, st.st_size)
+
+
+#: How long a changed sculpt is waited for to stop changing (the DCC still writing it) before it is read.
+SETTLE_LIMIT_SECONDS = 10.0
+
+
+def _settled(path: str, stamp: tuple[int, int] | None) -> tuple[int, int] | None:
+    """The file's stamp once it has stayed the same for :data:`POLL_SECONDS` (at most
+    :data:`SETTLE_LIMIT_SECONDS`), starting from ``stamp``: on the worker, so that a large rig's slow frames do
+    not add to the wait as two polls a frame apart would."""
+    deadline = time.perf_counter() + SETTLE_LIMIT_SECONDS
+    while True:
+        time.sleep(POLL_SECONDS)
+        now = _stamp(path)
+        if now == stamp or time.perf_counter() > deadline:
+            return now
+        stamp = now
 
 
 class Sculpting:
@@ -133,17 +154,22 @@ class Sculpting:
         pose = rig.pose_space.complete(state.pose)
         self._import(LiveLink(name, str(sculpt), pose, space, _stamp(str(sculpt))), replace=False, live=live)
 
-    def _edit(self, what: str, edit, then=None, failed=None) -> None:
+    def _edit(self, what: str, edit, then=None, failed=None, reloaded=None) -> None:
         """Every edit from the window: ``edit(path)`` (a ``viewer.authoring`` function, returning its one-line
-        report) on the worker, then the file reloaded and installed keeping the view, ``then()``, and the report
-        logged with the time it took. ``failed()`` runs after an error was reported."""
+        report) on the worker, then the file reloaded (``reloaded(rig)`` on the worker too) and installed keeping
+        the view, ``then()``, and the report logged with the time it took. ``failed()`` runs after an error was
+        reported."""
         state = self.state
         path = state.path
         started = time.perf_counter()
 
         def work(_job):
             state.saver.wait_idle()  # the live link's writes land first: this edit reads the file they wrote
-            return edit(path), state.load_for_reload(path)
+            text = edit(path)
+            rig = state.load_for_reload(path)
+            if reloaded is not None:
+                reloaded(rig)
+            return text, rig
 
         def done(result):
             text, rig = result
@@ -154,16 +180,27 @@ class Sculpting:
 
         state.worker.submit(what, work, done, failed)
 
-    def _import(self, link: LiveLink, *, replace: bool, live: bool) -> None:
-        from viewer.authoring.examples import example_add
+    def _import(self, link: LiveLink, *, replace: bool, live: bool, settle: bool = False) -> None:
+        from viewer.authoring.examples import example_add, read_rig_sculpt
 
         state = self.state
         self._busy = True
+        stamp = _stamp(link.sculpt)
+        kept: list[tuple[object, np.ndarray]] = []
+
+        def keep(rig) -> None:
+            """The sculpt the edit imported, as the live link's baseline: read again, and kept only if the file
+            did not change from before the edit read it until now (else the next save is solved whole)."""
+            if live and stamp is not None:
+                sculpt = read_rig_sculpt(rig, link.sculpt, link.pose, link.space)
+                if _stamp(link.sculpt) == stamp:
+                    kept.append((rig, sculpt))
 
         def then():
             self._busy = False
             link.imports += 1
             link.last_error = None
+            link.baseline = kept[0] if kept else None
             if live:
                 self.links[link.example] = link
 
@@ -173,9 +210,14 @@ class Sculpting:
             if replace:  # keep watching: the next save may be good
                 self.links[link.example] = link
 
-        self._edit(f"{'re-importing' if replace else 'adding'} {link.example}",
-                   lambda path: example_add(path, link.example, link.pose, link.sculpt, space=link.space,
-                                           replace=replace, warn=state.warn), then, failed)
+        def edit(path):
+            nonlocal stamp
+            if settle:
+                link.stamp = stamp = _settled(link.sculpt, stamp)
+            return example_add(path, link.example, link.pose, link.sculpt, space=link.space, replace=replace,
+                               warn=state.warn)
+
+        self._edit(f"{'re-importing' if replace else 'adding'} {link.example}", edit, then, failed, keep)
 
     def _in_place_target(self, example: str) -> int | None:
         """The target a re-import of ``example`` may replace in place (its only one), or None: every view of the
@@ -202,23 +244,35 @@ class Sculpting:
         state = self.state
         k = self._in_place_target(link.example)
         if k is None:
-            self._import(link, replace=True, live=True)
+            self._import(link, replace=True, live=True, settle=True)
             return
         rig = state.base_rig
         seen = time.perf_counter()
         self._busy = True
+        stamp = link.stamp
 
         def work(_job):
+            link.stamp = _settled(link.sculpt, stamp)
             sculpt = read_rig_sculpt(rig, link.sculpt, link.pose, link.space)
-            delta, report = sculpt_to_delta(rig, link.pose, sculpt, link.space)
-            return rig.geometry.replace_target(k, delta), report
+            before = link.baseline[1] if link.baseline is not None and link.baseline[0] is rig else None
+            if before is None or before.shape != sculpt.shape:
+                delta, report = sculpt_to_delta(rig, link.pose, sculpt, link.space)
+            else:  # only the vertices this save moved: every other one keeps the corrective it has
+                moved = np.flatnonzero((sculpt != before).any(axis=1))
+                delta = np.array(rig.geometry.targets[k], np.float32)
+                report = None
+                if len(moved):
+                    delta[moved], report = sculpt_to_delta(rig, link.pose, sculpt, link.space, vertices=moved)
+            return rig.geometry.replace_target(k, delta), report, sculpt
 
         def done(result):
-            changed, report = result
+            changed, report, sculpt = result
             self._busy = False
             if changed is None:  # not possible in place after all (a file's own normal deltas): edit and reload
+                link.baseline = None
                 self._import(link, replace=True, live=True)
                 return
+            link.baseline = (rig, sculpt)
             link.imports += 1
             link.last_error = None
             if report is not None and report.ill_conditioned:
@@ -326,12 +380,8 @@ class Sculpting:
         for link in list(self.links.values()):
             stamp = _stamp(link.sculpt)
             if stamp is None or stamp == link.stamp:
-                link.pending = None
                 continue
-            if link.pending != stamp:  # changed: wait one poll for the writer to finish
-                link.pending = stamp
-                continue
-            link.stamp, link.pending = stamp, None
+            link.stamp = stamp  # the re-import waits on the worker for the file to stop changing (_settled)
             if link.example not in self.state.base_rig.example_names:
                 self.links.pop(link.example)  # removed from the file meanwhile
                 continue
