@@ -589,6 +589,12 @@ class ViewerState:
         self.content_version += 1
         self._frame_cache.clear()
 
+    @property
+    def change_pending(self) -> bool:
+        """A change of what is shown is being made on the worker (the live link re-importing a sculpt): the
+        viewport does not start its slow antialiased redraw of a picture about to change."""
+        return self.sculpting.busy
+
     def take_replaced_vertices(self) -> list[tuple[int, int]]:
         """The vertex ranges replaced since the last call (the viewport uploads them once)."""
         out, self.replaced_vertices = self.replaced_vertices, []

@@ -12,7 +12,9 @@ Rendering follows what changed, the levers docs/performance.md measured on llvmp
   :data:`INTERACTIVE_SCALE` of the resolution when the view is large (fragment shading is most of a draw), shown
   upscaled;
 - the picture has been still for :data:`STILL_SECONDS`: it is drawn once more with the headless renders' 4x MSAA
-  (:data:`viewer.gpu.offscreen.MSAA_SAMPLES`) and that texture is kept.
+  (:data:`viewer.gpu.offscreen.MSAA_SAMPLES`) and that texture is kept; not while a new shape is on its way
+  (``ViewerState.change_pending``: the live link re-importing a sculpt), which that draw would hold up (on a 1M
+  rig it takes over a second, and the new shape could not be installed until it has finished).
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ class Viewport:
         self.side_viewports: dict[str, tuple[int, int, int, int]] = {}  # GL pixels, origin bottom-left
         self.failed: dict[tuple, str] = {}  # renderer keys that could not be built, with the reason
         self._shown: tuple | None = None  # (key, "fast" | "fine") of the texture last drawn
-        self._changed_at = 0.0
+        self._changed_at: float | None = 0.0  # None: a changed picture drawn, not yet presented
         self.draws = 0  # pictures drawn (tests and the benchmark read it)
         self._present: tuple | None = None  # (program, buffer, vao) that copies the view onto the window
 
@@ -105,7 +107,8 @@ class Viewport:
         been still.
         """
         size = (max(1, int(size[0])), max(1, int(size[1])))
-        now = time.perf_counter() if now is None else now
+        clock = now is None  # the real clock (the window); tests give a simulated one
+        now = time.perf_counter() if clock else now
         self._prune(state)
         for a, b in state.take_replaced_vertices():  # the live link replaced a target in place: upload its rows
             for r in self.renderers.values():
@@ -132,7 +135,10 @@ class Viewport:
                 and all(a is b for a, b in zip(self._shown[2], frames)))
         if not same:
             self._changed_at = now
-        still = now - self._changed_at >= STILL_SECONDS
+        elif self._changed_at is None:  # the changed picture has been presented since (which waited for its draw)
+            self._changed_at = now
+        still = (self._changed_at is not None and now - self._changed_at >= STILL_SECONDS
+                 and not state.change_pending)
         fine = still if antialias is None else antialias
         if same and (self._shown[1] == "fine" or not fine):
             return self._texture()  # nothing changed since that picture: show it again
@@ -166,6 +172,8 @@ class Viewport:
             previous.use()
         self._shown = (key, "fine" if fine else "fast", frames) if drawn else None
         self.draws += 1
+        if not same and clock:  # still from when the changed picture is on the screen, not from when its draw was
+            self._changed_at = None  # queued: a large rig's draw takes a second, which is not a second of stillness
         return target.texture
 
     def _texture(self) -> moderngl.Texture | None:
