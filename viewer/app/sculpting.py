@@ -5,7 +5,9 @@ Every edit goes through :mod:`viewer.authoring`, the functions behind ``psd pose
 on the worker thread; the rig is then reloaded with the pose, camera and view kept (:meth:`ViewerState.reload`).
 
 Live link: each example added while the viewer is open remembers its sculpt file. :meth:`Sculpting.poll` (every
-frame, at most every :data:`POLL_SECONDS`) looks at the files' modification time and size; when one changed, the
+frame, at most every :data:`POLL_SECONDS`) and, for re-imports done in memory, a watcher thread of its own
+(:meth:`Sculpting._watch`: a large rig's frame is a second) look at the files' modification time and size; when
+one changed, the
 worker waits for it to stay the same for :data:`POLL_SECONDS` (the DCC has finished writing it: :func:`_settled`,
 not two polls a frame apart, which on a million-vertex rig are two slow frames), the sculpt is read again, its
 corrective replaces the example's own (``example_add(..., replace=True)``, same target), and the rig is re-solved.
@@ -15,7 +17,8 @@ On a rig loaded ``editable`` (``psd view``: a large file mapped copy-on-write) w
 themselves, a re-import is done in memory first (:meth:`Sculpting._reimport`): the new corrective replaces the
 target in place (``MeshGeometry.replace_target``; the Lagrange form needs no new solve, as the example's pose did
 not change), the window uploads the vertices it changed, and the file is written behind it on a worker of its own
-(``ViewerState.saver``), with no reload. Only the vertices the save moved are solved: the link keeps the sculpt
+(``ViewerState.saver``, at the lowest priority) once the picture shows it and the artist has paused
+(:data:`WRITE_QUIET_SECONDS`), with no reload. Only the vertices the save moved are solved: the link keeps the sculpt
 whose corrective the target holds (:attr:`LiveLink.baseline`) and compares the next save with it, so a brush stroke
 costs the stroke (inverse skinning, the normal deltas around it: ``MeshGeometry.replace_target``), not the mesh.
 """
@@ -31,6 +34,11 @@ from pathlib import Path
 import numpy as np
 
 POLL_SECONDS = 0.1  # how often the live link looks at the sculpt files
+#: An in-memory re-import is written into the rig file once it is on the screen and its sculpt has not been saved
+#: again for this long: an artist saving stroke after stroke gets each one shown without the write of the one before
+#: (ten seconds of a core and a 1.6 GB file at 1M x 128) sharing the cores; the last one is written when they pause,
+#: and everything when the window closes (save_now). The sculpt file itself is the artist's work, on disk already.
+WRITE_QUIET_SECONDS = 3.0
 
 
 @dataclasses.dataclass
@@ -93,9 +101,12 @@ class Sculpting:
         self.links: dict[str, LiveLink] = {}
         self._last_poll = 0.0
         self._busy = False  # an import is on the worker: no second one until it has finished
-        # In-memory re-imports not written into the file yet, with the picture count when they landed: written by
-        # the saver once a picture shows them (their upload and first draw do not share the cores with the write).
-        self._unsaved: dict[str, tuple[LiveLink, int]] = {}
+        self._lock = threading.Lock()  # the busy flag and the stamps, between poll and the watcher thread
+        self._watcher: threading.Thread | None = None
+        self._ready: dict[str, tuple[object, int]] = {}  # example -> (rig, target) re-importable in memory
+        # In-memory re-imports not written into the file yet, with the picture count and the time when they landed:
+        # written by the saver once a picture shows them and the sculpt has been quiet (WRITE_QUIET_SECONDS).
+        self._unsaved: dict[str, tuple[LiveLink, int, float]] = {}
         # The Sculpt panel's text fields (widget scratch values)
         self.obj_path = ""
         self.example_name = ""
@@ -105,6 +116,11 @@ class Sculpting:
         self.axis_local = 0  # 0 X, 1 Y, 2 Z: the selected joint's local axis a new axis turns it about
         self.axis_range = (-90.0, 90.0)
         self.confirm_remove: str | None = None  # the example whose remove button was clicked once
+
+    @property
+    def busy(self) -> bool:
+        """An import or re-import is on the worker."""
+        return self._busy
 
     # ------------------------------------------------------------------------------------------ export
     def default_obj_path(self) -> str:
@@ -239,16 +255,21 @@ class Sculpting:
         """A saved sculpt of a live-linked example: in memory first where :meth:`_in_place_target` allows (the
         target replaced, its vertices uploaded again, the file written behind by :meth:`_save`), else the edit
         and reload of :meth:`_import`."""
-        from viewer.authoring.examples import read_rig_sculpt, sculpt_to_delta
-
-        state = self.state
         k = self._in_place_target(link.example)
         if k is None:
             self._import(link, replace=True, live=True, settle=True)
             return
-        rig = state.base_rig
-        seen = time.perf_counter()
         self._busy = True
+        self._in_place(link, self.state.base_rig, k)
+
+    def _in_place(self, link: LiveLink, rig, k: int) -> None:
+        """The in-memory re-import of :meth:`_reimport` into target ``k`` of ``rig``, submitted to the worker (from
+        the main thread or the watcher, which has set :attr:`_busy`); installed only if ``rig`` is still the one
+        shown, else done again as an edit and reload."""
+        from viewer.authoring.examples import read_rig_sculpt, sculpt_to_delta
+
+        state = self.state
+        seen = time.perf_counter()
         stamp = link.stamp
 
         def work(_job):
@@ -268,6 +289,10 @@ class Sculpting:
         def done(result):
             changed, report, sculpt = result
             self._busy = False
+            if state.base_rig is not rig:  # reloaded meanwhile (another edit): the file is the truth now
+                link.baseline = None
+                self._import(link, replace=True, live=True)
+                return
             if changed is None:  # not possible in place after all (a file's own normal deltas): edit and reload
                 link.baseline = None
                 self._import(link, replace=True, live=True)
@@ -281,8 +306,8 @@ class Sculpting:
                 state.targets_replaced(*changed)
             state.info(f"re-imported {Path(link.sculpt).name} into {link.example}: {changed[1] - changed[0]} vertices "
                        f"{changed[0]}..{changed[1] - 1} changed, {time.perf_counter() - seen:.2f} s after the save was "
-                       "seen; the file is written once it is shown")
-            self._unsaved[link.example] = (link, state.solves.pictures)
+                       f"seen; the file is written once it is shown and the sculpt is left for {WRITE_QUIET_SECONDS:g} s")
+            self._unsaved[link.example] = (link, state.solves.pictures, time.perf_counter())
 
         def failed():
             self._busy = False
@@ -292,7 +317,7 @@ class Sculpting:
 
     def save_now(self) -> None:
         """Write every in-memory re-import into the file now, shown or not (a full wait, closing the window)."""
-        for link, _pictures in self._unsaved.values():
+        for link, _pictures, _landed in self._unsaved.values():
             self._save(link)
         self._unsaved.clear()
 
@@ -370,20 +395,53 @@ class Sculpting:
     def poll(self, now: float | None = None) -> None:
         """Look at the watched sculpt files (cheap: one ``stat`` each); import the ones saved since."""
         now = time.perf_counter() if now is None else now
-        for name, (link, pictures) in list(self._unsaved.items()):  # shown since: write them into the file now
-            if self.state.solves.pictures > pictures:
+        for name, (link, pictures, landed) in list(self._unsaved.items()):  # shown, and the artist paused: write
+            if (self.state.solves.pictures > pictures and now - landed >= WRITE_QUIET_SECONDS and not self._busy
+                    and _stamp(link.sculpt) == link.stamp):
                 del self._unsaved[name]
                 self._save(link)
-        if not self.links or self._busy or now - self._last_poll < POLL_SECONDS:
+        if not self.links or now - self._last_poll < POLL_SECONDS:
             return
         self._last_poll = now
-        for link in list(self.links.values()):
-            stamp = _stamp(link.sculpt)
-            if stamp is None or stamp == link.stamp:
+        self._start_watcher()
+        with self._lock:
+            self._ready = {name: (self.state.base_rig, k) for name in self.links
+                           if (k := self._in_place_target(name)) is not None}
+            if self._busy:
+                return
+            for link in list(self.links.values()):
+                stamp = _stamp(link.sculpt)
+                if stamp is None or stamp == link.stamp:
+                    continue
+                link.stamp = stamp  # the re-import waits on the worker for the file to stop changing (_settled)
+                if link.example not in self.state.base_rig.example_names:
+                    self.links.pop(link.example)  # removed from the file meanwhile
+                    continue
+                self._reimport(link)
+                return  # one import at a time
+
+    def _start_watcher(self) -> None:
+        if self._watcher is None or not self._watcher.is_alive():
+            self._watcher = threading.Thread(target=self._watch, name="psd-live-link", daemon=True)
+            self._watcher.start()
+
+    def _watch(self) -> None:
+        """The watcher thread: every :data:`POLL_SECONDS`, a saved sculpt whose re-import can be done in memory
+        (:attr:`_ready`, found by :meth:`poll` on the main thread) is submitted to the worker at once, not at the
+        next frame's poll: on a million-vertex rig a frame is a second. Everything else is left to :meth:`poll`."""
+        closing = self.state.worker.closing
+        while not closing.wait(POLL_SECONDS):
+            if not self.links:
                 continue
-            link.stamp = stamp  # the re-import waits on the worker for the file to stop changing (_settled)
-            if link.example not in self.state.base_rig.example_names:
-                self.links.pop(link.example)  # removed from the file meanwhile
-                continue
-            self._reimport(link)
-            return  # one import at a time
+            with self._lock:
+                if self._busy:
+                    continue
+                for link in list(self.links.values()):
+                    ready = self._ready.get(link.example)
+                    stamp = _stamp(link.sculpt)
+                    if ready is None or stamp is None or stamp == link.stamp:
+                        continue
+                    link.stamp = stamp
+                    self._busy = True
+                    self._in_place(link, *ready)
+                    break
