@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from viewer.core.geometry import value_range
 from viewer.errors import PsdError
 from viewer.io.atomic import StagedOutputs
 from viewer.io.gltf import MAGNITUDE_LIMIT
@@ -85,7 +86,12 @@ def _checked(path: Path, points: np.ndarray, found: int, vertex_count: int, wher
 
 
 def _check_values(path: Path, points: np.ndarray, where: str | None, what: str) -> None:
-    """Every vertex of ``what`` (the sculpt, or one of its objects) finite and within :data:`MAGNITUDE_LIMIT`."""
+    """Every vertex of ``what`` (the sculpt, or one of its objects) finite and within :data:`MAGNITUDE_LIMIT`: one
+    chunked pass (``value_range``: NaN makes it NaN) answers both for a good file; a bad one is searched for the
+    first vertex at fault."""
+    lo, hi = value_range(points)
+    if np.isfinite(lo) and np.isfinite(hi) and max(-lo, hi) <= MAGNITUDE_LIMIT:
+        return
     bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
     if len(bad):
         raise PsdError(f"vertex {int(bad[0])} of {what} is not finite ({len(bad)} vertices are not)",
