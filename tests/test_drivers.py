@@ -79,6 +79,26 @@ def test_moving_one_drivers_axis_changes_nothing_another_driver_produces(tmp_pat
         np.testing.assert_array_equal(moved[0], at[0])
 
 
+def test_the_last_poses_cardinal_weights_are_kept_read_only_and_never_stale(tmp_path, capsys):
+    """A frame asks for the same pose's weights several times: the second ask is the first's arrays (read-only, so
+    no caller can change them for the next), a new pose is solved anew, and a re-solved rig starts without them."""
+    import dataclasses
+
+    from viewer.core.solve import cardinal_weights
+
+    rig = load_rig(knee_rig(tmp_path, capsys))
+    s = rig.solved
+    u = rig.pose_space.normalise({"knee_L": 70.0, "knee_R": 20.0})
+    first = s.cardinal_weights(u)
+    again = s.cardinal_weights(np.array(u))
+    assert all(a is b for a, b in zip(first, again)) and not any(w.flags.writeable for w in first)
+    for w, d, index in zip(first, s.drivers, s.axis_index):
+        np.testing.assert_array_equal(w, cardinal_weights(d, np.asarray(u)[index]))
+    other = s.cardinal_weights(rig.pose_space.normalise({"knee_L": 71.0, "knee_R": 20.0}))
+    assert not np.array_equal(other[0], first[0]) and np.array_equal(other[1], first[1])
+    assert dataclasses.replace(s)._last_weights is None
+
+
 def test_an_example_naming_axes_of_two_drivers_is_refused_naming_both(tmp_path, capsys):
     rig = knee_rig(tmp_path, capsys)
     err = refused(capsys, "example", "add", rig, "both", "--pose", "knee_L=50", "--pose", "knee_R=50", "--sculpt",

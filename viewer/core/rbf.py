@@ -564,6 +564,12 @@ def exact_at_examples(centers: np.ndarray, x, weights: np.ndarray) -> None:
     d = np.shape(centers)[1]
     if d == 0:  # no axes: one pose, one example (duplicates are refused without smoothing)
         return
+    if np.ndim(x) == 1:  # one pose (every frame of the viewer): the fewest array operations
+        hit = np.flatnonzero((centers == x).all(axis=1))
+        if len(hit):
+            weights[:] = 0.0
+            weights[hit[0]] = 1.0
+        return
     q = np.asarray(x, np.float64).reshape(-1, d)
     hit = (q[:, None, :] == np.asarray(centers, np.float64)[None]).all(axis=2)  # (Q, N); at most one per row
     rows = np.flatnonzero(hit.any(axis=1))

@@ -55,6 +55,9 @@ class Solve:
     weighted_coefficients: np.ndarray | None = None
     weighted_normal_coefficients: np.ndarray | None = None
     rows: np.ndarray | None = None
+    # the last pose's cardinal_weights (not an init field: dataclasses.replace starts a new solve without it)
+    _last_weights: tuple[bytes, list[np.ndarray]] | None = dataclasses.field(default=None, init=False, repr=False,
+                                                                             compare=False)
     diagnostics: rbf.SolveDiagnostics | None = None
     warnings: list[str] = dataclasses.field(default_factory=list)
 
@@ -278,6 +281,9 @@ class RigSolve:
     weighted_coefficients: np.ndarray | None = None
     weighted_normal_coefficients: np.ndarray | None = None
     rows: np.ndarray | None = None
+    # the last pose's cardinal_weights (not an init field: dataclasses.replace starts a new solve without it)
+    _last_weights: tuple[bytes, list[np.ndarray]] | None = dataclasses.field(default=None, init=False, repr=False,
+                                                                             compare=False)
 
     @property
     def names(self) -> list[str]:
@@ -326,9 +332,19 @@ class RigSolve:
         return [f"driver {name}: {w}" for name, s in zip(self.driver_names, self.drivers) for w in s.warnings]
 
     def cardinal_weights(self, u) -> list[np.ndarray]:
-        """Each driver's basis weights at the full normalised pose ``u`` (``(A,)``), one array per driver."""
+        """Each driver's basis weights at the full normalised pose ``u`` (``(A,)``), one read-only array per
+        driver. The last pose's are kept: a frame of the viewer asks for them several times (the draw, the plots,
+        the bars), each the same."""
         u = np.asarray(u, np.float64)
-        return [cardinal_weights(s, u[index]) for s, index in zip(self.drivers, self.axis_index)]
+        key = u.tobytes()
+        last = self._last_weights
+        if last is not None and last[0] == key:
+            return last[1]
+        weights = [cardinal_weights(s, u[index]) for s, index in zip(self.drivers, self.axis_index)]
+        for w in weights:
+            w.flags.writeable = False
+        self._last_weights = (key, weights)  # one assignment: a reader on another thread sees the old or the new
+        return weights
 
     def target_activations(self, u, target_count: int) -> np.ndarray:
         """The morph-target activations of PSD at ``u``, every driver's added: ``(T,) float32``."""
