@@ -484,3 +484,29 @@ def test_an_output_that_cannot_be_written_is_one_line_and_nothing_changes(tmp_pa
     line = refused(capsys, *[a.format(rig=rig_path, sculpt=tmp_path / "s.npy") for a in argv], "-o", out)
     assert "cannot write there" in line and "nothing was written" in line and str(out) in line
     assert rig_path.read_bytes() == ARM.read_bytes() and (tmp_path / "a_file").read_text() == "not a folder"
+
+
+def test_a_large_sculpt_is_inverse_skinned_over_the_cores_row_for_row(tmp_path, monkeypatch):
+    """Ranges of vertices on the worker pool give the rows one thread gives, bit for bit, and one report (its worst
+    vertices numbered as the mesh's), for a whole sculpt and for the vertices a save moved."""
+    from viewer.authoring import examples
+    from viewer.core import inverse_skinning
+    from viewer.io.rigs import load_rig
+    from viewer.io.synthetic import write_synthetic_rig
+
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 40_000, 3)
+    rig = load_rig(path)
+    pose = rig.example_pose("example_1")
+    rng = np.random.default_rng(9)
+    sculpt = rig.deform(pose).astype(np.float64) + rng.normal(scale=1e-3, size=(rig.vertex_count, 3))
+    monkeypatch.setattr(inverse_skinning, "CONDITION_LIMIT", 1.0 + 1e-9)  # most vertices "ill-conditioned"
+    moved = np.sort(rng.choice(rig.vertex_count, 35_000, replace=False))
+    for vertices in (None, moved):
+        delta, report = examples.sculpt_to_delta(rig, pose, sculpt, "posed", vertices=vertices)
+        one, alone = examples._sculpt_rows_to_delta(rig, pose, sculpt, "posed", vertices)
+        np.testing.assert_array_equal(delta, one)
+        assert (report.vertex_count, report.ill_conditioned) == (alone.vertex_count, alone.ill_conditioned)
+        assert report.ill_conditioned > 0
+        assert sorted(c for _, c in report.worst) == sorted(c for _, c in alone.worst)
+        assert set(v for v, _ in report.worst) <= set(range(rig.vertex_count) if vertices is None else vertices)

@@ -57,3 +57,4 @@ def test_a_stroke_on_vertices_in_no_triangle_changes_nothing():
     new[-1] = 1.0
     refresh_normal_deltas(positions, triangles, new, (new != 0).any(axis=1), normals)
     assert not normals.any()
+

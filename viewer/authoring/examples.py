@@ -12,6 +12,9 @@ from viewer.authoring.document import RigEdit, Warn, add_target, pose_text, remo
 from viewer.core.geometry import bbox_diagonal
 from viewer.errors import PsdError
 
+#: Sculpts of at least this many vertices are inverse-skinned in ranges over the cores.
+PARALLEL_MIN_VERTICES = 32768
+
 #: A corrective reaching further than this fraction of the mesh's bounding-box diagonal is reported: the sculpt is
 #: more likely another mesh with the same vertex count, another vertex order or another pose than a sculpt.
 SCULPT_REACH_WARN = 0.5
@@ -27,11 +30,32 @@ def sculpt_to_delta(rig, pose: Mapping[str, float], sculpt: np.ndarray, space: s
     only the vertices a save moved; every vertex is solved on its own, so a row is the same either way).
     Returns ``(delta (V, 3) or (len(vertices), 3) float32, InverseReport|None)``, the report's vertices numbered
     as the mesh's."""
-    from viewer.core import skeleton
-    from viewer.core.inverse_skinning import blended_skin_matrices, invert_skinning
+    from viewer.core import parallel
+    from viewer.core.inverse_skinning import WORST_REPORTED, InverseReport
 
     if space not in ("posed", "rest"):
         raise PsdError(f"--space {space!r}: expected posed or rest")
+    count = len(sculpt) if vertices is None else len(vertices)
+    workers = parallel.workers()
+    if space == "rest" or count < PARALLEL_MIN_VERTICES or workers == 1:
+        return _sculpt_rows_to_delta(rig, pose, sculpt, space, vertices)
+    # Every vertex is inverted on its own: ranges of them over the cores (numpy's linear algebra releases the GIL),
+    # the same rows bit for bit.
+    every = np.arange(count) if vertices is None else np.asarray(vertices, np.int64)
+    with parallel.one_blas_thread():
+        parts = list(parallel.pool().map(lambda rows: _sculpt_rows_to_delta(rig, pose, sculpt, space, rows),
+                                         np.array_split(every, workers)))
+    reports = [r for _, r in parts]
+    worst = sorted((w for r in reports for w in r.worst), key=lambda vc: -vc[1])[:WORST_REPORTED]
+    report = InverseReport(sum(r.vertex_count for r in reports), sum(r.ill_conditioned for r in reports), worst)
+    return np.concatenate([d for d, _ in parts]), report
+
+
+def _sculpt_rows_to_delta(rig, pose, sculpt, space, vertices):
+    """:func:`sculpt_to_delta` of the rows ``vertices`` (None: all) on the calling thread."""
+    from viewer.core import skeleton
+    from viewer.core.inverse_skinning import blended_skin_matrices, invert_skinning
+
     rows = slice(None) if vertices is None else np.asarray(vertices, np.int64)
     sculpt = np.asarray(sculpt, np.float64)[rows]
     node_pose, _ = rig.node_pose(pose)
