@@ -216,6 +216,39 @@ def test_the_live_link_solves_only_the_vertices_a_save_moved(tmp_path, monkeypat
         state.close()
 
 
+def test_the_watcher_submits_a_save_without_waiting_for_a_frame(tmp_path, monkeypatch):
+    """On a large rig a frame is a second: once poll has found the link re-importable in memory, a save is picked
+    up by the watcher thread with no further poll, and the result is installed at the next one."""
+    from viewer.app.sculpting import LiveLink, _stamp
+    from viewer.io import gltf_container
+
+    monkeypatch.setattr(gltf_container, "MAP_MIN_BYTES", 0)
+    path = tmp_path / "rig.glb"
+    write_synthetic_rig(path, 2000, 6)
+    state = ViewerState(load_rig(path, whole_scene=True, editable=True), str(path))
+    try:
+        state.wait_idle()
+        pose = state.base_rig.example_pose("example_4")
+        posed = state.base_rig.deform(pose).astype(np.float64)
+        sculpt = tmp_path / "sculpt.npy"
+        np.save(sculpt, posed)
+        link = LiveLink("example_4", str(sculpt), pose, "posed", _stamp(str(sculpt)))
+        state.sculpting._import(link, replace=True, live=True)
+        state.wait_idle()
+        state.poll()  # starts the watcher and tells it the link can be re-imported in memory
+        shape = posed.copy()
+        shape[500:520] += np.array([0.0, 0.004, 0.0])
+        _save_sculpt(sculpt, shape)
+        started = time.perf_counter()
+        while not state.worker.jobs and time.perf_counter() - started < 10:
+            time.sleep(0.01)  # no poll here
+        assert state.worker.jobs and state.sculpting.busy
+        _wait_for_import(state, link, 2)
+        np.testing.assert_allclose(state.base_rig.deform(pose), shape, atol=1e-5)
+    finally:
+        state.close()
+
+
 def test_a_sculpt_changed_while_it_is_imported_is_not_kept_as_the_baseline(tmp_path, monkeypatch):
     """The baseline is the sculpt the target holds: read again after the edit, it is kept only if the file did not
     change meanwhile; else the next save is solved whole."""

@@ -443,5 +443,9 @@ class Sculpting:
                         continue
                     link.stamp = stamp
                     self._busy = True
-                    self._in_place(link, *ready)
+                    try:
+                        self._in_place(link, *ready)
+                    except RuntimeError:  # the worker was shut down meanwhile: the window is closing
+                        self._busy = False
+                        return
                     break
