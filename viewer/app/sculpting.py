@@ -6,12 +6,12 @@ on the worker thread; the rig is then reloaded with the pose, camera and view ke
 
 Live link: each example added while the viewer is open remembers its sculpt file. :meth:`Sculpting.poll` (every
 frame, at most every :data:`POLL_SECONDS`) and, for re-imports done in memory, a watcher thread of its own
-(:meth:`Sculpting._watch`: a large rig's frame is a second) look at the files' modification time and size; when
-one changed, the
-worker waits for it to stay the same for :data:`POLL_SECONDS` (the DCC has finished writing it: :func:`_settled`,
-not two polls a frame apart, which on a million-vertex rig are two slow frames), the sculpt is read again, its
-corrective replaces the example's own (``example_add(..., replace=True)``, same target), and the rig is re-solved.
-A file that cannot be read (half written, welded) is reported once and retried at its next change.
+(:meth:`Sculpting._watch`: a large rig's frame is a second) look at the files' modification time and size. When
+one changed, the worker waits for it to stay the same for :data:`POLL_SECONDS` (the DCC has finished writing it:
+:func:`_settled`, not two polls a frame apart, which on a million-vertex rig are two slow frames), the sculpt is
+read again, its corrective replaces the example's own (``example_add(..., replace=True)``, same target), and the
+rig is re-solved. A file that cannot be read (half written, welded) is reported once and retried at its next
+change.
 
 On a rig loaded ``editable`` (``psd view``: a large file mapped copy-on-write) whose views all blend the targets
 themselves, a re-import is done in memory first (:meth:`Sculpting._reimport`): the new corrective replaces the
