@@ -55,9 +55,6 @@ class Solve:
     weighted_coefficients: np.ndarray | None = None
     weighted_normal_coefficients: np.ndarray | None = None
     rows: np.ndarray | None = None
-    # the last pose's cardinal_weights (not an init field: dataclasses.replace starts a new solve without it)
-    _last_weights: tuple[bytes, list[np.ndarray]] | None = dataclasses.field(default=None, init=False, repr=False,
-                                                                             compare=False)
     diagnostics: rbf.SolveDiagnostics | None = None
     warnings: list[str] = dataclasses.field(default_factory=list)
 

@@ -269,16 +269,14 @@ def active_groups(activations: np.ndarray) -> np.ndarray:
 
 def pack_ivec4(values: np.ndarray, groups: int) -> bytes:
     """Zero-pad a 1-D integer array to ``4 * groups`` and return its bytes for a ``uniform ivec4 x[groups]``."""
-    values = np.asarray(values, dtype=np.int32).ravel()
-    out = np.zeros(groups * 4, dtype=np.int32)
-    out[: len(values)] = values
-    return out.tobytes()
+    return pack_vec4(values, groups, dtype=np.int32)
 
 
-def pack_vec4(values: np.ndarray, groups: int | None = None) -> bytes:
-    """Zero-pad a 1-D float array to ``4 * groups`` and return its bytes for a ``uniform vec4 x[groups]``."""
-    values = np.asarray(values, dtype=np.float32).ravel()
+def pack_vec4(values: np.ndarray, groups: int | None = None, *, dtype=np.float32) -> bytes:
+    """Zero-pad a 1-D float array to ``4 * groups`` and return its bytes for a ``uniform vec4 x[groups]`` (or, with
+    ``dtype`` int32, an ``ivec4`` array: :func:`pack_ivec4`)."""
+    values = np.asarray(values, dtype=dtype).ravel()
     groups = activation_groups(len(values)) if groups is None else groups
-    out = np.zeros(groups * 4, dtype=np.float32)
+    out = np.zeros(groups * 4, dtype=dtype)
     out[: len(values)] = values
     return out.tobytes()
