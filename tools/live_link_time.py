@@ -4,12 +4,12 @@
 
 Without RIG.glb a synthetic rig of ``--vertices`` x ``--examples`` is written to a temporary folder first
 (``viewer.io.synthetic``, the psd bench rig). The viewer opens the rig in a window (run it under ``xvfb-run`` where
-there is no display), waits for the normal deltas of its correctives, links the example's sculpt file, and saves it
-``--saves`` times as an artist would: the posed mesh with a brush stroke (``tools/stand_in_artist.py``'s formula),
-stronger each time, each save once the previous one is on the screen. The link is made as the Sculpt panel makes
-it: the sculpt imported into the example first (an edit and a reload), then watched. It prints, per save, when the viewer had
-the new corrective (its log line) and when the first frame showing it was drawn, both after the save, and the
-peak resident memory; the rig file is written behind by the viewer (docs/performance.md).
+there is no display) and waits for the normal deltas of its correctives; the example's sculpt file is then linked as
+the Sculpt panel links it (imported into the example by an edit and a reload, then watched) and saved ``--saves``
+times as an artist would: the posed mesh with a brush stroke (``tools/stand_in_artist.py``'s formula), stronger
+each time, each save once the previous one is on the screen. It prints, per save, when the viewer had the new
+corrective (its log line) and when the first frame showing it was drawn, both after the save, and the peak
+resident memory; the rig file is written behind by the viewer (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -102,8 +102,8 @@ def main(argv=None) -> int:
             imported.append(True)
         if not linked and link.imports and state.base_rig.geometry.normals_known and not state.worker.busy:
             linked.append(app.frame_index)
-            print(f"  linked: {'the next save is compared with the imported sculpt' if link.baseline else 'no baseline'}",
-                  flush=True)
+            compared = "the next save is compared with the imported sculpt" if link.baseline else "no baseline"
+            print(f"  linked: {compared}", flush=True)
         ready = bool(linked) and app.frame_index > linked[0] + 2
         if ready and len(saves) < a.saves and (not saves or "drawn" in saves[-1]):
             shape = brush(posed, centre, radius, np.array([0.0, 0.3, 0.15]) * radius * (len(saves) + 1))

@@ -193,7 +193,8 @@ def read_sculpt_objects(path: str | os.PathLike, meshes: list[tuple[str, int]], 
     return out
 
 
-def _obj_objects(path: Path, where: str | None, limit: int | None = None) -> tuple[list[tuple[str | None, np.ndarray]], int]:
+def _obj_objects(path: Path, where: str | None, limit: int | None = None
+                 ) -> tuple[list[tuple[str | None, np.ndarray]], int]:
     """The OBJ's ``v`` lines by ``o`` object, in order: ``[(name or None, (n, 3) float64)]``, and how many ``v``
     lines it has. With ``limit`` only the first ``limit`` positions are kept (and parsed), the rest only counted:
     a file far larger than the rig's mesh is refused by its count without being held.
