@@ -15,7 +15,7 @@ from viewer.gpu import textures
 from viewer.gpu.context import create_headless_context
 from viewer.gpu.shader_plan import GLLimits
 from viewer.gpu.renderer import MeshRenderer
-from viewer.gpu.shaders import build_program, load_source
+from viewer.gpu.shaders import COMPUTE_VERSION, build_compute, build_program, load_source
 
 pytestmark = pytest.mark.gl
 
@@ -51,6 +51,15 @@ def test_fragment_compile_error_is_attributed_to_the_fragment_file(gl, tmp_path)
     write(tmp_path, "bad.frag", "#version 330\nout vec4 c;\nvoid main() {\n  c = vec3(1.0);\n}\n")
     with pytest.raises(GLBackendError, match=r"fragment shader bad\.frag: bad\.frag line 4"):
         build_program(gl, "ok.vert", "bad.frag", root=tmp_path)
+
+
+def test_compute_compile_error_names_the_file_and_line(gl, tmp_path):
+    if gl.version_code < COMPUTE_VERSION:
+        pytest.skip("no compute shaders")
+    write(tmp_path, "bad.comp", "#version 430\nlayout(local_size_x = 1) in;\n\nvoid main() {\n    nothing_here();\n}\n")
+    with pytest.raises(GLBackendError, match=r"could not compile compute shader bad\.comp: bad\.comp line 5") as info:
+        build_compute(gl, "bad.comp", root=tmp_path, defines={"EXTRA": 1})
+    assert info.value.file.endswith("bad.comp") and info.value.pointer == "line 5"
 
 
 def test_link_error_names_the_program_files(gl, tmp_path):

@@ -14,6 +14,7 @@ import pytest
 
 from viewer.core import texels
 from viewer.gpu import textures
+from viewer.gpu.context import release_framebuffer
 from viewer.gpu.shader_plan import GLLimits
 
 
@@ -79,4 +80,66 @@ def test_rewriting_a_range_of_vertices_writes_their_new_values_and_keeps_the_res
         for texture, block in zip(uploaded.textures, expected, strict=True):
             np.testing.assert_array_equal(_read(texture, np.float32), block)
     finally:
+        uploaded.release()
+
+
+def test_target_texels_are_the_texels_holding_that_targets_three_floats():
+    for count in (1, 5, 8, 130):
+        for k in range(count):
+            one = np.zeros((1, count, 3), np.float32)
+            one[0, k] = 1.0  # only target k: the texels of its block that are not zero hold it
+            held = np.flatnonzero(texels.coefficient_blocks(one).reshape(-1, 4).any(axis=1))
+            assert texels.target_texels(k).tolist() == held.tolist()
+
+
+@pytest.mark.parametrize("count, dtype", [(7, np.float32), (8, np.float32), (5, np.float16), (128, np.float32)])
+def test_block_texels_are_those_texels_of_coefficient_blocks(count, dtype):
+    rng = np.random.default_rng(count)
+    coefficients = rng.normal(size=(count, 60, 3)).astype(dtype).transpose(1, 0, 2)  # target-major rows
+    whole = texels.coefficient_blocks(coefficients).reshape(60, -1, 4)
+    rows = np.array([0, 3, 4, 59])
+    for k in (0, count // 2, count - 1):
+        t = texels.target_texels(k)
+        got = texels.block_texels(coefficients, rows, t)
+        assert got.dtype == whole.dtype
+        np.testing.assert_array_equal(got, whole[rows][:, t])
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("compute", [True, False], ids=["compute shader", "patched bands"])
+@pytest.mark.parametrize("count, dtype, split", [(7, np.float32, False), (128, np.float32, True),
+                                                 (6, np.float16, True)])
+def test_writing_one_targets_texels_equals_uploading_the_new_set_and_keeps_what_is_bound(gl, count, dtype, split,
+                                                                                        compute):
+    """The live link's upload of a replaced target (``VertexTextures.write_texels``, either way a
+    ``TexelWriter`` writes) leaves the textures holding exactly what a whole upload of the new coefficients holds,
+    over split textures and in half precision, and the framebuffer that was bound stays bound."""
+    if compute and gl.version_code < 430:
+        pytest.skip(f"GL {gl.version_code} has no compute shaders")
+    rng = np.random.default_rng(count)
+    per_target = rng.normal(size=(count, 3000, 3)).astype(dtype)
+    coefficients = per_target.transpose(1, 0, 2)
+    stride = texels.coefficient_blocks(coefficients).shape[1] // 4
+    limit = stride * (16 if dtype == np.float32 else 8) * (1100 if split else 4000)
+    uploaded = textures.VertexTextures(gl, texels.coefficient_rows(coefficients), limits=GLLimits.of(gl),
+                                       byte_limit=limit, what="test coefficients")
+    bound = gl.simple_framebuffer((4, 4))
+    try:
+        assert uploaded.layout.texture_count == (3 if split else 1)
+        k = count // 2
+        vertices = np.unique(rng.integers(0, 3000, 700))  # scattered, in every texture
+        per_target[k, vertices] = rng.normal(size=(len(vertices), 3)).astype(dtype)
+        bound.use()
+        t = texels.target_texels(k)
+        writer = textures.TexelWriter(gl, compute=compute)
+        uploaded.write_texels(writer, vertices, t, texels.block_texels(coefficients, vertices, t))
+        writer.release()
+        gl.clear(0.25, 0.5, 0.75, 1.0)  # still the framebuffer bound before
+        assert np.frombuffer(bound.read(components=4), np.uint8)[:3].tolist() == [64, 128, 191]
+        expected = texels.pack_vertex_blocks(texels.coefficient_blocks(coefficients), uploaded.layout)
+        for texture, block in zip(uploaded.textures, expected, strict=True):
+            np.testing.assert_array_equal(_read(texture, dtype).view(np.uint8), block.view(np.uint8))
+        assert gl.error == "GL_NO_ERROR"
+    finally:
+        release_framebuffer(gl, bound, None)  # (a bound framebuffer released leaves a dead name bound)
         uploaded.release()

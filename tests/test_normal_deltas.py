@@ -39,7 +39,7 @@ def test_a_stroke_refreshes_the_normals_around_it_as_a_whole_derivation_would(be
     moved = (new != old).any(axis=1)
     assert 0 < moved.sum() < len(positions) // 4
     untouched = normals.copy()
-    refresh_normal_deltas(positions, triangles, new, moved, normals)
+    written = refresh_normal_deltas(positions, triangles, new, moved, normals)
     whole = derived_normal_deltas(positions, triangles, new[None])[0]
     np.testing.assert_allclose(normals, whole, rtol=0, atol=TOLERANCE)
     scratch = vertex_normals(positions + new, triangles) - vertex_normals(positions, triangles)
@@ -47,6 +47,8 @@ def test_a_stroke_refreshes_the_normals_around_it_as_a_whole_derivation_would(be
     ring = np.zeros(len(positions), bool)
     ring[triangles[moved[triangles].any(axis=1)].ravel()] = True
     np.testing.assert_array_equal(normals[~ring], untouched[~ring])  # nothing outside the stroke's triangles
+    np.testing.assert_array_equal(written, np.flatnonzero(ring))  # and it says which it wrote (the GPU's upload)
+    assert written.min() < np.flatnonzero(moved).min()  # the ring reaches vertices before the stroke's first one
 
 
 def test_a_stroke_on_vertices_in_no_triangle_changes_nothing():
@@ -55,6 +57,6 @@ def test_a_stroke_on_vertices_in_no_triangle_changes_nothing():
     normals = np.zeros_like(positions)
     new = np.zeros_like(positions)
     new[-1] = 1.0
-    refresh_normal_deltas(positions, triangles, new, (new != 0).any(axis=1), normals)
-    assert not normals.any()
+    written = refresh_normal_deltas(positions, triangles, new, (new != 0).any(axis=1), normals)
+    assert not normals.any() and not len(written)
 

@@ -17,6 +17,7 @@ import pytest
 from viewer.app import solves
 from viewer.app.state import ViewerState
 from viewer.app.worker import Worker
+from viewer.core.deform import deform_cpu
 from viewer.io.rigs import load_rig
 from viewer.io.synthetic import write_synthetic_rig
 
@@ -155,7 +156,7 @@ def test_the_live_link_replaces_a_mapped_rigs_target_in_memory_then_writes_the_f
         _save_sculpt(sculpt, bulge)
         _wait_for_import(state, link, 1)
         assert state.generation == generation and state.base_rig.geometry.targets is targets  # no reload
-        assert state.replaced_vertices and "re-imported sculpt.npy into example_2" in state.messages[-1][1]
+        assert state.replaced_targets and "re-imported sculpt.npy into example_2" in state.messages[-1][1]
         shown = state.base_rig.deform(pose)
         state.wait_idle()  # the saver has written the file
         on_disk = load_rig(path)
@@ -302,7 +303,10 @@ def test_the_live_link_edits_and_reloads_a_rig_read_into_memory(tmp_path):
 
 
 @pytest.mark.gl
-def test_the_viewport_uploads_the_replaced_vertices_into_the_renderer_it_has(gl, tmp_path, monkeypatch):
+def test_the_viewport_uploads_the_replaced_target_into_the_renderer_it_has(gl, tmp_path, monkeypatch):
+    """Positions and normals drawn after a target is replaced in place equal the CPU's, also at the vertices
+    outside the moved ones whose normal deltas changed (the ring around them, which reaches lower and higher
+    vertex indices): only that target's texels are written again."""
     from viewer.app.viewport import Viewport
     from viewer.io import gltf_container
 
@@ -318,15 +322,24 @@ def test_the_viewport_uploads_the_replaced_vertices_into_the_renderer_it_has(gl,
         before = state.base_rig.deform(state.pose)
         renderer, draws = view.renderers[state.view("main").key], view.draws
         g = state.base_rig.geometry
+        normals_before = renderer.read_normals()
         delta = np.asarray(g.targets[3]).copy()
-        delta[500:700] *= 3.0
-        a, b = g.replace_target(3, delta)
-        state.targets_replaced(a, b)
+        delta[500:700] = delta[500:700] * 3.0 + np.float32(0.01)
+        replaced = g.replace_target(3, delta)
+        assert replaced.moved.tolist() == list(range(500, 700))
+        assert replaced.normals.min() < 500 and replaced.normals.max() >= 700  # the ring reaches beyond them
+        state.targets_replaced(replaced)
         view.render(state, (64, 64), antialias=False)
         assert view.renderers[state.view("main").key] is renderer and view.draws == draws + 1  # drawn, not rebuilt
         after = state.base_rig.deform(state.pose)
         assert np.abs(after - before).max() > 1e-3  # the new target shows, on the CPU and (uploaded) on the GPU
         np.testing.assert_allclose(renderer.read_positions(), after, atol=1e-5)
+        prepared, frame = state.frame_inputs("main")
+        _, cpu_normals = deform_cpu(prepared.static, frame)
+        normals = renderer.read_normals()
+        ring = np.setdiff1d(replaced.normals, replaced.moved)
+        assert np.abs(normals[ring] - normals_before[ring]).max() > 1e-4  # the ring's normals changed too
+        np.testing.assert_allclose(normals, cpu_normals, atol=1e-5)
     finally:
         view.release()
         state.close()

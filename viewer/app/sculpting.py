@@ -302,10 +302,11 @@ class Sculpting:
             link.last_error = None
             if report is not None and report.ill_conditioned:
                 state.warn(report.describe())
-            if changed[1] > changed[0]:
-                state.targets_replaced(*changed)
-            state.info(f"re-imported {Path(link.sculpt).name} into {link.example}: {changed[1] - changed[0]} vertices "
-                       f"{changed[0]}..{changed[1] - 1} changed, {time.perf_counter() - seen:.2f} s after the save was "
+            a, b = changed.range
+            if b > a:
+                state.targets_replaced(changed)
+            state.info(f"re-imported {Path(link.sculpt).name} into {link.example}: {changed.vertex_count} vertices "
+                       f"in {a}..{b - 1} changed, {time.perf_counter() - seen:.2f} s after the save was "
                        f"seen; the file is written once it is shown and the sculpt is left for "
                        f"{WRITE_QUIET_SECONDS:g} s")
             self._unsaved[link.example] = (link, state.solves.pictures, time.perf_counter())

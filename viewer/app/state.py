@@ -53,7 +53,7 @@ class ViewerState:
         self.saver = Worker(self.report_error)  # the live link's writes of the file, behind what is shown
         self.solves = SolveCache(self.worker, self.info, self.warn)
         self.content_version = 0  # bumps when a morph target was replaced in place (the live link)
-        self.replaced_vertices: list[tuple[int, int]] = []  # their vertex ranges, for the GPU to upload again
+        self.replaced_targets: list = []  # what they changed (TargetReplacement), for the GPU to upload again
         self.generation = 0  # bumps when a new file is installed (the window re-frames and rebuilds renderers)
         self.frame_count = 0
         # Display
@@ -582,10 +582,10 @@ class ViewerState:
         self.solves.tick()
         self.sculpting.poll()
 
-    def targets_replaced(self, a: int, b: int) -> None:
-        """A morph target of the shown rig was replaced in place over vertices ``a .. b - 1`` (the live link,
-        ``MeshGeometry.replace_target``): the window uploads those vertices again and draws anew."""
-        self.replaced_vertices.append((int(a), int(b)))
+    def targets_replaced(self, replaced) -> None:
+        """A morph target of the shown rig was replaced in place (the live link, ``MeshGeometry.replace_target``,
+        which says what changed: ``replaced``): the window uploads it again and draws anew."""
+        self.replaced_targets.append(replaced)
         self.content_version += 1
         self._frame_cache.clear()
 
@@ -595,9 +595,9 @@ class ViewerState:
         viewport does not start its slow antialiased redraw of a picture about to change."""
         return self.sculpting.busy
 
-    def take_replaced_vertices(self) -> list[tuple[int, int]]:
-        """The vertex ranges replaced since the last call (the viewport uploads them once)."""
-        out, self.replaced_vertices = self.replaced_vertices, []
+    def take_replaced_targets(self) -> list:
+        """The targets replaced since the last call (the viewport uploads them once)."""
+        out, self.replaced_targets = self.replaced_targets, []
         return out
 
     def wait_idle(self, timeout: float = 120.0, *, background: bool = True) -> None:

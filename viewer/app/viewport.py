@@ -110,9 +110,9 @@ class Viewport:
         clock = now is None  # the real clock (the window); tests give a simulated one
         now = time.perf_counter() if clock else now
         self._prune(state)
-        for a, b in state.take_replaced_vertices():  # the live link replaced a target in place: upload its rows
+        for replaced in state.take_replaced_targets():  # the live link replaced a target in place: upload it
             for r in self.renderers.values():
-                r.rewrite_vertices(a, b)
+                r.rewrite_target(replaced)
         w, h = size
         sides = [("compare", (0, 0, w // 2, h)), ("main", (w // 2, 0, w - w // 2, h))] if state.split \
             else [("main", (0, 0, w, h))]

@@ -112,37 +112,61 @@ class MeshGeometry:
             self._derived_normals = out
         return self._derived_normals
 
-    def replace_target(self, k: int, delta: np.ndarray) -> tuple[int, int] | None:
+    def replace_target(self, k: int, delta: np.ndarray) -> "TargetReplacement | None":
         """Target ``k``'s position deltas replaced by ``delta`` ``(V, 3)`` in place, and its normal deltas with them
         (the file's are not kept: derived again from ``delta``, :func:`derived_normal_deltas`, when the geometry
         derives them; a file's own normal deltas make the replacement impossible): the viewer's live link, which
         must not copy a 1.5 GB rig to change one sculpt. Everything that views the target (the scene, the
         corrective rows, the GPU's upload source) sees the new values.
 
-        Returns the range ``(a, b)`` of the vertices whose deltas changed (``(0, 0)`` for none), or None when the
-        target cannot be written in place: its memory is the file's, mapped read-only (load with ``editable``), or
-        a copy shared read-only. Nothing is changed then."""
+        Returns what changed (:class:`TargetReplacement`: the vertices whose position deltas changed, and those
+        whose normal deltas were derived again, which reach one ring further), or None when the target cannot be
+        written in place: its memory is the file's, mapped read-only (load with ``editable``), or a copy shared
+        read-only. Nothing is changed then."""
         target = _writable(self.targets[k])
         if target is None or self.target_normals is not None:
             return None
         new = np.asarray(delta, np.float32).reshape(target.shape)
         moved = (target != new).any(axis=1)
         changed = np.flatnonzero(moved)
+        none = np.zeros(0, np.int64)
         if not len(changed):
-            return 0, 0
+            return TargetReplacement(k, none, none)
         a, b = int(changed[0]), int(changed[-1]) + 1
         target[a:b] = new[a:b]
+        normals = none
         if self._derived_normals is not None:
-            refresh_normal_deltas(self.positions, self.indices, new, moved, self._derived_normals_rw[k])
+            normals = refresh_normal_deltas(self.positions, self.indices, new, moved, self._derived_normals_rw[k])
         if self.largest_deltas is not None:
             lo, hi = geometry.value_range(new)
             self.largest_deltas[k] = max(-lo, hi)
-        return a, b
+        return TargetReplacement(k, changed, normals)
 
     @property
     def normals_known(self) -> bool:
         """Whether :meth:`normal_deltas` returns at once (the file has them, or they were derived)."""
         return self.target_normals is not None or self._derived_normals is not None or not self.target_count
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetReplacement:
+    """What :meth:`MeshGeometry.replace_target` changed: the GPU writes these vertices' texels of the target again
+    (``viewer.gpu.renderer.MeshRenderer.rewrite_target``), not the rows of every target."""
+
+    target: int
+    moved: np.ndarray  # (n,) sorted vertex indices whose position deltas changed
+    normals: np.ndarray  # (m,) sorted vertex indices whose normal deltas were derived again (empty: none derived)
+
+    @property
+    def range(self) -> tuple[int, int]:
+        """``(a, b)``: the vertex range holding every changed vertex, positions and normals (``(0, 0)``: none)."""
+        ends = [(int(x[0]), int(x[-1]) + 1) for x in (self.moved, self.normals) if len(x)]
+        return (min(e[0] for e in ends), max(e[1] for e in ends)) if ends else (0, 0)
+
+    @property
+    def vertex_count(self) -> int:
+        """How many vertices' position deltas changed."""
+        return len(self.moved)
 
 
 def _writable(a: np.ndarray) -> np.ndarray | None:
@@ -242,11 +266,13 @@ def _unit(acc: np.ndarray) -> np.ndarray:
     return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
 
 
-def refresh_normal_deltas(positions, indices, delta, moved, out) -> None:
+def refresh_normal_deltas(positions, indices, delta, moved, out) -> np.ndarray:
     """One shape's normal deltas ``out`` ``(V, 3)`` brought up to date, in place, after its position deltas
     changed at the vertices ``moved`` ``(V,) bool`` to ``delta``: only the vertices of the triangles those touch
     can change, and each is summed again over all its triangles (the ring around them), as
-    :func:`derived_normal_deltas` sums it. A brush stroke on a million-vertex mesh costs the stroke."""
+    :func:`derived_normal_deltas` sums it. A brush stroke on a million-vertex mesh costs the stroke.
+
+    Returns the vertices whose normal deltas were written (sorted indices)."""
     p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
     tri = np.asarray(indices, dtype=np.int64).reshape(-1, 3)
     v = len(p)
@@ -254,12 +280,13 @@ def refresh_normal_deltas(positions, indices, delta, moved, out) -> None:
     touched[tri[moved[tri].any(axis=1)].ravel()] = True  # vertices whose normal can change
     where = np.flatnonzero(touched)
     if not len(where):
-        return
+        return where
     ring = tri[touched[tri].any(axis=1)]  # every triangle of those vertices
     d = np.asarray(delta, dtype=np.float32).reshape(-1, 3)
     rest = _unit(_accumulate(ring, _face_normals(p, ring), v)[where])
     shaped = _unit(_accumulate(ring, _face_normals(p + d, ring), v)[where])
     out[where] = (shaped - rest).astype(np.float32)
+    return where
 
 
 def derived_normal_deltas(positions, indices, deltas, *, progress: Callable[[float], None] | None = None

@@ -197,6 +197,31 @@ def coefficient_blocks(coefficients: np.ndarray) -> np.ndarray:
     return out.reshape(v, groups * 12)
 
 
+def target_texels(k: int) -> np.ndarray:
+    """The texels of a vertex's block (:func:`coefficient_blocks`) that hold coefficient ``k``: its three floats are
+    floats ``3k .. 3k + 2`` of the block (a vec4 group of four coefficients is 12 floats), in one texel or two."""
+    return np.arange(3 * k // 4, (3 * k + 2) // 4 + 1)
+
+
+def block_texels(coefficients: np.ndarray, rows: np.ndarray, texels: np.ndarray) -> np.ndarray:
+    """Texels ``texels`` of the blocks of ``rows``, ``coefficient_blocks(coefficients[rows]).reshape(n, -1, 4)[:,
+    texels]``, gathered without making the blocks (every coefficient of those rows).
+
+    Returns
+    -------
+    (len(rows), len(texels), 4) in the coefficients' dtype (float32 or float16)
+    """
+    coefficients = np.asarray(coefficients)
+    rows = np.asarray(rows, dtype=np.int64)
+    floats = (4 * np.asarray(texels, dtype=np.int64)[:, None] + np.arange(4)).ravel()
+    k, axis = floats // 3, floats % 3
+    real = k < coefficients.shape[1]  # the rest is the last group's zero padding
+    dtype = np.float16 if coefficients.dtype == np.float16 else np.float32
+    out = np.zeros((len(rows), len(floats)), dtype=dtype)
+    out[:, real] = coefficients[rows[:, None], k[real], axis[real]]
+    return out.reshape(len(rows), -1, 4)
+
+
 class BlockRows:
     """Per-vertex blocks made a range of rows at a time: the ``(S, floats)`` array :func:`coefficient_blocks` would
     make whole, for an upload that writes the textures in bands instead of staging a second copy of a large set

@@ -37,12 +37,20 @@ from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
 from viewer.core.geometry import bbox_diagonal
 from viewer.core.shading import LIGHTING_PRESETS, heatmap_sample, heatmap_scale
 from viewer.core.skinning import normal_matrix
-from viewer.core.texels import TEXTURE_BYTE_LIMIT, active_groups, coefficient_rows, pack_ivec4, pack_vec4
+from viewer.core.texels import (
+    TEXTURE_BYTE_LIMIT,
+    active_groups,
+    block_texels,
+    coefficient_rows,
+    pack_ivec4,
+    pack_vec4,
+    target_texels,
+)
 from viewer.errors import PsdError
 from viewer.gpu.context import check_errors, clear_errors, parking_framebuffer
 from viewer.gpu.shader_plan import BONE_UNIT, GLLimits, plan_shader
 from viewer.gpu.shaders import build_program
-from viewer.gpu.textures import BoneTexture, VertexTextures
+from viewer.gpu.textures import BoneTexture, TexelWriter, VertexTextures
 
 LIGHTING_IDS = {name: i for i, name in enumerate(LIGHTING_PRESETS)}  # u_lighting in mesh.frag
 DEFAULT_COLOR = (0.78, 0.76, 0.74, 1.0)  # sRGB clay
@@ -253,6 +261,7 @@ class MeshRenderer:
         self._base_textures: list[moderngl.Texture] = []
         self._ranges: list[tuple] = []
         self._texture_unit = max(self.plan.samplers.values(), default=BONE_UNIT) + 1
+        self._texel_writer: TexelWriter | None = None  # made at the first live-link upload
         try:
             self._upload(static)
         except BaseException:
@@ -340,6 +349,34 @@ class MeshRenderer:
                 textures.rewrite(self._texture_data(name), a, b)
         self._version += 1  # (the heat-map scale and the readback are found again)
         check_errors(self.ctx, f"uploading vertices {a}..{b} again")
+
+    def rewrite_target(self, replaced) -> None:
+        """Upload what one replaced morph target changed (``MeshGeometry.replace_target``'s
+        :class:`~viewer.core.mesh_geometry.TargetReplacement`): the texels holding that target, of the vertices
+        whose position deltas changed and of those whose normal deltas were derived again (one ring further), and
+        no other target's. Where this renderer's rows are not the morph targets themselves, one per coefficient
+        and vertex (weighted PSD's, or stored rows of some vertices only), the rows of the whole changed range
+        are made and written again (:meth:`rewrite_vertices`)."""
+        static = self.static
+        k = replaced.target
+        if static.slots is not None or static.weighted is not None or k >= static.coefficients.shape[1]:
+            if replaced.range[1] > replaced.range[0]:
+                self.rewrite_vertices(*replaced.range)
+            return
+        clear_errors(self.ctx)
+        texels = target_texels(k)
+        for (textures, _unit), name in zip(self._textures, self._texture_names):
+            if name == "u_coefficients":
+                source, vertices = static.coefficients, replaced.moved
+            elif name == "u_normal_coefficients":
+                source, vertices = static.normal_coefficients, replaced.normals
+            else:
+                continue
+            if self._texel_writer is None:
+                self._texel_writer = TexelWriter(self.ctx)
+            textures.write_texels(self._texel_writer, vertices, texels, block_texels(source, vertices, texels))
+        self._version += 1  # (the heat-map scale and the readback are found again)
+        check_errors(self.ctx, f"uploading target {k} of {replaced.vertex_count} vertices again")
 
     def _axis_weight_blocks(self) -> np.ndarray:
         d = self.plan.defines
@@ -504,11 +541,11 @@ class MeshRenderer:
             textures.release()
         for buffer in self._buffers:
             buffer.release()
-        for obj in (self._bones, self._feedback_buffer, *self._base_textures):
+        for obj in (self._bones, self._feedback_buffer, self._texel_writer, *self._base_textures):
             if obj is not None:
                 obj.release()
         self._vaos, self._programs, self._textures, self._buffers, self._base_textures = {}, {}, [], [], []
-        self._bones = self._feedback_buffer = None
+        self._bones = self._feedback_buffer = self._texel_writer = None
 
 
 class PassthroughRenderer:

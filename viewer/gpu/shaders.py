@@ -115,7 +115,8 @@ def _translate(message: str, source: ShaderSource) -> str:
     lines = []
     for raw in message.splitlines():
         raw = raw.strip()
-        if not raw or set(raw) <= {"="} or raw in {"vertex_shader", "fragment_shader", "geometry_shader", "GLSL Compiler failed"}:
+        if not raw or set(raw) <= {"="} or raw in {"vertex_shader", "fragment_shader", "geometry_shader",
+                                                    "compute_shader", "GLSL Compiler failed"}:
             continue
         for pattern in _LOCATIONS:
             match = pattern.search(raw)
@@ -182,3 +183,28 @@ def build_program(
         names = " + ".join(s.name for s in sources.values())
         detail = "; ".join(ln.strip() for ln in message.splitlines()[1:] if ln.strip() and set(ln.strip()) - {"="})
         raise GLBackendError(f"could not link shader program {names}: {detail}", file=str(sources["vertex_shader"].files[0])) from error
+
+
+#: The GL version (as ``ctx.version_code``) that has compute shaders and image stores.
+COMPUTE_VERSION = 430
+
+
+def build_compute(ctx: moderngl.Context, name: str, *, defines: Mapping[str, object] | None = None,
+                  root: Path | None = None) -> moderngl.ComputeShader:
+    """Compile a compute shader from a file in the shader folder (GL 4.3: check ``ctx.version_code`` against
+    :data:`COMPUTE_VERSION` first).
+
+    Raises
+    ------
+    GLBackendError
+        Compile errors name the shader file and line, as :func:`build_program`'s do.
+    """
+    source = load_source(name, defines=defines, root=root)
+    try:
+        return ctx.compute_shader(source.text)
+    except moderngl.Error as error:
+        detail = _translate(str(error), source)
+        first = re.match(r"(\S+) line (\d+):", detail)
+        file = next((p for p in source.files if first and p.name == first.group(1)), source.files[0])
+        raise GLBackendError(f"could not compile compute shader {source.name}: {detail}", file=str(file),
+                             pointer=f"line {first.group(2)}" if first else None) from error

@@ -24,6 +24,7 @@ from viewer.core.texels import (
 from viewer.errors import GLBackendError
 from viewer.gpu.context import check_errors, clear_errors
 from viewer.gpu.shader_plan import GLLimits
+from viewer.gpu.shaders import COMPUTE_VERSION, build_compute
 
 
 def _upload(ctx: moderngl.Context, block: np.ndarray, what: str) -> moderngl.Texture:
@@ -89,6 +90,81 @@ def _write_rows(texture: moderngl.Texture, data: BlockRows, layout, index: int, 
         texture.write(np.ascontiguousarray(texels), viewport=(0, r0, w, r1 - r0))
 
 
+def _patch_texture(texture: moderngl.Texture, x: np.ndarray, y: np.ndarray, values: np.ndarray) -> None:
+    """Texels ``(x[i], y[i])`` of ``texture`` set to ``values[i]``, the rest kept: :data:`BAND_TEXELS` at a time,
+    each band that holds one read back (through a framebuffer of the texture), patched and written again."""
+    ctx = texture.ctx
+    w, h = texture.size
+    dtype = np.float16 if texture.dtype == "f2" else np.float32
+    order = np.argsort(y, kind="stable")
+    x, y, values = x[order], y[order], np.asarray(values, dtype=dtype)[order]
+    band = max(1, BAND_TEXELS // w)
+    scratch = np.empty((band, w, 4), dtype=dtype)
+    fbo = ctx.framebuffer(color_attachments=[texture])  # (made and read without changing what is bound)
+    try:
+        for r0 in np.unique(y // band) * band:
+            r1 = min(h, r0 + band)
+            lo, hi = np.searchsorted(y, [r0, r1])
+            rows = scratch[:r1 - r0]
+            fbo.read_into(rows, viewport=(0, int(r0), w, int(r1 - r0)), components=4, dtype=texture.dtype)
+            rows[y[lo:hi] - r0, x[lo:hi]] = values[lo:hi]
+            texture.write(rows, viewport=(0, int(r0), w, int(r1 - r0)))
+    finally:
+        fbo.release()
+
+
+class TexelWriter:
+    """Writes scattered texels of the per-vertex textures: the one or two texels of a replaced morph target in
+    each changed vertex's block, which sit at no regular stride in the wrapped rows. Re-making the rows that hold
+    them from the coefficients moved every target's values (a 170,000-vertex stroke on the 1M x 128 rig: 0.21-0.25
+    s a set here). With GL 4.3 a compute shader stores each texel (``shaders/texel_write.comp``: 0.03-0.06 s);
+    before it, the rows are read back a band at a time into one scratch band, patched there and written again
+    (:func:`_patch_texture`: 0.11 s). One point drawn per texel cost more on llvmpipe (0.19 s). Both write the
+    same bits (docs/performance.md).
+
+    Parameters
+    ----------
+    ctx : moderngl.Context
+    compute : None: the compute shader where the context has GL 4.3; False: the bands (tests compare the two)
+    """
+
+    def __init__(self, ctx: moderngl.Context, *, compute: bool | None = None):
+        self.ctx = ctx
+        self.compute = ctx.version_code >= COMPUTE_VERSION if compute is None else bool(compute)
+        self._shaders: dict[str, moderngl.ComputeShader] = {}
+
+    def write(self, texture: moderngl.Texture, x: np.ndarray, y: np.ndarray, values: np.ndarray) -> None:
+        """Texel ``(x[i], y[i])`` of ``texture`` set to ``values[i]`` (``(n, 4)``), the rest kept."""
+        if not len(x):
+            return
+        if not self.compute:
+            _patch_texture(texture, x, y, values)
+            return
+        ctx = self.ctx
+        fmt = "rgba16f" if texture.dtype == "f2" else "rgba32f"
+        shader = self._shaders.get(fmt)
+        if shader is None:
+            shader = self._shaders[fmt] = build_compute(ctx, "texel_write.comp", defines={"TEXEL_FORMAT": fmt})
+        texels = np.zeros(len(x), dtype=[("where", "<i4", 4), ("value", "<f4", 4)])
+        texels["where"][:, 0] = x
+        texels["where"][:, 1] = y
+        texels["value"] = values
+        buffer = ctx.buffer(texels)
+        try:
+            buffer.bind_to_storage_buffer(0)
+            texture.bind_to_image(0, read=False, write=True)
+            shader["u_count"] = len(x)
+            shader.run(group_x=-(-len(x) // 64))
+            ctx.memory_barrier()  # the draws that sample the texture see the stores
+        finally:
+            buffer.release()
+
+    def release(self) -> None:
+        for shader in self._shaders.values():
+            shader.release()
+        self._shaders = {}
+
+
 class VertexTextures:
     """One per-vertex data set uploaded as one or more RGBA32F textures.
 
@@ -138,6 +214,22 @@ class VertexTextures:
             w, _ = layout.texture_size(i)
             _write_rows(texture, data, layout, i, (lo - first) * layout.stride // w,
                         -(-(hi - first) * layout.stride // w))
+
+    def write_texels(self, writer: "TexelWriter", vertices: np.ndarray, texels: np.ndarray,
+                     values: np.ndarray) -> None:
+        """Texels ``texels`` of the blocks of ``vertices`` (rows of the set) set to ``values`` ``(n, len(texels),
+        4)`` by ``writer``, every other texel kept: what one replaced morph target changes
+        (``viewer.core.texels.target_texels``)."""
+        vertices = np.asarray(vertices, dtype=np.int64)
+        if not len(vertices):
+            return
+        chunk, x, y = self.layout.texel_location(vertices[:, None], np.asarray(texels)[None, :])
+        values = np.asarray(values).reshape(-1, 4)
+        chunk, x, y = chunk.ravel(), x.ravel(), y.ravel()
+        for i, texture in enumerate(self.textures):
+            where = np.flatnonzero(chunk == i)
+            if len(where):
+                writer.write(texture, x[where], y[where], values[where])
 
     def use(self, first_unit: int) -> None:
         for i, texture in enumerate(self.textures):
