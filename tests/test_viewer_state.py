@@ -356,3 +356,36 @@ def test_half_precision_toggle_reprepares_with_float16_rows(state):
     state.set_half_precision(False)
     state.wait_idle()
     assert state.frame_inputs("main")[0].static.coefficients.dtype == np.float32
+
+
+def test_the_window_is_redrawn_less_often_only_while_it_waits_for_the_worker(state):
+    """The frame-rate cap (``viewer.app.app.frame_rate_cap``): none when idle (hello_imgui's own idling then
+    applies), none while a solve the picture needs runs, while the user touches the window or while an animation
+    plays; the cap while only refinements in the background run, or a live-link re-import."""
+    import threading
+
+    from viewer.app.app import WAITING_FPS, frame_rate_cap
+
+    release = threading.Event()
+    try:
+        assert frame_rate_cap(state, False) == 0.0
+        state.worker.submit("a solve", lambda job: release.wait(10))
+        assert frame_rate_cap(state, False) == 0.0  # drawn as soon as it lands
+        release.set()
+        state.wait_idle()
+        release.clear()
+        state.worker.submit("normal deltas", lambda job: release.wait(10), background=True)
+        assert frame_rate_cap(state, False) == WAITING_FPS
+        assert frame_rate_cap(state, True) == 0.0  # the user moves the mouse, drags a slider
+        state.playing = True
+        assert frame_rate_cap(state, False) == 0.0
+        state.playing = False
+        release.set()
+        state.wait_idle()
+        release.clear()
+        state.sculpting._busy = True  # a re-import on its way: the picture waits for it
+        state.worker.submit("re-importing", lambda job: release.wait(10))
+        assert frame_rate_cap(state, False) == WAITING_FPS
+    finally:
+        release.set()
+        state.sculpting._busy = False

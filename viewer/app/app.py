@@ -34,6 +34,28 @@ PAN_PER_PIXEL = 0.0015  # fraction of the camera distance per pixel
 ZOOM_PER_WHEEL = 1.12
 FRAME_TIME_SMOOTHING = 0.1  # exponential moving average weight of the newest frame time
 SCREENSHOT_DIR = "out"
+#: While the window only waits for the worker (a live-linked sculpt being re-imported, a large rig's normal deltas
+#: being derived) and nothing plays or is touched, it is redrawn at most this often. Redrawn flat out, its frames
+#: (ImGui, the present and the swap; on llvmpipe the rasteriser's threads) took the cores and the GIL from the
+#: worker: on the 1M x 128 rig a save reached the screen after 2.1-2.4 s, with the cap after 1.8-1.9 s
+#: (docs/performance.md). A solve for a moved slider is not waited for this way: it is drawn at once.
+WAITING_FPS = 12.0
+
+
+def frame_rate_cap(state: ViewerState, interacting: bool) -> float:
+    """hello_imgui's ``fps_max`` for the coming frames: :data:`WAITING_FPS` while the window only waits for the
+    worker (a re-import the picture waits for, or refinements in the background alone), else 0 (no cap)."""
+    if interacting or state.playing or not state.busy:
+        return 0.0
+    waiting = state.change_pending or all(job.background for job in state.jobs)
+    return WAITING_FPS if waiting else 0.0
+
+
+def _interacting() -> bool:
+    """Whether the user is touching the window this frame (a widget held, a button down, the mouse moving)."""
+    io = imgui.get_io()
+    return bool(imgui.is_any_item_active() or io.mouse_down.any() or io.mouse_delta.x or io.mouse_delta.y
+                or io.mouse_wheel or io.mouse_wheel_h)
 
 
 def _process_report() -> str:
@@ -303,6 +325,7 @@ class ViewerApp:
         if not self.deterministic:  # redraw continuously while anything moves; idle once the picture has settled
             settled = self.viewport is None or self.viewport.antialiased
             runner.fps_idling.enable_idling = settled and not (self.state.playing or self.state.busy)
+            runner.fps_idling.fps_max = frame_rate_cap(self.state, _interacting())
         if self._titled != self.state.generation:
             self._titled = self.state.generation
             self._set_title()
