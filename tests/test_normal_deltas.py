@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from viewer.core.geometry import vertex_normals
-from viewer.core.mesh_geometry import derived_normal_deltas, refresh_normal_deltas
+from viewer.core.mesh_geometry import derived_normal_deltas, refresh_normal_deltas, vertex_triangles
 
 # float32 sums in another order than a whole derivation's (its dense path is a float32 sparse product)
 TOLERANCE = 2e-6
@@ -60,3 +60,42 @@ def test_a_stroke_on_vertices_in_no_triangle_changes_nothing():
     written = refresh_normal_deltas(positions, triangles, new, (new != 0).any(axis=1), normals)
     assert not normals.any() and not len(written)
 
+
+
+def test_vertex_triangles_list_each_vertexs_triangles_in_order():
+    _, triangles = grid(7)
+    offsets, listed = vertex_triangles(triangles, 49 + 2)  # two vertices in no triangle
+    assert len(offsets) == 52 and offsets[-1] == 3 * len(triangles)
+    for v in range(51):
+        expected = np.flatnonzero((triangles == v).any(axis=1))
+        assert listed[offsets[v]:offsets[v + 1]].tolist() == expected.tolist()
+
+
+@pytest.mark.parametrize("stroke", ["a blob", "scattered", "one vertex", "loose vertices only"])
+def test_the_ring_found_from_the_adjacency_gives_the_same_bits(stroke):
+    """``refresh_normal_deltas`` with ``adjacency`` (the live link's path) writes the same vertices with the same
+    bits as the pass over every triangle."""
+    rng = np.random.default_rng(9)
+    positions, triangles = grid(40)
+    positions = np.vstack([positions, [[3.0, 3.0, 3.0], [4.0, 4.0, 4.0]]]).astype(np.float32)
+    v = len(positions)
+    old = rng.normal(scale=0.01, size=(v, 3)).astype(np.float32)
+    new = old.copy()
+    if stroke == "a blob":
+        chosen = np.flatnonzero(np.sum((positions - positions[820]) ** 2, axis=1) < 0.05)
+    elif stroke == "scattered":
+        chosen = rng.choice(v, 60, replace=False)
+    elif stroke == "one vertex":
+        chosen = np.array([0])
+    else:
+        chosen = np.array([v - 2, v - 1])
+    new[chosen] += rng.normal(scale=0.02, size=(len(chosen), 3)).astype(np.float32)
+    moved = (new != old).any(axis=1)
+    start = derived_normal_deltas(positions, triangles, old[None])[0]
+    plain, fast = start.copy(), start.copy()
+    written_plain = refresh_normal_deltas(positions, triangles, new, moved, plain)
+    written_fast = refresh_normal_deltas(positions, triangles, new, moved, fast,
+                                         adjacency=vertex_triangles(triangles, v))
+    np.testing.assert_array_equal(written_fast, written_plain)
+    np.testing.assert_array_equal(fast.view(np.uint32), plain.view(np.uint32))
+    assert (len(written_plain) == 0) == (stroke == "loose vertices only")

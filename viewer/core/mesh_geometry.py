@@ -73,6 +73,7 @@ class MeshGeometry:
     def __post_init__(self) -> None:
         self._derived_normals: np.ndarray | None = None
         self._derived_normals_rw: np.ndarray | None = None
+        self._vertex_triangles: tuple[np.ndarray, np.ndarray] | None = None  # made at the first replace_target
         for f in ("positions", "normals", "indices", "joints", "weights", "targets", "target_normals", "base_color",
                   "uv", "texture_ids"):
             a = getattr(self, f)
@@ -136,7 +137,10 @@ class MeshGeometry:
         target[a:b] = new[a:b]
         normals = none
         if self._derived_normals is not None:
-            normals = refresh_normal_deltas(self.positions, self.indices, new, moved, self._derived_normals_rw[k])
+            if self._vertex_triangles is None:
+                self._vertex_triangles = vertex_triangles(self.indices, self.vertex_count)
+            normals = refresh_normal_deltas(self.positions, self.indices, new, moved, self._derived_normals_rw[k],
+                                            adjacency=self._vertex_triangles)
         if self.largest_deltas is not None:
             lo, hi = geometry.value_range(new)
             self.largest_deltas[k] = max(-lo, hi)
@@ -266,22 +270,60 @@ def _unit(acc: np.ndarray) -> np.ndarray:
     return np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
 
 
-def refresh_normal_deltas(positions, indices, delta, moved, out) -> np.ndarray:
+def vertex_triangles(indices, vertex_count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each vertex's triangles in ascending order, ``(offsets, triangles)``: vertex ``v``'s are
+    ``triangles[offsets[v]:offsets[v + 1]]``. The triangle-vertex incidence matrix turned to compressed columns
+    by scipy (0.06-0.14 s for 2M triangles here; a stable argsort of the corners took 0.8-1.1 s)."""
+    tri = np.asarray(indices).reshape(-1, 3)
+    t = len(tri)
+    incidence = scipy.sparse.csr_matrix((np.ones(3 * t, np.int8), tri.ravel(), np.arange(0, 3 * t + 1, 3)),
+                                        shape=(t, vertex_count))
+    columns = incidence.tocsc()
+    return columns.indptr, columns.indices
+
+
+def _triangles_of(adjacency: tuple[np.ndarray, np.ndarray], vertices: np.ndarray) -> np.ndarray:
+    """The triangles of any of ``vertices``, each once, ascending (``adjacency`` from :func:`vertex_triangles`)."""
+    offsets, triangles = adjacency
+    vertices = np.asarray(vertices)
+    starts = offsets[vertices]
+    lengths = offsets[vertices + 1] - starts
+    # the ranges starts[i] .. starts[i] + lengths[i] - 1 one after another, without a loop over the vertices
+    total = int(lengths.sum())
+    placed = np.cumsum(lengths) - lengths
+    picks = np.repeat(starts - placed, lengths) + np.arange(total)
+    chosen = np.zeros(len(triangles) // 3, dtype=bool)  # (a mask, not a sort: 0.1 s less for a 170k-vertex stroke)
+    chosen[triangles[picks]] = True
+    return np.flatnonzero(chosen)
+
+
+def refresh_normal_deltas(positions, indices, delta, moved, out, *, adjacency=None) -> np.ndarray:
     """One shape's normal deltas ``out`` ``(V, 3)`` brought up to date, in place, after its position deltas
     changed at the vertices ``moved`` ``(V,) bool`` to ``delta``: only the vertices of the triangles those touch
     can change, and each is summed again over all its triangles (the ring around them), as
-    :func:`derived_normal_deltas` sums it. A brush stroke on a million-vertex mesh costs the stroke.
+    :func:`derived_normal_deltas` sums it. A brush stroke on a million-vertex mesh costs the stroke. With
+    ``adjacency`` (:func:`vertex_triangles`, kept by the caller) the ring is found from the stroke's vertices
+    instead of by a pass over every triangle; the same triangles in the same order, so the same bits.
 
     Returns the vertices whose normal deltas were written (sorted indices)."""
     p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
-    tri = np.asarray(indices, dtype=np.int64).reshape(-1, 3)
     v = len(p)
-    touched = np.zeros(v, dtype=bool)
-    touched[tri[moved[tri].any(axis=1)].ravel()] = True  # vertices whose normal can change
-    where = np.flatnonzero(touched)
-    if not len(where):
-        return where
-    ring = tri[touched[tri].any(axis=1)]  # every triangle of those vertices
+    if adjacency is not None:
+        tri = np.asarray(indices).reshape(-1, 3)
+        touched = np.zeros(v, dtype=bool)
+        touched[tri[_triangles_of(adjacency, np.flatnonzero(moved))].ravel()] = True  # their normal can change
+        where = np.flatnonzero(touched)
+        if not len(where):
+            return where
+        ring = tri[_triangles_of(adjacency, where)].astype(np.int64)  # every triangle of those vertices
+    else:
+        tri = np.asarray(indices, dtype=np.int64).reshape(-1, 3)
+        touched = np.zeros(v, dtype=bool)
+        touched[tri[moved[tri].any(axis=1)].ravel()] = True  # vertices whose normal can change
+        where = np.flatnonzero(touched)
+        if not len(where):
+            return where
+        ring = tri[touched[tri].any(axis=1)]  # every triangle of those vertices
     d = np.asarray(delta, dtype=np.float32).reshape(-1, 3)
     rest = _unit(_accumulate(ring, _face_normals(p, ring), v)[where])
     shaped = _unit(_accumulate(ring, _face_normals(p + d, ring), v)[where])
