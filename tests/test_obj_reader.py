@@ -97,3 +97,17 @@ def test_a_large_sculpt_reads_as_written(tmp_path):
     assert found == len(points) and len(objects) == 1
     np.testing.assert_array_equal(objects[0][1], np.loadtxt(path, usecols=(1, 2, 3)))
     np.testing.assert_allclose(objects[0][1], points, rtol=1e-8)
+
+
+@pytest.mark.parametrize("moved", [None, 0, 2])
+def test_a_sculpt_of_one_repeated_point_is_refused_and_one_moved_vertex_is_not(moved, tmp_path):
+    points = np.tile([[0.5, -1.0, 2.0]], (3, 1))
+    if moved is not None:
+        points[moved, 1] += 1e-6
+    path = tmp_path / "s.obj"
+    np.savetxt(path, points, fmt="v %.9g %.9g %.9g")
+    if moved is None:
+        with pytest.raises(PsdError, match="every vertex of the sculpt is at the same point"):
+            sculpts.read_sculpt(path, 3)
+    else:
+        np.testing.assert_array_equal(sculpts.read_sculpt(path, 3), np.loadtxt(path, usecols=(1, 2, 3)))

@@ -79,7 +79,7 @@ def _checked(path: Path, points: np.ndarray, found: int, vertex_count: int, wher
                        f"{count_advice(found, vertex_count, others)}; export the mesh without welding or reordering "
                        "vertices (start from psd pose --obj)", file=str(path), pointer=where)
     _check_values(path, points, where, "the sculpt")
-    if vertex_count and float(np.ptp(points, axis=0).max()) == 0.0:
+    if vertex_count and not (points != points[0]).any():  # (finite by now; 0.01 s where np.ptp took 0.05 at 1M)
         raise PsdError("every vertex of the sculpt is at the same point: a degenerate file", file=str(path),
                        pointer=where)
     return points
