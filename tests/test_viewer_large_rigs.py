@@ -201,6 +201,7 @@ def test_the_live_link_solves_only_the_vertices_a_save_moved(tmp_path, monkeypat
         state.wait_idle()
         assert link.baseline is not None and link.baseline[0] is state.base_rig
         np.testing.assert_array_equal(link.baseline[1], posed)
+        assert state.base_rig.geometry._vertex_triangles is not None  # made with the link, not at the first save
         solved.clear()
         for stroke in (slice(1000, 1040), slice(1020, 1100)):
             shape = np.load(sculpt)

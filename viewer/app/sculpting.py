@@ -206,11 +206,14 @@ class Sculpting:
 
         def keep(rig) -> None:
             """The sculpt the edit imported, as the live link's baseline: read again, and kept only if the file
-            did not change from before the edit read it until now (else the next save is solved whole)."""
+            did not change from before the edit read it until now (else the next save is solved whole); and the
+            vertex-triangle adjacency the saves' normal deltas are refreshed with."""
             if live and stamp is not None:
                 sculpt = read_rig_sculpt(rig, link.sculpt, link.pose, link.space)
                 if _stamp(link.sculpt) == stamp:
                     kept.append((rig, sculpt))
+            if live:
+                rig.geometry.triangles_of_vertices()  # for the normal deltas of each save's stroke, made now
 
         def then():
             self._busy = False

@@ -73,7 +73,7 @@ class MeshGeometry:
     def __post_init__(self) -> None:
         self._derived_normals: np.ndarray | None = None
         self._derived_normals_rw: np.ndarray | None = None
-        self._vertex_triangles: tuple[np.ndarray, np.ndarray] | None = None  # made at the first replace_target
+        self._vertex_triangles: tuple[np.ndarray, np.ndarray] | None = None  # see triangles_of_vertices
         for f in ("positions", "normals", "indices", "joints", "weights", "targets", "target_normals", "base_color",
                   "uv", "texture_ids"):
             a = getattr(self, f)
@@ -137,14 +137,20 @@ class MeshGeometry:
         target[a:b] = new[a:b]
         normals = none
         if self._derived_normals is not None:
-            if self._vertex_triangles is None:
-                self._vertex_triangles = vertex_triangles(self.indices, self.vertex_count)
             normals = refresh_normal_deltas(self.positions, self.indices, new, moved, self._derived_normals_rw[k],
-                                            adjacency=self._vertex_triangles)
+                                            adjacency=self.triangles_of_vertices())
         if self.largest_deltas is not None:
             lo, hi = geometry.value_range(new)
             self.largest_deltas[k] = max(-lo, hi)
         return TargetReplacement(k, changed, normals)
+
+    def triangles_of_vertices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each vertex's triangles (:func:`vertex_triangles`), made once and kept: :meth:`replace_target` finds
+        the ring of triangles around a stroke with them. The window makes them when it links a sculpt, so that
+        the first save does not wait for them (0.09-0.44 s for 2M triangles)."""
+        if self._vertex_triangles is None:
+            self._vertex_triangles = vertex_triangles(self.indices, self.vertex_count)
+        return self._vertex_triangles
 
     @property
     def normals_known(self) -> bool:
