@@ -1,9 +1,9 @@
 #version 430
 // Writes scattered texels of a per-vertex data texture (the live link's replaced morph target: its one or two
 // texels in each changed vertex's block, viewer.core.texels.target_texels), instead of the rows that hold them.
-// CPU twin: viewer.gpu.textures._patch_texture (the same texels written by patching bands of rows read back), and
-// the texel addressing of viewer.core.texels.VertexTextureLayout.texel_location. The values are stored as given:
-// for an RGBA16F texture they are float16 values already, so the conversion is exact.
+// CPU twin of main(): viewer.gpu.textures._patch_texture (the same texels set in numpy, in bands of rows read back,
+// where there is no GL 4.3). The texel addressing is viewer.core.texels.VertexTextureLayout.texel_location's. The
+// values are stored as given: for an RGBA16F texture they are float16 values already, so the conversion is exact.
 // Defines: TEXEL_FORMAT (rgba32f or rgba16f, the texture's).
 layout(local_size_x = 64) in;
 layout(TEXEL_FORMAT, binding = 0) uniform writeonly image2D u_target;

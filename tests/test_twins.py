@@ -22,7 +22,7 @@ from viewer.gpu.shaders import build_program
 from viewer.paths import shaders_dir
 
 REPO = Path(__file__).resolve().parent.parent
-SHADER_FILES = sorted(p for p in shaders_dir().iterdir() if p.suffix in (".glsl", ".vert", ".frag", ".geom"))
+SHADER_FILES = sorted(p for p in shaders_dir().iterdir() if p.suffix in (".glsl", ".vert", ".frag", ".geom", ".comp"))
 GLSL_TYPES = r"(?:void|float|int|uint|bool|vec[234]|ivec[234]|uvec[234]|mat[234])"
 FUNCTION = re.compile(rf"^{GLSL_TYPES}\s+(\w+)\s*\(([^)]*)\)\s*\{{", re.MULTILINE)
 TWIN_MODULE = re.compile(r"CPU twin module: (viewer(?:\.\w+)+)")
