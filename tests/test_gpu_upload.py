@@ -109,13 +109,14 @@ def test_block_texels_are_those_texels_of_coefficient_blocks(count, dtype):
 @pytest.mark.parametrize("compute", [True, False], ids=["compute shader", "patched bands"])
 @pytest.mark.parametrize("count, dtype, split", [(7, np.float32, False), (128, np.float32, True),
                                                  (6, np.float16, True)])
-def test_writing_one_targets_texels_equals_uploading_the_new_set_and_keeps_what_is_bound(gl, count, dtype, split,
-                                                                                        compute):
+def test_writing_one_targets_texels_equals_uploading_the_new_set_and_keeps_what_is_bound(gl, monkeypatch, count,
+                                                                                        dtype, split, compute):
     """The live link's upload of a replaced target (``VertexTextures.write_texels``, either way a
     ``TexelWriter`` writes) leaves the textures holding exactly what a whole upload of the new coefficients holds,
     over split textures and in half precision, and the framebuffer that was bound stays bound."""
     if compute and gl.version_code < 430:
         pytest.skip(f"GL {gl.version_code} has no compute shaders")
+    monkeypatch.setattr(textures, "COMPUTE_CHUNK_TEXELS", 257)  # several dispatches a texture, the last one short
     rng = np.random.default_rng(count)
     per_target = rng.normal(size=(count, 3000, 3)).astype(dtype)
     coefficients = per_target.transpose(1, 0, 2)

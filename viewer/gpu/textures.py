@@ -113,11 +113,16 @@ def _patch_texture(texture: moderngl.Texture, x: np.ndarray, y: np.ndarray, valu
         fbo.release()
 
 
+#: Texels a compute dispatch of :class:`TexelWriter` stores: 16 MiB of them, the smallest storage block GL 4.3
+#: allows (``GL_MAX_SHADER_STORAGE_BLOCK_SIZE``), in 8,192 work groups of 64 (at most 65,535 are allowed).
+COMPUTE_CHUNK_TEXELS = 1 << 19
+
+
 class TexelWriter:
     """Writes scattered texels of the per-vertex textures: the one or two texels of a replaced morph target in
     each changed vertex's block, which sit at no regular stride in the wrapped rows. Re-making the rows that hold
-    them from the coefficients moved every target's values (a 170,000-vertex stroke on the 1M x 128 rig: 0.21-0.25
-    s a set here). With GL 4.3 a compute shader stores each texel (``shaders/texel_write.comp``: 0.03-0.06 s);
+    them from the coefficients moved every target's values (a 205,000-vertex stroke on the 1M x 128 rig: 0.18-0.25
+    s a set here). With GL 4.3 a compute shader stores each texel (``shaders/texel_write.comp``: 0.03-0.04 s);
     before it, the rows are read back a band at a time into one scratch band, patched there and written again
     (:func:`_patch_texture`: 0.11 s). One point drawn per texel cost more on llvmpipe (0.19 s). Both write the
     same bits (docs/performance.md).
@@ -145,19 +150,21 @@ class TexelWriter:
         shader = self._shaders.get(fmt)
         if shader is None:
             shader = self._shaders[fmt] = build_compute(ctx, "texel_write.comp", defines={"TEXEL_FORMAT": fmt})
-        texels = np.zeros(len(x), dtype=[("where", "<i4", 4), ("value", "<f4", 4)])
-        texels["where"][:, 0] = x
-        texels["where"][:, 1] = y
-        texels["value"] = values
-        buffer = ctx.buffer(texels)
-        try:
-            buffer.bind_to_storage_buffer(0)
-            texture.bind_to_image(0, read=False, write=True)
-            shader["u_count"] = len(x)
-            shader.run(group_x=-(-len(x) // 64))
-            ctx.memory_barrier()  # the draws that sample the texture see the stores
-        finally:
-            buffer.release()
+        texture.bind_to_image(0, read=False, write=True)
+        for a in range(0, len(x), COMPUTE_CHUNK_TEXELS):
+            b = min(len(x), a + COMPUTE_CHUNK_TEXELS)
+            texels = np.zeros(b - a, dtype=[("where", "<i4", 4), ("value", "<f4", 4)])
+            texels["where"][:, 0] = x[a:b]
+            texels["where"][:, 1] = y[a:b]
+            texels["value"] = values[a:b]
+            buffer = ctx.buffer(texels)
+            try:
+                buffer.bind_to_storage_buffer(0)
+                shader["u_count"] = b - a
+                shader.run(group_x=-(-(b - a) // 64))
+            finally:
+                buffer.release()
+        ctx.memory_barrier()  # the draws that sample the texture see the stores
 
     def release(self) -> None:
         for shader in self._shaders.values():
