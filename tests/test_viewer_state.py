@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -361,20 +362,24 @@ def test_half_precision_toggle_reprepares_with_float16_rows(state):
 def test_the_window_is_redrawn_less_often_only_while_it_waits_for_the_worker(state):
     """The frame-rate cap (``viewer.app.app.frame_rate_cap``): none when idle (hello_imgui's own idling then
     applies), none while a solve the picture needs runs, while the user touches the window or while an animation
-    plays; the cap while only refinements in the background run, or a live-link re-import."""
+    plays; the cap while only refinements in the background run, or a live-link re-import, once they have run for
+    a moment (a short job is not made to wait out a capped frame)."""
     import threading
 
-    from viewer.app.app import WAITING_FPS, frame_rate_cap
+    from viewer.app.app import WAITING_AFTER_SECONDS, WAITING_FPS, frame_rate_cap
 
     release = threading.Event()
     try:
         assert frame_rate_cap(state, False) == 0.0
         state.worker.submit("a solve", lambda job: release.wait(10))
+        time.sleep(WAITING_AFTER_SECONDS)
         assert frame_rate_cap(state, False) == 0.0  # drawn as soon as it lands
         release.set()
         state.wait_idle()
         release.clear()
         state.worker.submit("normal deltas", lambda job: release.wait(10), background=True)
+        assert frame_rate_cap(state, False) == 0.0  # just started: perhaps over in a blink
+        time.sleep(WAITING_AFTER_SECONDS)
         assert frame_rate_cap(state, False) == WAITING_FPS
         assert frame_rate_cap(state, True) == 0.0  # the user moves the mouse, drags a slider
         state.playing = True
@@ -385,6 +390,7 @@ def test_the_window_is_redrawn_less_often_only_while_it_waits_for_the_worker(sta
         release.clear()
         state.sculpting._busy = True  # a re-import on its way: the picture waits for it
         state.worker.submit("re-importing", lambda job: release.wait(10))
+        time.sleep(WAITING_AFTER_SECONDS)
         assert frame_rate_cap(state, False) == WAITING_FPS
     finally:
         release.set()

@@ -40,15 +40,22 @@ SCREENSHOT_DIR = "out"
 #: worker: on the 1M x 128 rig a save reached the screen after 2.1-2.4 s, with the cap after 1.8-1.9 s
 #: (docs/performance.md). A solve for a moved slider is not waited for this way: it is drawn at once.
 WAITING_FPS = 12.0
+#: ... once the work has run this long: hello_imgui sleeps out a capped frame (nothing wakes it), so a job that is
+#: over in a blink (a small rig's live-link re-import, 0.2 s) would only wait longer for the frame showing it.
+WAITING_AFTER_SECONDS = 0.2
 
 
 def frame_rate_cap(state: ViewerState, interacting: bool) -> float:
     """hello_imgui's ``fps_max`` for the coming frames: :data:`WAITING_FPS` while the window only waits for the
-    worker (a re-import the picture waits for, or refinements in the background alone), else 0 (no cap)."""
+    worker (a re-import the picture waits for, or refinements in the background alone) and that work has run for
+    :data:`WAITING_AFTER_SECONDS`, else 0 (no cap)."""
     if interacting or state.playing or not state.busy:
         return 0.0
-    waiting = state.change_pending or all(job.background for job in state.jobs)
-    return WAITING_FPS if waiting else 0.0
+    jobs = list(state.jobs)
+    waiting = state.change_pending or all(job.background for job in jobs)
+    if not waiting or max((job.elapsed for job in jobs), default=0.0) < WAITING_AFTER_SECONDS:
+        return 0.0
+    return WAITING_FPS
 
 
 def _interacting() -> bool:
