@@ -307,7 +307,8 @@ def test_the_live_link_edits_and_reloads_a_rig_read_into_memory(tmp_path):
 def test_the_viewport_uploads_the_replaced_target_into_the_renderer_it_has(gl, tmp_path, monkeypatch):
     """Positions and normals drawn after a target is replaced in place equal the CPU's, also at the vertices
     outside the moved ones whose normal deltas changed (the ring around them, which reaches lower and higher
-    vertex indices): only that target's texels are written again."""
+    vertex indices): only that target's texels are written again, by a writer made once a link exists."""
+    from viewer.app.sculpting import LiveLink
     from viewer.app.viewport import Viewport
     from viewer.io import gltf_container
 
@@ -322,6 +323,14 @@ def test_the_viewport_uploads_the_replaced_target_into_the_renderer_it_has(gl, t
         assert view.render(state, (64, 64), antialias=False) is not None
         before = state.base_rig.deform(state.pose)
         renderer, draws = view.renderers[state.view("main").key], view.draws
+        assert renderer._texel_writer is None  # nothing linked: nothing made for it
+        state.sculpting.links["example_3"] = LiveLink("example_3", str(tmp_path / "none.npy"), state.pose, "posed",
+                                                      None)  # a live link (nothing is saved to it here)
+        view.render(state, (64, 64), antialias=False)
+        del state.sculpting.links["example_3"]
+        writer = renderer._texel_writer
+        assert writer is not None and (writer._shaders or not writer.compute)  # compiled before the first save
+        draws = view.draws
         g = state.base_rig.geometry
         normals_before = renderer.read_normals()
         delta = np.asarray(g.targets[3]).copy()

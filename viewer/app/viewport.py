@@ -110,6 +110,9 @@ class Viewport:
         clock = now is None  # the real clock (the window); tests give a simulated one
         now = time.perf_counter() if clock else now
         self._prune(state)
+        if state.sculpting.links:  # a live link: its first save's upload should not wait for a shader compile
+            for r in self.renderers.values():
+                r.prepare_rewrites()
         for replaced in state.take_replaced_targets():  # the live link replaced a target in place: upload it
             for r in self.renderers.values():
                 r.rewrite_target(replaced)

@@ -372,11 +372,22 @@ class MeshRenderer:
                 source, vertices = static.normal_coefficients, replaced.normals
             else:
                 continue
-            if self._texel_writer is None:
-                self._texel_writer = TexelWriter(self.ctx)
-            textures.write_texels(self._texel_writer, vertices, texels, block_texels(source, vertices, texels))
+            textures.write_texels(self._writer(), vertices, texels, block_texels(source, vertices, texels))
         self._version += 1  # (the heat-map scale and the readback are found again)
         check_errors(self.ctx, f"uploading target {k} of {replaced.vertex_count} vertices again")
+
+    def _writer(self) -> TexelWriter:
+        if self._texel_writer is None:
+            self._texel_writer = TexelWriter(self.ctx)
+        return self._texel_writer
+
+    def prepare_rewrites(self) -> None:
+        """Make what :meth:`rewrite_target` needs ahead of the first replaced target (the texel writer, its compute
+        shader compiled for these textures): the viewport calls it while a live link is made, so that the first
+        save does not wait for a compile. Cheap once done."""
+        for textures, _unit in self._textures:
+            for texture in textures.textures:
+                self._writer().prepare(texture)
 
     def _axis_weight_blocks(self) -> np.ndarray:
         d = self.plan.defines

@@ -146,10 +146,7 @@ class TexelWriter:
             _patch_texture(texture, x, y, values)
             return
         ctx = self.ctx
-        fmt = "rgba16f" if texture.dtype == "f2" else "rgba32f"
-        shader = self._shaders.get(fmt)
-        if shader is None:
-            shader = self._shaders[fmt] = build_compute(ctx, "texel_write.comp", defines={"TEXEL_FORMAT": fmt})
+        shader = self.prepare(texture)
         texture.bind_to_image(0, read=False, write=True)
         for a in range(0, len(x), COMPUTE_CHUNK_TEXELS):
             b = min(len(x), a + COMPUTE_CHUNK_TEXELS)
@@ -165,6 +162,16 @@ class TexelWriter:
             finally:
                 buffer.release()
         ctx.memory_barrier()  # the draws that sample the texture see the stores
+
+    def prepare(self, texture: moderngl.Texture) -> moderngl.ComputeShader | None:
+        """The compute shader for ``texture``'s format, compiled now if it is not yet (0.05-0.09 s on llvmpipe);
+        None where the bands are used."""
+        if not self.compute:
+            return None
+        fmt = "rgba16f" if texture.dtype == "f2" else "rgba32f"
+        if fmt not in self._shaders:
+            self._shaders[fmt] = build_compute(self.ctx, "texel_write.comp", defines={"TEXEL_FORMAT": fmt})
+        return self._shaders[fmt]
 
     def release(self) -> None:
         for shader in self._shaders.values():
