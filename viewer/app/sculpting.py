@@ -292,11 +292,9 @@ class Sculpting:
         def done(result):
             changed, report, sculpt = result
             self._busy = False
-            if state.base_rig is not rig:  # reloaded meanwhile (another edit): the file is the truth now
-                link.baseline = None
-                self._import(link, replace=True, live=True)
-                return
-            if changed is None:  # not possible in place after all (a file's own normal deltas): edit and reload
+            # Reloaded meanwhile (another edit: the file is the truth now), or not possible in place after all (a
+            # file's own normal deltas): an edit and reload.
+            if state.base_rig is not rig or changed is None:
                 link.baseline = None
                 self._import(link, replace=True, live=True)
                 return
