@@ -526,7 +526,7 @@ class _Loader:
                                           json_pointer(*tp, key), limit=limit,
                                           unit=f"scene units ({DELTA_LIMIT:g} x the primitive's size)"
                                           if diagonal > 0 else "scene units", extent=self.acc.value_range(ti))
-            position = deltas.get("POSITION", np.zeros((v, 3), dtype=np.float32))
+            position = deltas["POSITION"] if "POSITION" in deltas else np.zeros((v, 3), dtype=np.float32)
             extent = self.acc.value_range(int(target["POSITION"])) if "POSITION" in deltas else (0.0, 0.0)
             out.append(MorphTarget(position=position, normal=deltas.get("NORMAL"),
                                    largest=None if extent is None else max(-extent[0], extent[1])))
