@@ -304,6 +304,25 @@ def test_nan_position_rejected_with_accessor_and_element(tmp_path):
     assert "nan.glb" in str(e.value) and "/accessors/0" in str(e.value)
 
 
+@pytest.mark.parametrize("count", [500, 300_001])  # the second measures the bulk on every k-th vertex
+def test_a_few_far_vertices_are_reported_and_a_clean_mesh_is_not(tmp_path, count):
+    pos = np.random.default_rng(4).random((count, 3)).astype(np.float32)
+    b = GltfBuilder()
+    b.json["meshes"] = [{"primitives": [{"attributes": {"POSITION": b.add_accessor(pos)}, "mode": 0}]}]
+    b.json["nodes"] = [{"mesh": 0}]
+    b.write(tmp_path / "clean.glb")
+    assert "POSITION_OUTLIERS" not in {w.code for w in load_scene(tmp_path / "clean.glb").warnings}
+    far = pos.copy()
+    far[[7, count // 2, count - 1]] = [[5e3, 0, 0], [0, -4e3, 0], [0, 0, 2e4]]  # > 1000 x the bulk's size away
+    far[11] = [900.0, 0, 0]  # outside the bulk, but within 1000 x its size (1.6): not reported
+    b = GltfBuilder()
+    b.json["meshes"] = [{"primitives": [{"attributes": {"POSITION": b.add_accessor(far)}, "mode": 0}]}]
+    b.json["nodes"] = [{"mesh": 0}]
+    b.write(tmp_path / "far.glb")
+    msgs = {w.code: w.message for w in load_scene(tmp_path / "far.glb").warnings}
+    assert msgs["POSITION_OUTLIERS"].startswith(f"3 of {count} vertices of accessor 0 lie more than 1000 x")
+
+
 def skinned(tmp_path, joints, weights, n_joints=2, name="sk.glb"):
     b = GltfBuilder()
     v = len(weights)

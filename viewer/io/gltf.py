@@ -65,6 +65,8 @@ SCALE_RATIO_LIMIT = 1e4
 DELTA_LIMIT = 1e3
 # Vertices this many times the size of the bulk of a mesh outside it are reported (POSITION_OUTLIERS).
 OUTLIER_FACTOR = 1e3
+#: The most vertices whose 5th-95th percentile box that check measures the mesh's bulk by (every k-th vertex).
+OUTLIER_SAMPLE = 65536
 #: Vertices per step of the per-vertex checks (normals, skin weights and their renormalisation: 2 MiB of float64;
 #: docs/performance.md trap 9).
 VERTEX_CHUNK = 65536
@@ -337,10 +339,13 @@ class _Loader:
 
     def _check_outliers(self, positions: np.ndarray, index: int, pointer: str) -> None:
         """Warn when a few vertices lie far outside the rest of the mesh (its 5th-95th percentile box grown by
-        :data:`OUTLIER_FACTOR`): a corrupted value, or geometry that will make every picture of the mesh tiny."""
+        :data:`OUTLIER_FACTOR`): a corrupted value, or geometry that will make every picture of the mesh tiny.
+        The box is that of every k-th vertex, at most :data:`OUTLIER_SAMPLE` of them (a few outliers move neither
+        percentile, and the sort behind them cost 0.03-0.13 s at 1M vertices); the outliers are counted over all."""
         if len(positions) < 100:
             return
-        lo, hi = np.percentile(positions, [5.0, 95.0], axis=0)
+        sample = positions[::-(-len(positions) // OUTLIER_SAMPLE)]  # (a step of 1 up to OUTLIER_SAMPLE)
+        lo, hi = np.percentile(sample, [5.0, 95.0], axis=0)
         size = float(np.linalg.norm(hi - lo))
         if size <= 0:
             return
