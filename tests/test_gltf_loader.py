@@ -524,3 +524,77 @@ def test_missing_buffer_file_names_uri(tmp_path):
     with pytest.raises(PsdError, match=r"'gone.bin' not found") as e:
         load_scene(write_gltf(tmp_path, external_doc("gone.bin")))
     assert "/buffers/0/uri" in str(e.value)
+
+
+def _morphed(tmp_path, targets, name="m.glb", **extra):
+    """A point mesh with the given POSITION targets, each its own accessor (the builder lays them out one after
+    another, as writers of large rigs do)."""
+    b = GltfBuilder()
+    pos = b.add_accessor(np.random.default_rng(1).random((len(targets[0]), 3)).astype(np.float32))
+    ids = [b.add_accessor(np.asarray(t, np.float32), bounds=False) for t in targets]
+    b.json["meshes"] = [{"primitives": [{"attributes": {"POSITION": pos}, "mode": 0,
+                                         "targets": [{"POSITION": i} for i in ids]}]}]
+    b.json["nodes"] = [{"mesh": 0}]
+    b.json.update(extra)
+    b.write(tmp_path / name)
+    return tmp_path / name, ids
+
+
+def test_morph_targets_laid_out_in_a_row_are_checked_in_one_pass_with_the_same_ranges(tmp_path, monkeypatch):
+    """Oracle: each target's own value_range, and the loader with the one-pass measurement switched off."""
+    from viewer.core.geometry import value_range
+    from viewer.io import gltf_accessors
+
+    rng = np.random.default_rng(2)
+    targets = [rng.normal(scale=0.01, size=(3000, 3)).astype(np.float32) for _ in range(5)]
+    path, ids = _morphed(tmp_path, targets)
+    measured = []
+    real = gltf_accessors.AccessorReader.measure_ranges
+
+    def spy(self, indices):
+        real(self, indices)
+        measured.extend(i for i in indices if i in self._ranges)
+
+    monkeypatch.setattr(gltf_accessors.AccessorReader, "measure_ranges", spy)
+    scene = load_scene(path)
+    assert measured == ids  # the blocked pass took all five
+    got = [t.largest for t in scene.meshes[0].primitives[0].targets]
+    assert got == [max(-value_range(t)[0], value_range(t)[1]) for t in targets]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_bad_value_found_by_the_one_pass_check_is_refused_as_before(tmp_path, monkeypatch, bad):
+    from viewer.io import gltf_accessors
+
+    rng = np.random.default_rng(3)
+    targets = [rng.normal(scale=0.01, size=(3000, 3)).astype(np.float32) for _ in range(4)]
+    targets[2][1234, 1] = bad
+    path, ids = _morphed(tmp_path, targets)
+    with pytest.raises(PsdError) as blocked:
+        load_scene(path)
+    monkeypatch.setattr(gltf_accessors.AccessorReader, "measure_ranges", lambda self, indices: None)
+    with pytest.raises(PsdError) as alone:
+        load_scene(path)
+    assert str(blocked.value) == str(alone.value)
+    assert f"accessor {ids[2]} element 1234 is" in str(blocked.value) and "expected finite" in str(blocked.value)
+
+
+def test_targets_not_laid_out_at_one_step_are_checked_one_by_one(tmp_path):
+    """Targets whose accessors are interleaved with other data, or one accessor named by two targets: the loader
+    falls back to one pass each, with the same results and refusals."""
+    rng = np.random.default_rng(5)
+    t = [rng.normal(scale=0.01, size=(500, 3)).astype(np.float32) for _ in range(3)]
+    b = GltfBuilder()
+    pos = b.add_accessor(rng.random((500, 3)).astype(np.float32))
+    a0 = b.add_accessor(t[0], bounds=False)
+    b.add_accessor(np.zeros((7, 3), np.float32), bounds=False)  # something else between the targets
+    a1 = b.add_accessor(t[1], bounds=False)
+    a2 = b.add_accessor(t[2], bounds=False)
+    b.json["meshes"] = [{"primitives": [{"attributes": {"POSITION": pos}, "mode": 0,
+                                         "targets": [{"POSITION": a0}, {"POSITION": a1}, {"POSITION": a2},
+                                                     {"POSITION": a1}]}]}]
+    b.json["nodes"] = [{"mesh": 0}]
+    b.write(tmp_path / "gaps.glb")
+    prim = load_scene(tmp_path / "gaps.glb").meshes[0].primitives[0]
+    np.testing.assert_array_equal([p.position for p in prim.targets], [t[0], t[1], t[2], t[1]])
+    assert [p.largest for p in prim.targets] == [float(np.abs(x).max()) for x in (t[0], t[1], t[2], t[1])]

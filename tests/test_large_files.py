@@ -115,6 +115,23 @@ def test_value_range_is_the_min_and_max_of_the_array(monkeypatch, shape, chunk):
     assert geometry.value_range(np.zeros((0, 3), np.float32)) == (0.0, 0.0)
 
 
+@pytest.mark.parametrize("block_bytes, parallel_min", [(1 << 22, 1 << 21), (64, 16)])  # one block; many, threaded
+def test_row_ranges_are_each_rows_min_and_max(monkeypatch, block_bytes, parallel_min):
+    monkeypatch.setattr(geometry, "ROW_RANGE_BLOCK_BYTES", block_bytes)
+    monkeypatch.setattr(geometry, "RANGE_PARALLEL_MIN", parallel_min)
+    big = np.random.default_rng(6).normal(size=(7, 5003)).astype(np.float32)
+    rows = big[::2, 1:]  # rows apart in memory, as morph targets with something between them
+    lo, hi = geometry.row_ranges(rows)
+    np.testing.assert_array_equal(lo, rows.min(axis=1))
+    np.testing.assert_array_equal(hi, rows.max(axis=1))
+    bad = rows.copy()
+    bad[1, 4000], bad[2, 17], bad[3, 2500] = np.nan, np.inf, -np.inf
+    lo, hi = geometry.row_ranges(bad)
+    assert np.isfinite(lo).tolist() == [True, False, True, False]
+    assert np.isfinite(hi).tolist() == [True, False, False, True]
+    assert [len(x) for x in geometry.row_ranges(np.zeros((3, 0), np.float32))] == [3, 3]
+
+
 def _weighted_triangles(weights: np.ndarray, joints: np.ndarray) -> GltfBuilder:
     v = len(weights)
     b = GltfBuilder()

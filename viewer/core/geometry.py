@@ -11,6 +11,9 @@ from viewer.core import parallel
 RANGE_CHUNK = 65536
 #: Arrays of at least this many elements are reduced on every core (:mod:`viewer.core.parallel`).
 RANGE_PARALLEL_MIN = 1 << 21
+#: Bytes per block of :func:`row_ranges` (all rows, a run of columns): both reductions of a block read it from the
+#: core's cache.
+ROW_RANGE_BLOCK_BYTES = 1 << 22
 
 
 def vertex_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
@@ -89,6 +92,34 @@ def value_range(values: np.ndarray) -> tuple[float, float]:
     else:
         reduce(0, len(starts))
     return float(np.minimum.reduce(lows)), float(np.maximum.reduce(highs))
+
+
+def row_ranges(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`value_range` of each row of a 2-D array whose rows are contiguous but may lie anywhere (a view over
+    several arrays laid out at a regular step, such as a file's morph targets): ``(lo, hi)``, ``(R,)`` float64
+    each, NaN where a row holds one. One pass over memory, a block of columns of every row at a time, large arrays
+    across the cores: a few numpy calls per 4 MiB instead of two per 256 KiB of each row (for 128 rows of 3M
+    elements, 0.12-0.14 s against 0.14-0.25 s row by row here)."""
+    a = np.asarray(rows)
+    r, n = a.shape
+    if r == 0 or n == 0:
+        return np.zeros(r), np.zeros(r)
+    step = max(1024, ROW_RANGE_BLOCK_BYTES // (r * a.itemsize))
+    starts = range(0, n, step)
+    lows = np.empty((len(starts), r), a.dtype)
+    highs = np.empty((len(starts), r), a.dtype)
+
+    def reduce(first: int, last: int) -> None:
+        for c in range(first, last):
+            block = a[:, starts[c]:starts[c] + step]
+            np.minimum.reduce(block, axis=1, out=lows[c])
+            np.maximum.reduce(block, axis=1, out=highs[c])
+
+    if a.size >= RANGE_PARALLEL_MIN and parallel.workers() > 1:
+        list(parallel.pool().map(lambda b: reduce(*b), parallel.split(len(starts), parallel.workers())))
+    else:
+        reduce(0, len(starts))
+    return np.minimum.reduce(lows, axis=0).astype(np.float64), np.maximum.reduce(highs, axis=0).astype(np.float64)
 
 
 def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -505,6 +505,8 @@ class _Loader:
             raise self.error("'targets' must be an array", *p, "targets")
         out = []
         diagonal = None  # of the primitive's positions, when the first POSITION target needs it
+        for key in ("POSITION", "NORMAL"):  # their finiteness and ranges in one pass, where they are laid out so
+            self.acc.measure_ranges([t.get(key) for t in targets_json if isinstance(t, dict) and key in attrs])
         for t, target in enumerate(targets_json):
             tp = (*p, "targets", t)
             if not isinstance(target, dict):

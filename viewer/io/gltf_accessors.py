@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-from viewer.core.geometry import value_range
+from viewer.core.geometry import row_ranges, value_range
 from viewer.errors import PsdError
 from viewer.io.glb import (
     ARRAY_BUFFER,
@@ -356,8 +356,9 @@ class AccessorReader:
         if a.sparse is not None:
             self._apply_sparse(i, a, out, used_by)
         if a.component == FLOAT:
-            # One pass over the data answers "all finite?" and keeps the range the loader's magnitude checks read.
-            lo, hi = value_range(out)
+            # One pass over the data answers "all finite?" and keeps the range the loader's magnitude checks read
+            # (made already, with others, by measure_ranges).
+            lo, hi = self._ranges[i] if i in self._ranges else value_range(out)
             if not (np.isfinite(lo) and np.isfinite(hi)):
                 bad = np.flatnonzero(~np.isfinite(out).all(axis=1))
                 e = int(bad[0])
@@ -368,6 +369,46 @@ class AccessorReader:
             out.flags.writeable = False
         self._cache[i] = out
         return out
+
+    def measure_ranges(self, indices) -> None:
+        """The ``(lo, hi)`` that :meth:`raw` checks, found for several accessors together before they are decoded:
+        FLOAT accessors of one count and type, tightly packed, without sparse substitution, laid out one after
+        another at a regular step in one buffer (a writer's morph targets) are read in one blocked pass
+        (``geometry.row_ranges``) instead of one pass each. Anything else is left to :meth:`raw`'s own pass; this
+        only makes the same check faster (:meth:`raw` still refuses what is not finite, and counts what it
+        decodes). Indices that are not accessors of that kind are ignored (the caller's reads refuse them)."""
+        todo = []
+        for i in indices:
+            if not is_integer(i) or not 0 <= i < len(self.accessors) or i in self._ranges or i in self._cache:
+                continue
+            if i not in todo:
+                todo.append(int(i))
+        if len(todo) < 2:
+            return
+        first = self.accessors[todo[0]]
+        ncomp = TYPE_COMPONENTS[first.type]
+        size = element_size(FLOAT, first.type)
+        starts = []
+        for i in todo:
+            a = self.accessors[i]
+            if (a.view is None or a.sparse is not None or a.component != FLOAT or a.type != first.type
+                    or a.count != first.count or a.count == 0 or TYPE_SHAPES[a.type][0] != 1):
+                return
+            bv = self.views[a.view]
+            if bv.stride not in (None, size) or bv.buffer != self.views[first.view].buffer:
+                return
+            starts.append(bv.offset + a.offset)
+        step = starts[1] - starts[0]
+        data = self.buffers[self.views[first.view].buffer]
+        if (data is None or step <= 0 or step % 4 or starts[0] % 4
+                or any(b - a != step for a, b in zip(starts, starts[1:]))):
+            return
+        n = first.count * ncomp  # each run's bytes were checked to lie inside its view and buffer
+        base = np.ndarray((n,), dtype=np.float32, buffer=data, offset=starts[0])
+        rows = np.lib.stride_tricks.as_strided(base, shape=(len(todo), n), strides=(step, 4), writeable=False)
+        lo, hi = row_ranges(rows)
+        for i, low, high in zip(todo, lo.tolist(), hi.tolist()):
+            self._ranges[i] = (low, high)
 
     def value_range(self, i: int) -> tuple[float, float] | None:
         """``(lo, hi)`` over every component of FLOAT accessor ``i`` once decoded (found by its finiteness check,
