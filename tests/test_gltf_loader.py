@@ -351,6 +351,23 @@ def test_weights_renormalised_and_zero_rows(tmp_path):
     assert "weights of 1 vertices sum to 0" in msgs["WEIGHTS_ZERO"]
 
 
+def test_weights_are_divided_by_their_sum_in_float64_bit_for_bit(tmp_path):
+    """Oracle: numpy's own row sums and division in float64, rounded once to float32; over more than one chunk of
+    the loader, a zero row in the second."""
+    from viewer.io.gltf import VERTEX_CHUNK
+
+    v = VERTEX_CHUNK + 1000
+    w = np.random.default_rng(8).random((v, 4)).astype(np.float32)
+    w[VERTEX_CHUNK + 5] = 0
+    s = load_scene(skinned(tmp_path, np.tile([0, 1, 0, 1], (v, 1)), w))
+    w64 = w.astype(np.float64)
+    sums = w64.sum(axis=1)
+    expected = (w64 / np.where(sums > 0, sums, 1.0)[:, None]).astype(np.float32)
+    expected[VERTEX_CHUNK + 5] = [1, 0, 0, 0]
+    np.testing.assert_array_equal(s.meshes[0].primitives[0].weights, expected)
+    assert {w.code for w in s.warnings} >= {"WEIGHTS_RENORMALISED", "WEIGHTS_ZERO"}
+
+
 def test_more_than_four_influences_reduced(tmp_path):
     joints = [[0, 1, 2, 3, 4, 5, 6, 7]]
     weights = [[0.05, 0.3, 0.05, 0.1, 0.2, 0.05, 0.2, 0.05]]

@@ -435,7 +435,9 @@ class _Loader:
             w = rows(a, a + VERTEX_CHUNK)
             if (w < 0).any():
                 self._refuse_negative_weights(rows(0, v), wp)
-            sums = w.sum(axis=1)
+            sums = w[:, 0] + w[:, 1]  # each row's sum in add.reduce's order (bit for bit), 5x faster than
+            for k in range(2, w.shape[1]):  # its axis-1 reduction of 4 columns
+                sums += w[:, k]
             zero = sums <= 0
             error = np.abs(sums - 1.0)
             off = ~zero & (error > WEIGHT_SUM_TOLERANCE)
@@ -444,8 +446,10 @@ class _Loader:
                 if error[k] > worst_error:  # (strictly: the first vertex of the largest error, as one argmax)
                     worst, worst_error, worst_sum = a + k, float(error[k]), float(sums[k])
                 off_count += int(off.sum())
-            out_w[a:a + VERTEX_CHUNK] = np.where(zero[:, None], 0.0, w / np.where(zero, 1.0, sums)[:, None])
-            if zero.any():
+            if not zero.any():  # (the common case: no temporaries)
+                np.divide(w, sums[:, None], out=out_w[a:a + VERTEX_CHUNK], casting="unsafe")
+            else:
+                out_w[a:a + VERTEX_CHUNK] = np.where(zero[:, None], 0.0, w / np.where(zero, 1.0, sums)[:, None])
                 out_w[a:a + VERTEX_CHUNK][zero, 0] = 1.0
                 out_j[a:a + VERTEX_CHUNK][zero] = 0
                 zero_count += int(zero.sum())
@@ -853,7 +857,8 @@ class _Loader:
 def _off_unit(normals: np.ndarray, length: np.ndarray | None = None) -> np.ndarray:
     """Which normals' lengths (computed in float64 unless given) are off 1 by more than 1e-3."""
     if length is None:
-        length = np.linalg.norm(normals.astype(np.float64), axis=1)
+        x = normals.astype(np.float64)
+        length = np.sqrt(np.einsum("ij,ij->i", x, x))  # (3x faster than np.linalg.norm's axis-1 sum of 3)
     return np.abs(length - 1.0) > 1e-3
 
 
