@@ -368,6 +368,48 @@ def test_weights_are_divided_by_their_sum_in_float64_bit_for_bit(tmp_path):
     assert {w.code for w in s.warnings} >= {"WEIGHTS_RENORMALISED", "WEIGHTS_ZERO"}
 
 
+def test_a_normal_off_unit_length_past_the_first_chunk_is_renormalised(tmp_path):
+    from viewer.io.gltf import VERTEX_CHUNK
+
+    v = VERTEX_CHUNK + 500
+    n = np.tile(np.float32([0, 0, 1]), (v, 1))
+    n[VERTEX_CHUNK + 7] = [0, 0, 3]
+    b = GltfBuilder()
+    b.json["meshes"] = [{"primitives": [{"attributes": {
+        "POSITION": b.add_accessor(np.random.default_rng(9).random((v, 3)).astype(np.float32)),
+        "NORMAL": b.add_accessor(n, bounds=False)}, "mode": 0}]}]
+    b.json["nodes"] = [{"mesh": 0}]
+    b.write(tmp_path / "n.glb")
+    s = load_scene(tmp_path / "n.glb")
+    assert "1 normals were not unit length" in {w.code: w.message for w in s.warnings}["NORMALS_RENORMALISED"]
+    np.testing.assert_array_equal(s.meshes[0].primitives[0].normals, np.tile(np.float32([0, 0, 1]), (v, 1)))
+    n[VERTEX_CHUNK + 7] = [0, 0, 1.0005]  # within the tolerance: left as it is
+    b2 = GltfBuilder()
+    b2.json["meshes"] = [{"primitives": [{"attributes": {
+        "POSITION": b2.add_accessor(np.random.default_rng(9).random((v, 3)).astype(np.float32)),
+        "NORMAL": b2.add_accessor(n, bounds=False)}, "mode": 0}]}]
+    b2.json["nodes"] = [{"mesh": 0}]
+    b2.write(tmp_path / "n2.glb")
+    s = load_scene(tmp_path / "n2.glb")
+    assert "NORMALS_RENORMALISED" not in {w.code for w in s.warnings}
+
+
+def test_joints_keep_the_files_values_and_a_zero_weight_row_is_rebound_in_a_copy(tmp_path):
+    from viewer.io.gltf import VERTEX_CHUNK
+
+    v = VERTEX_CHUNK + 10
+    joints = np.tile(np.uint16([1, 0, 1, 0]), (v, 1))
+    w = np.tile(np.float32([0.5, 0.5, 0, 0]), (v, 1))
+    clean = load_scene(skinned(tmp_path, joints, w, name="clean.glb")).meshes[0].primitives[0]
+    np.testing.assert_array_equal(clean.joints, joints)
+    assert clean.joints.dtype == np.uint16
+    w[VERTEX_CHUNK + 3] = 0
+    zero = load_scene(skinned(tmp_path, joints, w, name="zero.glb")).meshes[0].primitives[0]
+    expected = joints.copy()
+    expected[VERTEX_CHUNK + 3] = 0
+    np.testing.assert_array_equal(zero.joints, expected)
+
+
 def test_more_than_four_influences_reduced(tmp_path):
     joints = [[0, 1, 2, 3, 4, 5, 6, 7]]
     weights = [[0.05, 0.3, 0.05, 0.1, 0.2, 0.05, 0.2, 0.05]]

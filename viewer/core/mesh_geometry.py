@@ -493,10 +493,12 @@ def _joined(pieces: list[np.ndarray], dtype) -> np.ndarray:
 
 def vertex_colors(p) -> np.ndarray:
     """A primitive's per-vertex base colour, ``(V, 4) float32``: the material's factor times COLOR_0 (glTF's
-    linear vertex colours, brought to the sRGB encoding the shaders decode base colours from)."""
+    linear vertex colours, brought to the sRGB encoding the shaders decode base colours from). Without COLOR_0
+    it is the factor broadcast to every vertex, a read-only view (16 MB of fresh pages at 1M vertices saved for
+    what never draws: ``psd pose``); an upload copies it."""
     factor = np.asarray(p.base_color, np.float32)
     if p.colors is None:
-        return np.tile(factor, (len(p.positions), 1))
+        return np.broadcast_to(factor, (len(p.positions), 4))
     c = np.asarray(p.colors, np.float32)
     out = np.empty((len(c), 4), np.float32)
     out[:, :3] = factor[:3] * linear_to_srgb(c[:, :3])

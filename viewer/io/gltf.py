@@ -359,10 +359,10 @@ class _Loader:
                       f"{OUTLIER_FACTOR:g} x the mesh's size ({size:.3g}) outside it: corrupted data?", pointer)
 
     def _normals(self, n: np.ndarray, pointer: str) -> np.ndarray:
-        if not any(_off_unit(n[a:a + VERTEX_CHUNK]).any() for a in range(0, len(n), VERTEX_CHUNK)):
+        if not _any_off_unit(n):
             return n  # (unit normals, the common case: checked a chunk at a time, without a float64 copy of all)
         length = np.linalg.norm(n.astype(np.float64), axis=1)
-        off = _off_unit(n, length)
+        off = _off_unit(length)
         if off.any():
             fix = off & (length > 0)
             n = n.copy()
@@ -427,7 +427,7 @@ class _Loader:
         :data:`VERTEX_CHUNK` vertices keep the float64 temporaries in cache (a 1M-vertex mesh allocated 200 MB of
         them at once, and paid for every fresh page)."""
         v = len(joints)
-        out_j = np.array(joints, dtype=np.uint16)
+        out_j = joints if joints.dtype == np.uint16 else joints.astype(np.uint16)  # (copied below if it must change)
         out_w = np.empty(joints.shape, np.float32)
         off_count = zero_count = 0
         worst, worst_error, worst_sum = -1, 0.0, 0.0
@@ -451,6 +451,8 @@ class _Loader:
             else:
                 out_w[a:a + VERTEX_CHUNK] = np.where(zero[:, None], 0.0, w / np.where(zero, 1.0, sums)[:, None])
                 out_w[a:a + VERTEX_CHUNK][zero, 0] = 1.0
+                if out_j is joints:  # the file's own indices (a read-only view): changed in a copy
+                    out_j = joints.copy()
                 out_j[a:a + VERTEX_CHUNK][zero] = 0
                 zero_count += int(zero.sum())
         if off_count:
@@ -854,11 +856,28 @@ class _Loader:
 
 
 # ---------------------------------------------------------------------- helpers
-def _off_unit(normals: np.ndarray, length: np.ndarray | None = None) -> np.ndarray:
-    """Which normals' lengths (computed in float64 unless given) are off 1 by more than 1e-3."""
-    if length is None:
-        x = normals.astype(np.float64)
-        length = np.sqrt(np.einsum("ij,ij->i", x, x))  # (3x faster than np.linalg.norm's axis-1 sum of 3)
+def _any_off_unit(normals: np.ndarray) -> bool:
+    """Whether any normal's length, in float64, is off 1 by more than 1e-3 (as :func:`_off_unit`), a chunk of
+    :data:`VERTEX_CHUNK` at a time through buffers made once: each chunk's float64 temporaries were fresh pages
+    (11,000 page faults for 1M normals), and ``np.linalg.norm``'s axis-1 sum of 3 is 3x slower than the einsum."""
+    m = min(len(normals), VERTEX_CHUNK)
+    x = np.empty((m, 3), np.float64)
+    length = np.empty(m, np.float64)
+    for a in range(0, len(normals), VERTEX_CHUNK):
+        chunk = normals[a:a + VERTEX_CHUNK]
+        k = len(chunk)
+        x[:k] = chunk
+        np.einsum("ij,ij->i", x[:k], x[:k], out=length[:k])
+        np.sqrt(length[:k], out=length[:k])
+        length[:k] -= 1.0
+        np.abs(length[:k], out=length[:k])
+        if (length[:k] > 1e-3).any():
+            return True
+    return False
+
+
+def _off_unit(length: np.ndarray) -> np.ndarray:
+    """Which normals, by their lengths, are off 1 by more than 1e-3."""
     return np.abs(length - 1.0) > 1e-3
 
 
