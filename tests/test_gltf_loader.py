@@ -372,26 +372,23 @@ def test_a_normal_off_unit_length_past_the_first_chunk_is_renormalised(tmp_path)
     from viewer.io.gltf import VERTEX_CHUNK
 
     v = VERTEX_CHUNK + 500
-    n = np.tile(np.float32([0, 0, 1]), (v, 1))
-    n[VERTEX_CHUNK + 7] = [0, 0, 3]
-    b = GltfBuilder()
-    b.json["meshes"] = [{"primitives": [{"attributes": {
-        "POSITION": b.add_accessor(np.random.default_rng(9).random((v, 3)).astype(np.float32)),
-        "NORMAL": b.add_accessor(n, bounds=False)}, "mode": 0}]}]
-    b.json["nodes"] = [{"mesh": 0}]
-    b.write(tmp_path / "n.glb")
-    s = load_scene(tmp_path / "n.glb")
+    unit = np.tile(np.float32([0, 0, 1]), (v, 1))
+
+    def loaded(length, name):
+        n = unit.copy()
+        n[VERTEX_CHUNK + 7, 2] = length
+        b = GltfBuilder()
+        b.json["meshes"] = [{"primitives": [{"attributes": {
+            "POSITION": b.add_accessor(np.random.default_rng(9).random((v, 3)).astype(np.float32)),
+            "NORMAL": b.add_accessor(n, bounds=False)}, "mode": 0}]}]
+        b.json["nodes"] = [{"mesh": 0}]
+        b.write(tmp_path / name)
+        return load_scene(tmp_path / name)
+
+    s = loaded(3.0, "off.glb")
     assert "1 normals were not unit length" in {w.code: w.message for w in s.warnings}["NORMALS_RENORMALISED"]
-    np.testing.assert_array_equal(s.meshes[0].primitives[0].normals, np.tile(np.float32([0, 0, 1]), (v, 1)))
-    n[VERTEX_CHUNK + 7] = [0, 0, 1.0005]  # within the tolerance: left as it is
-    b2 = GltfBuilder()
-    b2.json["meshes"] = [{"primitives": [{"attributes": {
-        "POSITION": b2.add_accessor(np.random.default_rng(9).random((v, 3)).astype(np.float32)),
-        "NORMAL": b2.add_accessor(n, bounds=False)}, "mode": 0}]}]
-    b2.json["nodes"] = [{"mesh": 0}]
-    b2.write(tmp_path / "n2.glb")
-    s = load_scene(tmp_path / "n2.glb")
-    assert "NORMALS_RENORMALISED" not in {w.code for w in s.warnings}
+    np.testing.assert_array_equal(s.meshes[0].primitives[0].normals, unit)
+    assert "NORMALS_RENORMALISED" not in {w.code for w in loaded(1.0005, "within.glb").warnings}  # tolerance 1e-3
 
 
 def test_joints_keep_the_files_values_and_a_zero_weight_row_is_rebound_in_a_copy(tmp_path):
