@@ -272,7 +272,7 @@ def example_add(path, name: str, pose: Mapping[str, float], sculpt_path, *, spac
     if report is not None and report.ill_conditioned and warn is not None:
         warn(report.describe())
     reach = float(np.sqrt(np.max(np.einsum("vi,vi->v", delta.astype(np.float64), delta), initial=0.0)))
-    size = bbox_diagonal(rig.geometry.positions)
+    size = rig.geometry.rest_diagonal()
     if warn is not None and size > 0 and reach > SCULPT_REACH_WARN * size:
         warn(f"{sculpt_path}: the sculpt moves vertices up to {reach:.3g} ({reach / size:.2g}x the mesh's size) from "
              f"the mesh at {pose_text(full)}: is it this mesh, in this vertex order, posed at this pose?")

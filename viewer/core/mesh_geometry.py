@@ -74,6 +74,7 @@ class MeshGeometry:
         self._derived_normals: np.ndarray | None = None
         self._derived_normals_rw: np.ndarray | None = None
         self._vertex_triangles: tuple[np.ndarray, np.ndarray] | None = None  # see triangles_of_vertices
+        self._rest_diagonal: float | None = None  # see rest_diagonal
         for f in ("positions", "normals", "indices", "joints", "weights", "targets", "target_normals", "base_color",
                   "uv", "texture_ids"):
             a = getattr(self, f)
@@ -87,6 +88,13 @@ class MeshGeometry:
     @property
     def target_count(self) -> int:
         return int(len(self.targets))
+
+    def rest_diagonal(self) -> float:
+        """The bounding-box diagonal of the rest positions, found once (they are read-only): the scale of the
+        loader's, the storage's and the result check's tolerances (8 ms a pass at 1M vertices)."""
+        if self._rest_diagonal is None:
+            self._rest_diagonal = geometry.bbox_diagonal(self.positions)
+        return self._rest_diagonal
 
     def largest_target_deltas(self) -> np.ndarray:
         """``(n_targets,) float64``: the largest magnitude of a component of each target's position deltas, so that

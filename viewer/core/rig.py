@@ -305,7 +305,7 @@ class Rig:
         key = (normals,)
         if key not in self._rows:
             g = self.geometry
-            limit = self.storage.threshold * (bbox_diagonal(g.positions) or 1.0)
+            limit = self.storage.threshold * (g.rest_diagonal() or 1.0)
             arrays = [g.targets.transpose(1, 0, 2)] + ([storage_normals(g)] if normals and g.target_count else [])
             rows = storage.moving_rows(*arrays, limit=limit)
             dropped = 0.0
@@ -522,7 +522,7 @@ class Rig:
         rest-space corrective length into the world's (the face's node scale 0.01 makes 4 mm read 0.4 m otherwise).
         """
         if self._world_scale is None:
-            rest = bbox_diagonal(self.geometry.positions)
+            rest = self.geometry.rest_diagonal()
             world = bbox_diagonal(self.deform(mode="ssd" if self.is_skinned else None)) if rest > 0 else 0.0
             self._world_scale = float(world / rest) if rest > 0 and world > 0 and np.isfinite(world) else 1.0
         return self._world_scale
@@ -553,7 +553,7 @@ class Rig:
             raise PsdError(f"the deformed mesh has {int(bad.sum())} of {len(p)} vertices that are not finite at this "
                            "pose: a pose value far outside its axis range (extrapolated; clamped poses stay in "
                            "range), or a transform or morph weight too large", file=self.source, field=("pose",))
-        diagonal = bbox_diagonal(self.geometry.positions)
+        diagonal = self.geometry.rest_diagonal()
         if diagonal <= 0:
             return []
         out = []
