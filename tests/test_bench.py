@@ -36,11 +36,25 @@ def test_quick_bench_runs_every_section_and_the_peers_agree(tmp_path, capsys):
     e2e = results["end_to_end"]
     assert e2e["file_bytes"] > 0 and e2e["ours_peak_rss_bytes"] > 0 and e2e["scipy_peak_rss_bytes"] > 0
     assert e2e["error_of_bbox"] < 1e-5, "psd pose and scipy's float64 RBFInterpolator disagree"
+    assert e2e["read_floor_s"] > 0 and e2e["mapped_floor_s"] > 0
 
     assert "load-time solve" in printed and "per frame" in printed and "end to end" in printed
     assert "targets: not judged" in printed
     image = np.asarray(Image.open(out_png))
     assert image.ndim == 3 and image.shape[0] > 100 and image.std() > 0
+
+
+def test_both_read_floors_pass_over_every_byte_of_the_file(tmp_path):
+    """The cat-like read and the mapping see the same bytes: the same sum of 64-bit words, over a file of several
+    reads whose length is not a multiple of one."""
+    from viewer.commands import bench_processes
+
+    data = np.random.default_rng(0).integers(0, 256, 3 * bench_processes.READ_BYTES + 13, dtype=np.uint8)
+    path = tmp_path / "bytes.bin"
+    path.write_bytes(data.tobytes())
+    words = data[:len(data) // 8 * 8].view(np.uint64)
+    expected = int(words.sum(dtype=np.uint64)) & 0xFFFF
+    assert bench_processes.read(str(path), {}, "") == bench_processes.floor(str(path), {}, "") == {"sum": expected}
 
 
 def test_targets_are_judged_as_ratios_of_the_same_run():
@@ -50,7 +64,8 @@ def test_targets_are_judged_as_ratios_of_the_same_run():
 
     def judged(wpsd, floor_ratio, drawn=1.9):
         results = {
-            "end_to_end": {"speedup": 31.0, "floor_ratio": floor_ratio, "ours_peak_rss_bytes": 1.7 * 2**30,
+            "end_to_end": {"speedup": 31.0, "read_floor_ratio": floor_ratio, "mapped_floor_ratio": 2 * floor_ratio,
+                           "ours_peak_rss_bytes": 1.7 * 2**30,
                            "memory_ratio": 0.2, "error_of_bbox": 1e-7, "vertices": 10, "examples": 2},
             "solve": [{"vertices": 10, "examples": 2, "speedup": 200.0}],
             "deform": {"ratio": 2.0, "vertices": 10, "examples": 2},

@@ -10,7 +10,9 @@ docs/performance.md trap 5), and printed as tables with the machine first:
 - **Rhee 2006**: SSD, PSD and weighted PSD frames per second through the vertex shader (deform + draw at 1280x720)
   at the paper's three sizes with 8 examples, its 2006 GPU numbers beside ours;
 - **end to end**: ``psd pose`` on a rig file against loading the same file, building scipy's interpolator and
-  calling it, each in its own process (wall time, peak resident memory, and the difference of the results);
+  calling it, each in its own process (wall time, peak resident memory, and the difference of the results), and
+  against two floors: the file read as ``cat`` reads it with one numpy pass over it (issue 19's read floor, the
+  target), and the file mapped with one pass (the fastest way to have its bytes: shown, no target);
 - **viewer**: ``psd view --frames N --sweep AXIS`` (the face; the arm in split view), median and 95th percentile;
 - a log-log plot (PNG) of the costs against V x N, so a reader sees the growth is linear.
 
@@ -48,7 +50,7 @@ RHEE_2006_FPS = {"SSD": (1425, 630, 164), "PSD": (1230, 530, 140), "WPSD": (85, 
 #: The targets (issue: the Lagrange form).
 TARGETS = {
     "pose_speedup": 8.0,  # psd pose end to end vs scipy build + call (issue 19; 4x, a wall ratio of 0.25, before)
-    "pose_over_read_floor": 3.0,  # psd pose end to end vs reading the file and one numpy pass over it (issue 19)
+    "pose_over_read_floor": 3.0,  # psd pose end to end vs reading the file (as cat does) and one numpy pass (issue 19)
     "pose_peak_bytes": 2.2 * 2**30,  # psd pose's peak resident memory at 1M x 128 (issue 19)
     "pose_memory_ratio": 1 / 2.5,
     "view_first_picture_s": 15.0,  # psd view of the 1M x 128 rig: its first picture (issue 19)
@@ -410,21 +412,24 @@ def bench_end_to_end(sizes: Sizes, folder: Path) -> dict:
     pose = {"elbow": 70.0, "axis_1": 0.3, "axis_2": -0.2}
     arguments = (str(path), json.dumps(pose), str(folder / "ours.npy"))
     _run_program("ours", *arguments)  # the page cache warm for what follows
-    runs = {"ours": [], "floor": []}
+    runs = {"ours": [], "read": [], "floor": []}
     for _ in range(END_TO_END_ROUNDS):  # alternating, so that a load from elsewhere weighs on both alike
         for which in runs:
             runs[which].append(_run_program(which, *arguments))
     peer = _run_program("peer", str(path), json.dumps(pose), str(folder / "peer.npy"))
     ours = _median_run(runs["ours"])
-    floor = _median_run(runs["floor"])
+    read = _median_run(runs["read"])
+    mapped = _median_run(runs["floor"])
     a, b = np.load(folder / "ours.npy"), np.load(folder / "peer.npy")
     error = float(np.abs(a - b).max() / (bbox_diagonal(b) or 1.0))
     return {"vertices": info["vertices"], "examples": n, "file_bytes": info["bytes"], "path": str(path),
             "ours_s": ours["seconds"], "ours_peak_rss_bytes": ours["peak_rss_bytes"],
-            "floor_s": floor["seconds"], "floor_peak_rss_bytes": floor["peak_rss_bytes"],
+            "read_floor_s": read["seconds"], "read_floor_peak_rss_bytes": read["peak_rss_bytes"],
+            "mapped_floor_s": mapped["seconds"], "mapped_floor_peak_rss_bytes": mapped["peak_rss_bytes"],
             "scipy_s": peer["seconds"], "scipy_peak_rss_bytes": peer["peak_rss_bytes"],
             "wall_ratio": ours["seconds"] / peer["seconds"], "speedup": peer["seconds"] / ours["seconds"],
-            "floor_ratio": ours["seconds"] / floor["seconds"],
+            "read_floor_ratio": ours["seconds"] / read["seconds"],
+            "mapped_floor_ratio": ours["seconds"] / mapped["seconds"],
             "memory_ratio": ours["peak_rss_bytes"] / peer["peak_rss_bytes"], "error_of_bbox": error,
             "rounds": {k: [r["seconds"] for r in v] for k, v in runs.items()}}
 
@@ -625,8 +630,12 @@ def report(results: dict) -> str:
     lines += ["", f"end to end, {e['vertices']} x {e['examples']} rig file ({e['file_bytes'] / 1e9:.2f} GB), each in "
               f"its own process, medians of {len(e['rounds']['ours'])} alternating runs:",
               f"  psd pose {_ms(e['ours_s'])}, {_mib(e['ours_peak_rss_bytes'])} peak",
-              f"  read floor (the file mapped, one numpy pass over it) {_ms(e['floor_s'])}, "
-              f"{_mib(e['floor_peak_rss_bytes'])} peak: psd pose is {e['floor_ratio']:.2f}x it",
+              f"  read floor (the file read as cat reads it, one numpy pass over it: issue 19's) "
+              f"{_ms(e['read_floor_s'])}, {_mib(e['read_floor_peak_rss_bytes'])} peak: psd pose is "
+              f"{e['read_floor_ratio']:.2f}x it",
+              f"  mapped floor (the file mapped, its pages mapped in one call, one numpy pass over it; no target) "
+              f"{_ms(e['mapped_floor_s'])}, {_mib(e['mapped_floor_peak_rss_bytes'])} peak: psd pose is "
+              f"{e['mapped_floor_ratio']:.2f}x it",
               f"  scipy load + build + call {_ms(e['scipy_s'])}, {_mib(e['scipy_peak_rss_bytes'])} peak: psd pose is "
               f"{e['speedup']:.1f}x faster (wall {e['wall_ratio']:.3f}x), memory {e['memory_ratio']:.3f}x; results "
               f"differ by {e['error_of_bbox']:.2g} of the bbox diagonal"]
@@ -665,8 +674,9 @@ def check_targets(results: dict) -> list[tuple[str, bool]]:
     e = results["end_to_end"]
     out.append((f"psd pose {e['speedup']:.1f}x faster than scipy's build + call (>= {TARGETS['pose_speedup']:g}x)",
                 e["speedup"] >= TARGETS["pose_speedup"]))
-    out.append((f"psd pose {e['floor_ratio']:.2f}x the read floor (<= {TARGETS['pose_over_read_floor']:g}x)",
-                e["floor_ratio"] <= TARGETS["pose_over_read_floor"]))
+    out.append((f"psd pose {e['read_floor_ratio']:.2f}x the read floor (<= {TARGETS['pose_over_read_floor']:g}x; "
+                f"{e['mapped_floor_ratio']:.2f}x the mapped floor)",
+                e["read_floor_ratio"] <= TARGETS["pose_over_read_floor"]))
     out.append((f"psd pose peak memory {e['ours_peak_rss_bytes'] / 2**30:.2f} GiB "
                 f"(<= {TARGETS['pose_peak_bytes'] / 2**30:.1f} GiB)",
                 e["ours_peak_rss_bytes"] <= TARGETS["pose_peak_bytes"]))

@@ -3,7 +3,8 @@ the file read are counted as a user meets them:
 
     python -m viewer.commands.bench_processes ours RIG POSE_JSON OUT.npy    # psd pose, as the command line runs it
     python -m viewer.commands.bench_processes peer RIG POSE_JSON OUT.npy    # load + scipy RBFInterpolator + LBS
-    python -m viewer.commands.bench_processes floor RIG POSE_JSON OUT.npy   # read the file, one numpy pass over it
+    python -m viewer.commands.bench_processes read RIG POSE_JSON OUT.npy    # read it as cat does, one numpy pass
+    python -m viewer.commands.bench_processes floor RIG POSE_JSON OUT.npy   # map it, one numpy pass over it
 
 Each prints one JSON line: ``seconds`` (from the process's first line to the written result) and
 ``peak_rss_bytes``.
@@ -87,7 +88,27 @@ def floor(path: str, pose: dict, out: str) -> dict:
     return {"sum": int(words.sum()) & 0xFFFF}
 
 
-PROGRAMS = {"ours": ours, "peer": peer, "floor": floor}
+#: Bytes per read of :func:`read`: what GNU cat reads at a time.
+READ_BYTES = 1 << 17
+
+
+def read(path: str, pose: dict, out: str) -> dict:
+    """The read floor as issue 19 words it, "reading the file and making one pass over it" (there: ``cat`` of
+    the file, then one numpy pass over its bytes): the file read the way ``cat`` reads it, into one buffer again
+    and again, and each buffer's bytes summed as 64-bit words while it is in cache; writes nothing. Slower than
+    :func:`floor` by the copy into the buffer that a mapping does not make."""
+    import numpy as np
+
+    buffer = np.empty(READ_BYTES // 8, np.uint64)
+    view = memoryview(buffer).cast("B")
+    total = 0
+    with open(path, "rb", buffering=0) as fh:
+        while n := fh.readinto(view):
+            total += int(buffer[:n // 8].sum())
+    return {"sum": total & 0xFFFF}
+
+
+PROGRAMS = {"ours": ours, "peer": peer, "read": read, "floor": floor}
 
 
 def main(argv: list[str]) -> None:
