@@ -163,3 +163,39 @@ def test_a_document_refuses_to_write_over_a_file_changed_since_it_read_it(tmp_pa
     assert GltfDocument(rig).doc["asset"]["copyright"] == "first"
     second.save(tmp_path / "elsewhere.glb")  # written elsewhere (-o), nothing is overwritten: allowed
     assert GltfDocument(tmp_path / "elsewhere.glb").doc["asset"]["copyright"] == "second"
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="fork is POSIX")
+def test_a_process_forked_after_the_worker_pool_ran_has_a_pool_of_its_own():
+    """A child forked after the parent spread work over its threads (a harness that loads a large rig first, a
+    ``fork`` start method) has none of those threads: the parent's pool would wait for them forever."""
+    import os
+
+    import numpy as np
+
+    from viewer.core import geometry
+
+    rows = np.arange(4 * (geometry.RANGE_PARALLEL_MIN // 2), dtype=np.float32).reshape(4, -1)
+    expected = (rows.min(axis=1).tolist(), rows.max(axis=1).tolist())
+    assert [x.tolist() for x in geometry.row_ranges(rows)] == list(expected)  # the pool made and used here
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: the same work through its own pool
+        try:
+            got = [x.tolist() for x in geometry.row_ranges(rows)] == list(expected)
+            os.write(write_fd, b"ok" if got else b"wrong")
+        finally:
+            os._exit(0)
+    os.close(write_fd)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        done, _ = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        time.sleep(0.01)
+    else:
+        os.kill(pid, 9)
+        os.waitpid(pid, 0)
+        pytest.fail("the forked child waited for its parent's worker threads")
+    assert os.read(read_fd, 16) == b"ok"
+    os.close(read_fd)

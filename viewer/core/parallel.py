@@ -27,8 +27,20 @@ def workers() -> int:
     return max(1, min(MAX_WORKERS, os.cpu_count() or 1))
 
 
+def _forget_pool() -> None:
+    """In a forked child: none of the parent's threads exist there, so its pool would wait forever for workers
+    that never take the work (a fork after a large file was read, as a test harness or a ``fork`` start method
+    does): the child makes its own on first use."""
+    global _POOL
+    _POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
 def pool() -> concurrent.futures.ThreadPoolExecutor:
-    """The process's worker pool (made on first use)."""
+    """The process's worker pool (made on first use, and again in a forked child)."""
     global _POOL
     if _POOL is None:
         _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=workers(), thread_name_prefix="psd-worker")
