@@ -126,3 +126,34 @@ def test_info_into_a_closed_pipe_is_quiet(rig_path):
     err = proc.stderr.read().decode()
     proc.wait(timeout=120)
     assert "Traceback" not in err, err
+
+
+def test_the_command_table_lists_what_each_command_registers():
+    """``psd --help`` lists the commands from main's table without importing their modules: the table's help
+    line of each is the one its module registers, in the same order."""
+    from viewer.commands.main import COMMANDS, build_parser
+
+    def listed(parser):
+        sub = next(a for a in parser._actions if a.dest == "command")
+        return [(a.dest, a.help) for a in sub._choices_actions]
+
+    full = listed(build_parser())
+    assert full == [(m.rpartition(".")[2], h) for m, h in COMMANDS.items()]
+    assert listed(build_parser("pose")) == full
+
+
+def test_a_command_imports_no_other_command_module(tmp_path):
+    """Oracle: ``sys.modules`` of a fresh interpreter after ``psd pose`` and after ``psd info``."""
+    import json
+
+    from viewer import paths
+    from viewer.commands.main import COMMANDS
+
+    rig = str(paths.bundled_rig("arm"))
+    for argv, own in ((["pose", rig, "--vertices", str(tmp_path / "v.npy")], "pose"), (["info", rig], "info")):
+        probe = (f"import sys, json\nfrom viewer.commands.main import main\nassert main({argv!r}) == 0\n"
+                 f"print(json.dumps(sorted(sys.modules)))")
+        done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+        loaded = set(json.loads(done.stdout.strip().splitlines()[-1]))
+        others = {f"viewer.commands.{m}" for m in COMMANDS if m.rpartition(".")[2] != own}
+        assert loaded & others == set(), argv[0]
