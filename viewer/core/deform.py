@@ -72,14 +72,13 @@ def corrective_displacement(static, frame, vertices=None):
     return chosen, position_delta, normal_delta
 
 
-def _influences(static, frame):
-    """The static skin weights as a sparse matrix, built once per StaticInputs (kept on it)."""
-    joint_count = max(len(frame.bone_texels) // 4, int(np.max(static.joints, initial=0)) + 1)
-    cached = getattr(static, "_influence_matrix", None)
-    if cached is None or cached.shape[1] != joint_count:
-        cached = influence_matrix(static.joints, static.weights, joint_count)
-        static._influence_matrix = cached
-    return cached
+def _joint_count(static, frame) -> int:
+    """Columns of the skin-weight matrix: the bone texture's joints (or one past the largest joint a vertex names,
+    found once per StaticInputs and kept on it)."""
+    top = getattr(static, "_top_joint", None)
+    if top is None:
+        top = static._top_joint = int(np.max(static.joints, initial=0))
+    return max(len(frame.bone_texels) // 4, top + 1)
 
 
 def _deform_range(static, frame, a: int, b: int, out_p: np.ndarray, out_n: np.ndarray | None) -> None:
@@ -100,8 +99,11 @@ def _deform_range(static, frame, a: int, b: int, out_p: np.ndarray, out_n: np.nd
                 normal = normal.copy()
                 normal[local] += normal_delta
     if static.joints is not None and frame.bone_texels is not None:
-        skin = blend_skin_matrix(static.joints[a:b], static.weights[a:b], frame.bone_texels,
-                                 _influences(static, frame)[a:b])
+        # The range's own skin-weight matrix, made here from its rows (4x faster than slicing rows out of a whole
+        # one, and no whole one: 36 MB of fresh pages at 1M vertices; docs/performance.md).
+        joints, weights = static.joints[a:b], static.weights[a:b]
+        skin = blend_skin_matrix(joints, weights, frame.bone_texels,
+                                 influence_matrix(joints, weights, _joint_count(static, frame)))
         out_p[a:b] = skin_positions(position, skin)
         if out_n is not None:
             out_n[a:b] = skin_normals(normal, skin)
@@ -134,7 +136,7 @@ def deform_cpu(static, frame, *, normals: bool = True) -> tuple[np.ndarray, np.n
         return out_p, out_n
     ranges = parallel.split(v, max(workers, -(-v // RANGE_VERTICES)))
     if static.joints is not None and frame.bone_texels is not None:
-        _influences(static, frame)  # made once, before the threads (each would make its own: 0.05-0.15 s at 1M)
+        _joint_count(static, frame)  # found once, before the threads
     with parallel.one_blas_thread():
         list(parallel.pool().map(lambda ab: _deform_range(static, frame, ab[0], ab[1], out_p, out_n), ranges))
     return out_p, out_n
