@@ -434,8 +434,9 @@ def bench_end_to_end(sizes: Sizes, folder: Path) -> dict:
             "rounds": {k: [r["seconds"] for r in v] for k, v in runs.items()}}
 
 
-#: psd pose and the read floor are each run this many times, alternating; the medians are compared.
-END_TO_END_ROUNDS = 3
+#: psd pose and the two floors are each run this many times, alternating; the medians are compared (single runs of
+#: psd pose on the 1M x 128 rig vary by 0.2-0.4 s here with what backing fresh memory costs the VM at the time).
+END_TO_END_ROUNDS = 5
 
 
 def _median_run(runs: list[dict]) -> dict:
