@@ -91,7 +91,7 @@ class MeshGeometry:
 
     def rest_diagonal(self) -> float:
         """The bounding-box diagonal of the rest positions, found once (they are read-only): the scale of the
-        loader's, the storage's and the result check's tolerances (8 ms a pass at 1M vertices)."""
+        storage threshold's, the result check's and the sculpt check's tolerances (8 ms a pass at 1M vertices)."""
         if self._rest_diagonal is None:
             self._rest_diagonal = geometry.bbox_diagonal(self.positions)
         return self._rest_diagonal
@@ -322,22 +322,20 @@ def refresh_normal_deltas(positions, indices, delta, moved, out, *, adjacency=No
     Returns the vertices whose normal deltas were written (sorted indices)."""
     p = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
     v = len(p)
-    if adjacency is not None:
-        tri = np.asarray(indices).reshape(-1, 3)
-        touched = np.zeros(v, dtype=bool)
-        touched[tri[_triangles_of(adjacency, np.flatnonzero(moved))].ravel()] = True  # their normal can change
-        where = np.flatnonzero(touched)
-        if not len(where):
-            return where
-        ring = tri[_triangles_of(adjacency, where)].astype(np.int64)  # every triangle of those vertices
-    else:
-        tri = np.asarray(indices, dtype=np.int64).reshape(-1, 3)
-        touched = np.zeros(v, dtype=bool)
-        touched[tri[moved[tri].any(axis=1)].ravel()] = True  # vertices whose normal can change
-        where = np.flatnonzero(touched)
-        if not len(where):
-            return where
-        ring = tri[touched[tri].any(axis=1)]  # every triangle of those vertices
+    tri = np.asarray(indices).reshape(-1, 3)
+
+    def triangles_of(mask: np.ndarray) -> np.ndarray:
+        """The triangles with a vertex in ``mask``, ascending: through the adjacency, else a pass over all."""
+        if adjacency is not None:
+            return tri[_triangles_of(adjacency, np.flatnonzero(mask))]
+        return tri[mask[tri].any(axis=1)]
+
+    touched = np.zeros(v, dtype=bool)
+    touched[triangles_of(moved).ravel()] = True  # vertices whose normal can change
+    where = np.flatnonzero(touched)
+    if not len(where):
+        return where
+    ring = triangles_of(touched).astype(np.int64)  # every triangle of those vertices
     d = np.asarray(delta, dtype=np.float32).reshape(-1, 3)
     rest = _unit(_accumulate(ring, _face_normals(p, ring), v)[where])
     shaped = _unit(_accumulate(ring, _face_normals(p + d, ring), v)[where])

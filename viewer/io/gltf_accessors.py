@@ -411,8 +411,9 @@ class AccessorReader:
             self._ranges[i] = (low, high)
 
     def value_range(self, i: int) -> tuple[float, float] | None:
-        """``(lo, hi)`` over every component of FLOAT accessor ``i`` once decoded (found by its finiteness check,
-        so a magnitude check needs no second pass over the data); None for other accessors or before decoding."""
+        """``(lo, hi)`` over every component of FLOAT accessor ``i`` once decoded or measured (found by its
+        finiteness check or :meth:`measure_ranges`, so a magnitude check needs no second pass over the data); None
+        for other accessors or before either."""
         return self._ranges.get(i)
 
     def floats(self, i: int, used_by: str = "") -> np.ndarray:
