@@ -55,6 +55,8 @@ def _drive(rig_name: str, out: str) -> int:
             s.set_display(overlay=False)  # no labels over the mesh: the viewport must equal the headless render
         elif frame == 3:
             app.capture("rest")
+            app.ctx.screen.use()  # (bound while the GUI is built anyway) GL_SAMPLE_BUFFERS is the bound framebuffer's
+            record["window_sample_buffers"] = int(app.ctx.info["GL_SAMPLE_BUFFERS"])
         elif frame == 4:
             s.go_to_example(example)
             record["pose"] = s.effective_pose()
@@ -144,6 +146,9 @@ def test_viewer_scripted_session(rig_name, tmp_path, gl):
     data = _run_driver(rig_name, tmp_path)
     assert int(data["status"]) == 0
     record = json.loads(str(data["record"]))
+    # The window's own framebuffer is single-sampled (app.WINDOW_SAMPLES): hello_imgui's default 4x cost llvmpipe
+    # about a third of every frame, for panels ImGui antialiases itself and a view that has its own MSAA.
+    assert record["window_sample_buffers"] == 0
     rest = _region(data["rest_image"], data["rest_viewport"])
     posed = _region(data["posed_image"], data["posed_viewport"])
     h, w = posed.shape[:2]

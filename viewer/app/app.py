@@ -58,6 +58,22 @@ def frame_rate_cap(state: ViewerState, interacting: bool) -> float:
     return WAITING_FPS
 
 
+#: Samples per pixel of the window's own framebuffer. hello_imgui asks for 8 (4 on llvmpipe, its most) unless told;
+#: nothing drawn there needs them: ImGui antialiases its own shapes and glyphs, and the 3-D view is drawn offscreen
+#: with its own 4x MSAA once still (``viewer.app.viewport``). On llvmpipe a 4x window cost every frame 5-6 ms of
+#: rasterising the panels and 5 ms of resolving at the swap (docs/performance.md, issue 19's fifth pass).
+WINDOW_SAMPLES = 0
+
+
+def window_samples(rp: hello_imgui.RunnerParams) -> None:
+    """Ask for a :data:`WINDOW_SAMPLES` window framebuffer (imgui-bundle releases without the option keep theirs)."""
+    options = getattr(getattr(rp, "renderer_backend_options", None), "open_gl_options", None)
+    if options is not None and hasattr(options, "anti_aliasing_samples"):
+        options.anti_aliasing_samples = WINDOW_SAMPLES
+    else:
+        log.debug("this imgui-bundle cannot set the window's samples; it keeps its default")
+
+
 def _interacting() -> bool:
     """Whether the user is touching the window this frame (a widget held, a button down, the mouse moving)."""
     io = imgui.get_io()
@@ -170,6 +186,7 @@ class ViewerApp:
         rp.app_window_params.window_geometry.size = self.size
         rp.app_window_params.restore_previous_geometry = False
         rp.ini_disable = True  # layout is fixed; what is remembered lives in settings.json
+        window_samples(rp)
         # Idle when nothing moves (no input, no animation, no job): the window then waits for events instead of
         # redrawing (about 0 % CPU); scripted runs never idle.
         rp.fps_idling.enable_idling = not self.deterministic
