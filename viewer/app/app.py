@@ -61,7 +61,7 @@ def frame_rate_cap(state: ViewerState, interacting: bool) -> float:
 #: Samples per pixel of the window's own framebuffer. hello_imgui asks for 8 (4 on llvmpipe, its most) unless told;
 #: nothing drawn there needs them: ImGui antialiases its own shapes and glyphs, and the 3-D view is drawn offscreen
 #: with its own 4x MSAA once still (``viewer.app.viewport``). On llvmpipe a 4x window cost every frame 5-6 ms of
-#: rasterising the panels and 5 ms of resolving at the swap (docs/performance.md, issue 19's fifth pass).
+#: rasterising the panels and 5 ms of resolving at the swap (docs/performance.md trap 11).
 WINDOW_SAMPLES = 0
 
 
