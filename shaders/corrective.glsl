@@ -14,23 +14,22 @@ vec3 blend_group(vec4 a, vec4 t0, vec4 t1, vec4 t2) {
 #if HAS_CORRECTIVE
 #if WEIGHTED
 // Weighted PSD: per vertex v and basis function k,
-//   k < N:          psi(r_vk; sigma_k),  r_vk^2 = sum_a M[k, a] W[v, a] (u_a - c_ka)^2  (M: k's driver's axes)
+//   k < N:          psi(r_vk; sigma_k),  r_vk^2 = sum_a W[v, a] D[k, a],  D[k, a] = M[k, a] (u_a - c_ka)^2
+//                                        (M: k's driver's axes; D is the same at every vertex: u_offsets)
 //   k == N:         1                      (POLYNOMIAL >= 0)
 //   N < k <= N + A: u_(k - N - 1)          (POLYNOMIAL == 1)
 //   otherwise:      0                      (padding to a multiple of 4)
-uniform vec4 u_pose[AXIS_VEC4S];        // normalised pose u, zero-padded
-uniform vec4 u_centers[CENTER_VEC4S];   // example k's centre at [k * AXIS_VEC4S, (k + 1) * AXIS_VEC4S)
-uniform vec4 u_masks[CENTER_VEC4S];     // example k's axis mask, laid out as its centre
+uniform vec4 u_pose[AXIS_VEC4S];        // normalised pose u, zero-padded (the polynomial basis)
+uniform vec4 u_offsets[CENTER_VEC4S];   // D[k] at [k * AXIS_VEC4S, (k + 1) * AXIS_VEC4S), once per frame on the CPU
+                                        // (viewer.core.corrective.pose_offsets)
 uniform vec4 u_sigmas[SIGMA_VEC4S];     // sigma_k, 4 per vec4
 
 // Basis function k at a vertex with these axis weights. CPU twin: viewer.core.corrective.weighted_activation.
 float weighted_activation(vec4 axis_weights[AXIS_VEC4S], int k) {
     if (k < EXAMPLE_COUNT) {
         float r2 = 0.0;
-        for (int g = 0; g < AXIS_VEC4S; ++g) {
-            vec4 d = u_pose[g] - u_centers[k * AXIS_VEC4S + g];
-            r2 += dot(axis_weights[g] * u_masks[k * AXIS_VEC4S + g], d * d);
-        }
+        for (int g = 0; g < AXIS_VEC4S; ++g)
+            r2 += dot(axis_weights[g], u_offsets[k * AXIS_VEC4S + g]);
         return kernel_value(KERNEL, sqrt(r2), u_sigmas[k / 4][k % 4]);
     }
     if (POLYNOMIAL >= 0 && k == EXAMPLE_COUNT) return 1.0;

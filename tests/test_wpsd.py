@@ -201,3 +201,33 @@ def test_channels_solve_together():
     for half, values in ((both[:, :, :3], disp), (both[:, :, 3:], other)):
         alone = solve_weighted(centers, values, weights, sigma=0.7, polynomial=1)
         np.testing.assert_allclose(half, alone, rtol=0, atol=RTOL_COEFFICIENTS * np.abs(alone).max())
+
+
+def test_pose_offsets_give_each_drivers_masked_distance():
+    """``pose_offsets`` (the shader's per-frame ``u_offsets``) times the axis weights is the masked weighted distance
+    ``r_vk² = Σ_a M[k, a] W[v, a] (u_a − c_ka)²``, against float64 from the definition; the group path (one product
+    for four basis functions, each with its own σ) equals the one-at-a-time path, on a rig of two drivers."""
+    from viewer.core.corrective import pose_offsets, weighted_activation, weighted_activations
+
+    rng = np.random.default_rng(7)
+    n, a, v = 6, 5, 50
+    centers = rng.uniform(-1, 1, (n, a)).astype(np.float32)
+    masks = np.zeros((n, a), np.float32)
+    masks[:3, :2] = 1  # driver 1: axes 0-1, examples 0-2; driver 2: axes 2-4, examples 3-5
+    masks[3:, 2:] = 1
+    weights = rng.uniform(0, 1, (v, a)).astype(np.float32)
+    params = WeightedParams(centers=centers, axis_weights=weights, kernel="gaussian",
+                            sigma=np.linspace(0.4, 0.9, n).astype(np.float32), polynomial=0, masks=masks)
+    u = rng.uniform(-1, 1, a).astype(np.float32)
+    offsets = pose_offsets(params, u)
+    assert offsets.dtype == np.float32 and offsets.shape == (n, a)
+    assert np.all(offsets[masks == 0] == 0)
+    r2 = np.einsum("ka,va,ka->vk", masks.astype(np.float64), weights.astype(np.float64),
+                   (u.astype(np.float64) - centers.astype(np.float64)) ** 2)
+    np.testing.assert_allclose(weights.astype(np.float64) @ offsets.T.astype(np.float64), r2, rtol=8 * EPS32,
+                               atol=1e-30)
+    group = np.concatenate([weighted_activations(weights, g, params, u) for g in range(2)], axis=1)
+    single = np.stack([weighted_activation(weights, k, params, u) for k in range(8)], axis=1)
+    np.testing.assert_allclose(group, single, rtol=4 * EPS32, atol=1e-7)
+    expected = np.exp(-r2 / (2 * params.sigmas().astype(np.float64) ** 2))  # the gaussian, each its own σ
+    np.testing.assert_allclose(group[:, :n], expected, rtol=1e-5, atol=1e-7)

@@ -35,6 +35,22 @@ def _basis_count(params) -> int:
     return n + (1 if params.polynomial >= 0 else 0) + (a if params.polynomial == 1 else 0)
 
 
+def pose_offsets(params, u) -> np.ndarray:
+    """``D[k, a] = M[k, a] (u_a − c_ka)²``: what each example's kernel distance needs of the pose, the same at every
+    vertex, so found once per frame (the shader's ``u_offsets``, laid out by ``MeshRenderer.update``); then
+    ``r_vk² = Σ_a W[v, a] D[k, a]``. In float32, as the shader took it before it came from here: the mask is 0 or 1,
+    so ``W (M d²)`` and ``(W M) d²`` are the same products.
+
+    Returns
+    -------
+    (N, A) float32
+    """
+    u = np.asarray(u, dtype=np.float32).reshape(-1)
+    d = u[None, :] - np.asarray(params.centers, dtype=np.float32)
+    d2 = d * d
+    return d2 if params.masks is None else d2 * params.mask()
+
+
 def weighted_activation(axis_weights, k: int, params, u) -> np.ndarray:
     """Basis function ``k`` of weighted PSD at vertices with these axis weights.  GLSL twin: ``weighted_activation``.
 
@@ -46,8 +62,8 @@ def weighted_activation(axis_weights, k: int, params, u) -> np.ndarray:
     ----------
     axis_weights : (V, A) float32
     k : int
-    params : viewer.core.frame.WeightedParams (the shader's ``u_centers``, ``u_masks``, ``u_sigmas``, KERNEL,
-        POLYNOMIAL)
+    params : viewer.core.frame.WeightedParams (its centres and masks make the shader's ``u_offsets``
+        (:func:`pose_offsets`); ``u_sigmas``, KERNEL, POLYNOMIAL)
     u : (A,) float, the normalised pose (``u_pose``)
 
     Returns
@@ -59,9 +75,7 @@ def weighted_activation(axis_weights, k: int, params, u) -> np.ndarray:
     centers = np.asarray(params.centers, dtype=np.float32)
     n, a_dims = centers.shape
     if k < n:
-        d = u - centers[k]
-        wm = w if params.masks is None else w * params.mask()[k]
-        return KERNELS[params.kernel](np.sqrt(wm @ (d * d)), params.sigmas()[k]).astype(np.float32)
+        return KERNELS[params.kernel](np.sqrt(w @ pose_offsets(params, u)[k]), params.sigmas()[k]).astype(np.float32)
     if params.polynomial >= 0 and k == n:
         return np.ones(len(w), np.float32)
     a = k - n - 1
@@ -87,13 +101,9 @@ def weighted_activations(axis_weights, group: int, params, u) -> np.ndarray:
     ks = range(4 * group, 4 * group + 4)
     out = np.empty((len(w), 4), np.float32)
     kernel_ks = [k for k in ks if k < n]
-    if kernel_ks and params.masks is None and np.ndim(params.sigma) == 0:  # one driver: one product for the group
-        d = u[None, :] - centers[kernel_ks]  # (k, A)
-        r = np.sqrt(w @ (d * d).T)  # (V, k)
-        out[:, :len(kernel_ks)] = KERNELS[params.kernel](r, np.float32(params.sigma))
-    else:
-        for i, k in enumerate(kernel_ks):
-            out[:, i] = weighted_activation(w, k, params, u)
+    if kernel_ks:
+        r = np.sqrt(w @ pose_offsets(params, u)[kernel_ks].T)  # (V, k)
+        out[:, :len(kernel_ks)] = KERNELS[params.kernel](r, params.sigmas()[kernel_ks]).astype(np.float32)
     for i, k in enumerate(ks):
         if k >= n:  # polynomial basis and padding
             out[:, i] = weighted_activation(w, k, params, u)

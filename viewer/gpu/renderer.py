@@ -32,6 +32,7 @@ import moderngl
 import numpy as np
 
 from viewer.core.camera import Camera
+from viewer.core.corrective import pose_offsets
 from viewer.core.deform import corrective_displacement
 from viewer.core.frame import ACTIVATION_WEIGHTED, FrameInputs, StaticInputs
 from viewer.core.geometry import bbox_diagonal
@@ -257,7 +258,7 @@ class MeshRenderer:
         self._readback: tuple[int, np.ndarray] | None = None
         self._heat_scale: tuple[int, float] | None = None
         self._diagonal = bbox_diagonal(static.rest_positions) or 1.0
-        self._centers_bytes = b""
+        self._offsets_bytes = b""  # u_offsets of the frame (weighted PSD)
         self._base_textures: list[moderngl.Texture] = []
         self._ranges: list[tuple] = []
         self._texture_unit = max(self.plan.samplers.values(), default=BONE_UNIT) + 1
@@ -314,15 +315,9 @@ class MeshRenderer:
             self._textures.append((textures, tset.first_unit))
             self._texture_names.append(tset.name)
         if plan.weighted:
-            av, n = d["AXIS_VEC4S"], d["EXAMPLE_COUNT"]
-            centers = np.zeros((max(1, n), 4 * av), dtype=np.float32)
-            centers[:n, : d["AXIS_COUNT"]] = static.weighted.centers
-            masks = np.zeros_like(centers)
-            masks[:n, : d["AXIS_COUNT"]] = static.weighted.mask()
             sigmas = np.zeros(4 * d["SIGMA_VEC4S"], np.float32)
-            sigmas[:n] = static.weighted.sigmas()
-            self._centers_bytes, self._masks_bytes, self._sigmas_bytes = (centers.tobytes(), masks.tobytes(),
-                                                                          sigmas.tobytes())
+            sigmas[:d["EXAMPLE_COUNT"]] = static.weighted.sigmas()
+            self._sigmas_bytes = sigmas.tobytes()
 
     def _texture_data(self, name: str):
         """The rows of texture set ``name``, made band by band as they are written (``texels.BlockRows``)."""
@@ -410,8 +405,6 @@ class MeshRenderer:
             for name, unit in self.plan.samplers.items():
                 _set(program, name, unit)
             if self.plan.weighted:
-                _set(program, "u_centers", self._centers_bytes)
-                _set(program, "u_masks", self._masks_bytes)
                 _set(program, "u_sigmas", self._sigmas_bytes)
             content = self._content + (self._skin_content if self._skinned else [])
             if kind == "feedback":
@@ -431,7 +424,9 @@ class MeshRenderer:
         d = self.plan.defines
         if d["HAS_CORRECTIVE"]:
             _set(program, "u_pose" if d["WEIGHTED"] else "u_activations", self._frame_bytes)
-            if not d["WEIGHTED"]:
+            if d["WEIGHTED"]:
+                _set(program, "u_offsets", self._offsets_bytes)
+            else:
                 _set(program, "u_active_groups", self._active[0])
                 _set(program, "u_active_count", self._active[1])
         for textures, unit in self._textures:
@@ -455,6 +450,10 @@ class MeshRenderer:
                     raise PsdError(f"weighted-PSD mesh needs activation_mode ACTIVATION_WEIGHTED and a pose of "
                                    f"{d['AXIS_COUNT']} axes, got mode {frame.activation_mode} with {len(activations)}")
                 self._frame_bytes = pack_vec4(activations, d["AXIS_VEC4S"])
+                n, av = d["EXAMPLE_COUNT"], d["AXIS_VEC4S"]
+                offsets = np.zeros((max(1, n), 4 * av), np.float32)  # example k's AXIS_VEC4S vec4s, zero-padded
+                offsets[:n, :d["AXIS_COUNT"]] = pose_offsets(self.static.weighted, activations)
+                self._offsets_bytes = offsets.tobytes()
             else:
                 if frame.activation_mode == ACTIVATION_WEIGHTED or len(activations) != self.coefficient_count:
                     raise PsdError(f"mesh with {self.coefficient_count} basis functions needs as many uniform "

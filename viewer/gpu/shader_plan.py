@@ -168,7 +168,7 @@ def plan_shader(static: StaticInputs, limits: GLLimits, *, byte_limit: int = TEX
                      AXIS_WIDTH=axis_layout.width)
             sets.append(TextureSet("u_axis_weights", axis_layout, unit))
             unit += 1
-            uniform_vectors += av + 2 * n * av + sigma_vec4s  # pose, centres, masks, sigmas
+            uniform_vectors += av + n * av + sigma_vec4s  # pose, offsets, sigmas
         else:
             uniform_vectors += groups + d["ACTIVE_VEC4S"] + 1  # activations, the active groups' list and count
     if uniform_vectors > limits.max_vertex_uniform_vectors:
