@@ -452,7 +452,7 @@ class _HelperResponse:
             f = self.rig.frame_inputs(mode=self.mode, **request)
             state = np.concatenate([np.asarray(f.activations, np.float64)] + [
                 np.concatenate([node_pose.rotation[n], node_pose.translation[n]]) for n in self.helpers])
-            self.frames[t] = (state, node_pose, deform_cpu(self.static, f)[0])
+            self.frames[t] = (state, node_pose, deform_cpu(self.static, f, normals=False)[0])
         return self.frames[t]
 
     def state(self, request: dict, t: float) -> np.ndarray:
@@ -475,7 +475,8 @@ class _HelperResponse:
         for i, n in enumerate(self.helpers):
             played.rotation[n] = state[self.count + 7 * i:self.count + 7 * i + 4]
             played.translation[n] = state[self.count + 7 * i + 4:self.count + 7 * i + 7]
-        positions = deform_cpu(self.static, frame_from_nodes(self.rig, played, state[:self.count]))[0]
+        positions = deform_cpu(self.static, frame_from_nodes(self.rig, played, state[:self.count]),
+                               normals=False)[0]
         d = positions.astype(np.float64) - truth
         return float(np.sqrt(np.max(np.einsum("vi,vi->v", d, d), initial=0.0)))
 

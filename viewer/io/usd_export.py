@@ -283,8 +283,10 @@ class UsdResponse:
         if not exact and (len(d) == 0 or (d[:, :3].max() <= self.same * self.scale and d[:, 3:].max() <= self.same)):
             return self.weights.error(state[:self.count], request, t)
         played = self.played_world(state, world)
-        truth = deform_cpu(self.static, bake.frame_from_world(self.rig, world, self.weights.state(request, t)))[0]
-        positions = deform_cpu(self.static, bake.frame_from_world(self.rig, played, state[:self.count]))[0]
+        truth = deform_cpu(self.static, bake.frame_from_world(self.rig, world, self.weights.state(request, t)),
+                           normals=False)[0]
+        positions = deform_cpu(self.static, bake.frame_from_world(self.rig, played, state[:self.count]),
+                               normals=False)[0]
         d = positions.astype(np.float64) - truth
         return float(np.sqrt(np.max(np.einsum("vi,vi->v", d, d), initial=0.0)))
 
