@@ -38,8 +38,8 @@ def _basis_count(params) -> int:
 def pose_offsets(params, u) -> np.ndarray:
     """``D[k, a] = M[k, a] (u_a − c_ka)²``: what each example's kernel distance needs of the pose, the same at every
     vertex, so found once per frame (the shader's ``u_offsets``, laid out by ``MeshRenderer.update``); then
-    ``r_vk² = Σ_a W[v, a] D[k, a]``. In float32, as the shader took it before it came from here: the mask is 0 or 1,
-    so ``W (M d²)`` and ``(W M) d²`` are the same products.
+    ``r_vk² = Σ_a W[v, a] D[k, a]``. In float32, the shader's precision; the mask is 0 or 1, so ``W (M d²)`` is the
+    same product as the ``(W M) d²`` the shader computed per vertex before.
 
     Returns
     -------
