@@ -317,6 +317,25 @@ def test_skeleton_sliders_in_the_window_equal_the_joint_option(tmp_path, gl):
     assert np.any(np.abs(rest - viewport) > CHANNEL_TOLERANCE, axis=-1).mean() > 0.002  # the joints really moved
 
 
+@pytest.mark.slow
+@pytest.mark.display
+def test_frame_phase_tool_times_every_phase(tmp_path):
+    """``tools/viewer_frame_phases.py`` (docs/performance.md's frame breakdowns) still finds hello_imgui's callbacks:
+    every phase of a sweeping frame is timed, and a part switched off costs nothing."""
+    _needs_display()
+    import re
+
+    env = dict(os.environ, XDG_CONFIG_HOME=str(tmp_path / "config"), PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, str(ROOT / "tools" / "viewer_frame_phases.py"), "arm", "--split",
+                           "--frames", "8", "--size", "640x480", "--skip", "present"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT)
+    assert done.returncode == 0, done.stderr
+    assert re.search(r"^arm split without present: 8 frames, median [0-9.]+ ms$", done.stdout, re.M), done.stdout
+    phases = dict(re.findall(r"^  (\w+) +([0-9.]+) ms$", done.stdout, re.M))
+    assert list(phases) == ["gui", "present", "imgui", "raster", "swap"], done.stdout
+    assert float(phases["gui"]) > 0 and float(phases["present"]) < 0.5, done.stdout  # the present switched off
+
+
 if __name__ == "__main__":
     if sys.argv[1] == "--remember":
         sys.exit(_remember(sys.argv[2]))
