@@ -26,6 +26,19 @@ def _as_float(a) -> np.ndarray:
     return np.asarray(a, dtype=np.float64)
 
 
+def _components(a: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The last axis's entries, as views (what ``np.moveaxis(a, -1, 0)`` unpacks to, without its axis checks: a
+    bake calls the quaternion functions some 100,000 times on single quaternions)."""
+    return tuple(a[..., i] for i in range(a.shape[-1]))
+
+
+def _stack_last(parts) -> np.ndarray:
+    """``np.stack(parts, axis=-1)``; for scalars, the same array made directly."""
+    if np.ndim(parts[0]) == 0:
+        return np.array(parts, dtype=np.float64)
+    return np.stack(parts, axis=-1)
+
+
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a ⊗ b``: the rotation that applies ``b`` first, then ``a``.
 
@@ -38,14 +51,14 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     (..., 4) float64
     """
     a, b = _as_float(a), _as_float(b)
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([
+    ax, ay, az, aw = _components(a)
+    bx, by, bz, bw = _components(b)
+    return _stack_last([
         aw * bx + ax * bw + ay * bz - az * by,
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
         aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=-1)
+    ])
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
@@ -91,7 +104,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     -------
     (..., 3, 3) float64, for column vectors
     """
-    x, y, z, w = np.moveaxis(quat_normalize(q), -1, 0)
+    x, y, z, w = _components(quat_normalize(q))
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z
