@@ -78,9 +78,11 @@ def test_targets_are_judged_as_ratios_of_the_same_run():
     assert met["Rhee 46k x 8: WPSD 0.93x the frame rate of PSD"] is True
     assert met["psd pose 2.90x the read floor"] is True
     assert met["Rhee 46k x 8: PSD 20 fps"] is False  # the absolute 2006-GPU target stays unmet on llvmpipe
-    assert met["live link 10 x 2: every save drawn within 1.9 s"] is True
+    assert met["live link 10 x 2: every save drawn within 1.90 s"] is True
     missed = judged(wpsd=17.0, floor_ratio=3.1, drawn=9.1)
-    assert missed["live link 10 x 2: every save drawn within 9.1 s"] is False
+    assert missed["live link 10 x 2: every save drawn within 9.10 s"] is False
+    # a save just over the target reads as over it (run 10 printed "within 2.0 s (<= 2 s)" for 2.02 s, judged NOT)
+    assert judged(wpsd=18.5, floor_ratio=2.9, drawn=2.02)["live link 10 x 2: every save drawn within 2.02 s"] is False
     assert missed["Rhee 46k x 8: WPSD 0.85x the frame rate of PSD"] is False
     assert missed["psd pose 3.10x the read floor"] is False
 

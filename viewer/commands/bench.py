@@ -711,7 +711,7 @@ def check_targets(results: dict) -> list[tuple[str, bool]]:
     link = results.get("live_link") or {}
     if link.get("saves"):
         slowest = max(r["drawn_s"] for r in link["saves"])
-        out.append((f"live link {e['vertices']} x {e['examples']}: every save drawn within {slowest:.1f} s "
+        out.append((f"live link {e['vertices']} x {e['examples']}: every save drawn within {slowest:.2f} s "
                     f"(<= {TARGETS['live_link_s']:g} s)", slowest <= TARGETS["live_link_s"]))
     for r in results.get("viewer") or []:
         if "speedup" in r:
