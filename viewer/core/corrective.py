@@ -72,8 +72,7 @@ def weighted_activation(axis_weights, k: int, params, u) -> np.ndarray:
     """
     w = np.asarray(axis_weights, dtype=np.float32)
     u = np.asarray(u, dtype=np.float32).reshape(-1)
-    centers = np.asarray(params.centers, dtype=np.float32)
-    n, a_dims = centers.shape
+    n, a_dims = np.shape(params.centers)
     if k < n:
         return KERNELS[params.kernel](np.sqrt(w @ pose_offsets(params, u)[k]), params.sigmas()[k]).astype(np.float32)
     if params.polynomial >= 0 and k == n:
@@ -96,8 +95,7 @@ def weighted_activations(axis_weights, group: int, params, u) -> np.ndarray:
     """
     w = np.asarray(axis_weights, dtype=np.float32)
     u = np.asarray(u, dtype=np.float32).reshape(-1)
-    centers = np.asarray(params.centers, dtype=np.float32)
-    n = len(centers)
+    n = len(params.centers)
     ks = range(4 * group, 4 * group + 4)
     out = np.empty((len(w), 4), np.float32)
     kernel_ks = [k for k in ks if k < n]
